@@ -1,0 +1,68 @@
+# pivotrig: `make bench` and `make test` do all the set-up on a fresh machine.
+SHELL := /bin/bash
+.DEFAULT_GOAL := all
+
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+BUILD := build
+GEN_PY := rig/pivotrig/_generated
+JOBS ?= 2
+# Debian packages the build and the suite use (installed when missing).
+APT_PKGS := cmake gcc make valgrind gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm clang libclang-rt-14-dev
+BENCH_SCENARIO ?= scenarios/crab_steps.yaml
+BENCH_OUT ?= out/bench
+
+.PHONY: all deps venv gen firmware test test-c test-py bench benchmarks clean lint
+
+all: venv gen firmware
+
+# --- system packages (root or sudo) -------------------------------------------
+deps: $(BUILD)/.deps
+$(BUILD)/.deps:
+	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi; \
+	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+	@mkdir -p $(BUILD) && touch $@
+
+# --- Python environment ---------------------------------------------------------
+venv: $(VENV)/.stamp
+$(VENV)/.stamp: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -e '.[test]'
+	@touch $@
+
+# --- code generated from protocol/ ----------------------------------------------
+gen: $(GEN_PY)/pivot_mavlink.py
+$(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
+	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
+
+# --- firmware (CMake) -------------------------------------------------------------
+firmware: $(BUILD)/.deps $(VENV)/.stamp
+	@test -f $(BUILD)/CMakeCache.txt || cmake -S firmware -B $(BUILD) -DPIVOT_PYTHON=$(abspath $(VPY)) -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+	cmake --build $(BUILD) -j$(JOBS)
+
+# --- the two commands -------------------------------------------------------------
+bench: all
+	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
+
+test: all test-c test-py
+
+test-c: firmware
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
+
+test-py: all
+	$(VPY) -m pytest -n $(JOBS) -q
+
+benchmarks: all
+	@for b in bench/*; do [ -x "$$b" ] && echo "== $$b" && "$$b"; done
+
+lint: venv
+	$(VENV)/bin/ruff check rig tests bench
+
+clean:
+	rm -rf $(BUILD) $(GEN_PY) out

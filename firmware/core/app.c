@@ -1,0 +1,550 @@
+#include "app.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "hal.h"
+#include "fmt.h"
+#include "pivot_can.h"
+#include "pivot/mavlink.h"
+
+#define NEAR_ZERO_AXIS 0.05f
+#define HEARTBEAT_US 1000000u
+#define COUNTERS_US 1000000u
+
+/* ---- sending ------------------------------------------------------------ */
+
+static void send_msg(const mavlink_message_t *msg)
+{
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, msg);
+    (void)hal_mavlink_write(buf, n);
+}
+
+void app_statustext(app_t *a, uint8_t severity, const char *text)
+{
+    (void)a;
+    mavlink_message_t msg;
+    char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN];
+    memset(t, 0, sizeof t);
+    for (size_t i = 0; i < sizeof t && text[i] != '\0'; i++) {
+        t[i] = text[i];
+    }
+    mavlink_msg_statustext_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg, severity, t, 0, 0);
+    send_msg(&msg);
+}
+
+static uint32_t custom_mode(const app_t *a)
+{
+    const params_t *p = &a->params;
+    uint32_t m = (uint32_t)p->drive_mode & 0xFFu;
+    m |= ((uint32_t)p->orientation & 0xFFu) << 8;
+    if (p->lft < 0.0f) {
+        m |= 1u << 16;
+    }
+    if (p->steering > 0.5f) {
+        m |= 1u << 17;
+    }
+    return m;
+}
+
+static void send_heartbeat(app_t *a)
+{
+    mavlink_message_t msg;
+    mavlink_msg_heartbeat_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg,
+                                    MAV_TYPE_GROUND_ROVER, MAV_AUTOPILOT_GENERIC,
+                                    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode(a),
+                                    MAV_STATE_ACTIVE);
+    send_msg(&msg);
+}
+
+static void send_status(app_t *a)
+{
+    mavlink_message_t msg;
+    uint16_t rejects[PIVOT_WHEELS];
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        rejects[k] = a->ctl.filter[k].rejects;
+    }
+    mavlink_msg_pivot_status_pack_chan(
+        APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg, a->now_us, a->out.setpoint_rad,
+        a->out.estimate_rad, a->in.pot_counts, a->out.steer_cmd, a->out.drive_cmd,
+        (uint8_t)a->params.drive_mode, (uint8_t)a->params.orientation, a->out.flags,
+        (int8_t)a->params.lft, (uint8_t)a->params.steering, rejects, a->steps);
+    send_msg(&msg);
+}
+
+static void send_counters(app_t *a)
+{
+    const app_counters_t *c = &a->counters;
+    mavlink_message_t msg;
+    mavlink_msg_pivot_counters_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg, a->now_us,
+                                         c->mav_bad_crc, c->mav_rejected, c->mav_unsigned,
+                                         c->can_bad_frame, c->can_frames_rx, c->axis_clamped,
+                                         c->mav_msgs_rx, c->mav_seq_gaps);
+    send_msg(&msg);
+}
+
+static void send_param(app_t *a, uint16_t i)
+{
+    const param_def_t *d = params_def(i);
+    if (d == NULL) {
+        return;
+    }
+    mavlink_message_t msg;
+    char id[MAVLINK_MSG_PARAM_VALUE_FIELD_PARAM_ID_LEN];
+    memset(id, 0, sizeof id);
+    memcpy(id, d->name, strlen(d->name) < sizeof id ? strlen(d->name) : sizeof id);
+    mavlink_msg_param_value_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg, id,
+                                      params_get(&a->params, i), MAV_PARAM_TYPE_REAL32,
+                                      PARAM_COUNT, i);
+    send_msg(&msg);
+}
+
+static void send_ack(uint16_t command, uint8_t result, uint8_t sys, uint8_t comp)
+{
+    mavlink_message_t msg;
+    mavlink_msg_command_ack_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg, command, result,
+                                      0, 0, sys, comp);
+    send_msg(&msg);
+}
+
+/* ---- init and params ---------------------------------------------------- */
+
+void app_init(app_t *a, uint32_t rate_hz)
+{
+    memset(a, 0, sizeof *a);
+    params_defaults(&a->params);
+    control_init(&a->ctl, &a->params);
+    a->rate_hz = rate_hz > 0u ? rate_hz : 200u;
+    a->status_interval_us = APP_STATUS_DEFAULT_US;
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        a->in.pot_counts[k] = (uint16_t)POT_CENTER_COUNTS;
+    }
+}
+
+void app_set_time(app_t *a, uint64_t now_us)
+{
+    a->now_us = now_us;
+}
+
+static const char *param_error_text(int rc)
+{
+    switch (rc) {
+    case PARAMS_ENAN:
+        return "not a finite number";
+    case PARAMS_ERANGE:
+        return "out of range";
+    case PARAMS_EINT:
+        return "must be a whole number";
+    default:
+        return "unknown";
+    }
+}
+
+static void reject_param(app_t *a, const char *name, size_t name_len, const char *why, float v,
+                         int index)
+{
+    char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+    fmt_t f;
+    fmt_init(&f, t, sizeof t);
+    fmt_str(&f, "PARAM_SET ");
+    fmt_strn(&f, name, name_len);
+    fmt_str(&f, " rejected: ");
+    fmt_str(&f, why);
+    if (index >= 0) {
+        const param_def_t *d = params_def((uint16_t)index);
+        fmt_str(&f, " (");
+        fmt_float(&f, v, 3);
+        fmt_str(&f, " not in ");
+        fmt_float(&f, d->min, 2);
+        fmt_str(&f, "..");
+        fmt_float(&f, d->max, 2);
+        fmt_str(&f, ")");
+    }
+    a->counters.mav_rejected++;
+    app_statustext(a, MAV_SEVERITY_WARNING, t);
+}
+
+/* Set a param after the checks bounds alone cannot make. Returns params_set's
+ * code, or PARAMS_ERANGE for a drive mode this build lacks. */
+static int set_param(app_t *a, uint16_t i, float v)
+{
+    const param_def_t *d = params_def(i);
+    if (d != NULL && strcmp(d->name, "DRV_MODE") == 0 && isfinite(v) &&
+        !drive_mode_valid((uint8_t)v)) {
+        return PARAMS_ERANGE;
+    }
+    if (d != NULL && strcmp(d->name, "DRV_LFT") == 0 && isfinite(v) && v > -0.5f && v < 0.5f) {
+        return PARAMS_ERANGE;
+    }
+    const int rc = params_set(&a->params, i, v);
+    if (rc == 0) {
+        control_apply_params(&a->ctl, &a->params);
+    }
+    return rc;
+}
+
+/* ---- MAVLink input ------------------------------------------------------ */
+
+static float axis_of(app_t *a, int16_t raw)
+{
+    if (raw == INT16_MAX) {
+        return 0.0f; /* axis not present */
+    }
+    int32_t v = raw;
+    if (v > 1000 || v < -1000) {
+        a->counters.axis_clamped++;
+        v = v > 1000 ? 1000 : -1000;
+    }
+    return (float)v / 1000.0f;
+}
+
+static void on_manual_control(app_t *a, const mavlink_message_t *msg)
+{
+    mavlink_manual_control_t mc;
+    mavlink_msg_manual_control_decode(msg, &mc);
+    if (mc.target != 0u && mc.target != APP_SYSID) {
+        return;
+    }
+    /* MAVLink x = forward, y = right: the note's x = y, y = x. */
+    a->in.js.x = axis_of(a, mc.y);
+    a->in.js.y = axis_of(a, mc.x);
+    a->in.js.r = axis_of(a, mc.r);
+    a->manual_seen = true;
+    a->last_manual_us = a->now_us;
+}
+
+static void on_command_long(app_t *a, const mavlink_message_t *msg)
+{
+    mavlink_command_long_t c;
+    mavlink_msg_command_long_decode(msg, &c);
+    if (c.target_system != 0u && c.target_system != APP_SYSID) {
+        return;
+    }
+    uint8_t result = MAV_RESULT_UNSUPPORTED;
+    switch (c.command) {
+    case MAV_CMD_DO_SET_MODE: {
+        const float mode = c.param2;
+        const float orient = c.param3;
+        const bool mode_ok = isfinite(mode) && mode >= 1.0f && mode <= 5.0f &&
+                             (float)(int)mode >= mode && (float)(int)mode <= mode &&
+                             drive_mode_valid((uint8_t)mode);
+        const bool orient_keep = isfinite(orient) && fabsf(orient) < 0.5f;
+        const bool orient_ok = orient_keep || (isfinite(orient) && orient >= 1.0f && orient <= 4.0f &&
+                                               (float)(int)orient >= orient &&
+                                               (float)(int)orient <= orient);
+        if (mode_ok && orient_ok) {
+            a->params.drive_mode = mode;
+            if (!orient_keep) {
+                a->params.orientation = orient;
+            }
+            control_apply_params(&a->ctl, &a->params);
+            result = MAV_RESULT_ACCEPTED;
+        } else {
+            a->counters.mav_rejected++;
+            app_statustext(a, MAV_SEVERITY_WARNING,
+                           mode_ok ? "DO_SET_MODE rejected: orientation must be 1..4"
+                                   : "DO_SET_MODE rejected: unknown drive mode");
+            result = MAV_RESULT_DENIED;
+        }
+        break;
+    }
+    case MAV_CMD_SET_MESSAGE_INTERVAL: {
+        const float id = c.param1;
+        const float iv = c.param2;
+        if (isfinite(id) && isfinite(iv) && (id > 54999.5f && id < 55000.5f)) {
+            if (iv < -0.5f) {
+                a->status_interval_us = -1;
+            } else if (iv < 0.5f) {
+                a->status_interval_us = APP_STATUS_DEFAULT_US;
+            } else {
+                a->status_interval_us = (int64_t)iv;
+            }
+            a->next_status_us = a->now_us;
+            result = MAV_RESULT_ACCEPTED;
+        } else {
+            a->counters.mav_rejected++;
+            result = MAV_RESULT_DENIED;
+        }
+        break;
+    }
+    case MAV_CMD_REQUEST_MESSAGE:
+        if (c.param1 > 54999.5f && c.param1 < 55000.5f) {
+            send_status(a);
+            result = MAV_RESULT_ACCEPTED;
+        } else if (c.param1 > 55000.5f && c.param1 < 55001.5f) {
+            send_counters(a);
+            result = MAV_RESULT_ACCEPTED;
+        } else if (c.param1 > -0.5f && c.param1 < 0.5f) {
+            send_heartbeat(a);
+            result = MAV_RESULT_ACCEPTED;
+        }
+        break;
+    default:
+        break;
+    }
+    send_ack(c.command, result, msg->sysid, msg->compid);
+}
+
+static void on_param_request_read(app_t *a, const mavlink_message_t *msg)
+{
+    mavlink_param_request_read_t r;
+    mavlink_msg_param_request_read_decode(msg, &r);
+    if (r.target_system != 0u && r.target_system != APP_SYSID) {
+        return;
+    }
+    int i = r.param_index;
+    if (i < 0) {
+        i = params_find(r.param_id, sizeof r.param_id);
+    }
+    if (i < 0 || i >= (int)PARAM_COUNT) {
+        reject_param(a, r.param_id, sizeof r.param_id, "unknown parameter", 0.0f, -1);
+        return;
+    }
+    send_param(a, (uint16_t)i);
+}
+
+static void on_param_set(app_t *a, const mavlink_message_t *msg)
+{
+    mavlink_param_set_t s;
+    mavlink_msg_param_set_decode(msg, &s);
+    if (s.target_system != 0u && s.target_system != APP_SYSID) {
+        return;
+    }
+    const int i = params_find(s.param_id, sizeof s.param_id);
+    if (i < 0) {
+        reject_param(a, s.param_id, sizeof s.param_id, "unknown parameter", 0.0f, -1);
+        return;
+    }
+    const int rc = set_param(a, (uint16_t)i, s.param_value);
+    if (rc != 0) {
+        reject_param(a, s.param_id, sizeof s.param_id, param_error_text(rc), s.param_value, i);
+    }
+    send_param(a, (uint16_t)i);
+}
+
+static void handle_message(app_t *a, uint8_t chan, const mavlink_message_t *msg)
+{
+    a->counters.mav_msgs_rx++;
+    if (a->seq_seen[chan] && (uint8_t)(a->last_seq[chan] + 1u) != msg->seq) {
+        a->counters.mav_seq_gaps++;
+    }
+    a->last_seq[chan] = msg->seq;
+    a->seq_seen[chan] = true;
+    switch (msg->msgid) {
+    case MAVLINK_MSG_ID_HEARTBEAT:
+        a->gcs_seen = true;
+        a->last_gcs_hb_us = a->now_us;
+        break;
+    case MAVLINK_MSG_ID_MANUAL_CONTROL:
+        on_manual_control(a, msg);
+        break;
+    case MAVLINK_MSG_ID_COMMAND_LONG:
+        on_command_long(a, msg);
+        break;
+    case MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+        for (uint16_t i = 0; i < PARAM_COUNT; i++) {
+            send_param(a, i);
+        }
+        break;
+    case MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+        on_param_request_read(a, msg);
+        break;
+    case MAVLINK_MSG_ID_PARAM_SET:
+        on_param_set(a, msg);
+        break;
+    default:
+        break;
+    }
+}
+
+void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte)
+{
+    if (chan >= APP_MAV_CHANNELS) {
+        return;
+    }
+    mavlink_message_t msg;
+    mavlink_status_t status;
+    const uint8_t r = mavlink_parse_char(chan, byte, &msg, &status);
+    if (r == MAVLINK_FRAMING_OK) {
+        handle_message(a, chan, &msg);
+    } else if (r == MAVLINK_FRAMING_BAD_CRC) {
+        a->counters.mav_bad_crc++;
+    }
+}
+
+/* ---- CAN input ---------------------------------------------------------- */
+
+void app_on_can_frame(app_t *a, uint16_t id, const uint8_t *data, uint8_t dlc)
+{
+    switch (id) {
+    case PIVOT_CAN_POT_FEEDBACK_FRAME_ID: {
+        struct pivot_can_pot_feedback_t pf;
+        if (dlc != PIVOT_CAN_POT_FEEDBACK_LENGTH || pivot_can_pot_feedback_unpack(&pf, data, dlc) != 0) {
+            a->counters.can_bad_frame++;
+            return;
+        }
+        const uint16_t c[PIVOT_WHEELS] = {pf.pot_1, pf.pot_2, pf.pot_3, pf.pot_4};
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            a->in.pot_counts[k] = c[k] > 1023u ? 1023u : c[k];
+        }
+        a->in.pots_fresh = true;
+        a->pot_seen = true;
+        a->last_pot_us = a->now_us;
+        break;
+    }
+    case PIVOT_CAN_SIM_TICK_FRAME_ID: {
+        struct pivot_can_sim_tick_t t;
+        if (dlc != PIVOT_CAN_SIM_TICK_LENGTH || pivot_can_sim_tick_unpack(&t, data, dlc) != 0) {
+            a->counters.can_bad_frame++;
+            return;
+        }
+        if (a->time_seen && t.sim_time_us < a->last_time32) {
+            a->time_hi += 1ull << 32;
+        }
+        a->last_time32 = t.sim_time_us;
+        a->time_seen = true;
+        a->tick = t.tick;
+        a->tick_mav_seq = t.mav_seq;
+        a->tick_time_us = a->time_hi + t.sim_time_us;
+        a->tick_pending = true;
+        a->last_pot_us = a->tick_time_us; /* pots came with this tick */
+        break;
+    }
+    default:
+        a->counters.can_bad_frame++;
+        return;
+    }
+    a->counters.can_frames_rx++;
+}
+
+bool app_tick_pending(const app_t *a)
+{
+    return a->tick_pending;
+}
+
+bool app_tick_ready(const app_t *a)
+{
+    return a->tick_pending && a->seq_seen[APP_MASTER_CHANNEL] &&
+           a->last_seq[APP_MASTER_CHANNEL] == a->tick_mav_seq;
+}
+
+uint64_t app_tick_time_us(const app_t *a)
+{
+    return a->tick_time_us;
+}
+
+/* ---- the step ----------------------------------------------------------- */
+
+static bool sticks_near_zero(const joystick_t *js)
+{
+    return fabsf(js->x) <= NEAR_ZERO_AXIS && fabsf(js->y) <= NEAR_ZERO_AXIS &&
+           fabsf(js->r) <= NEAR_ZERO_AXIS;
+}
+
+static int16_t to_raw(float v)
+{
+    if (!isfinite(v)) {
+        return 0;
+    }
+    const float s = v * 32767.0f;
+    return (int16_t)(s > 32767.0f ? 32767.0f : (s < -32767.0f ? -32767.0f : roundf(s)));
+}
+
+static void send_commands(const control_out_t *o)
+{
+    uint8_t buf[8];
+    struct pivot_can_steer_cmd_t s = {to_raw(o->steer_cmd[0]), to_raw(o->steer_cmd[1]),
+                                      to_raw(o->steer_cmd[2]), to_raw(o->steer_cmd[3])};
+    if (pivot_can_steer_cmd_pack(buf, &s, sizeof buf) == (int)PIVOT_CAN_STEER_CMD_LENGTH) {
+        (void)hal_can_send(PIVOT_CAN_STEER_CMD_FRAME_ID, buf, PIVOT_CAN_STEER_CMD_LENGTH);
+    }
+    struct pivot_can_drive_cmd_t d = {to_raw(o->drive_cmd[0]), to_raw(o->drive_cmd[1]),
+                                      to_raw(o->drive_cmd[2]), to_raw(o->drive_cmd[3])};
+    if (pivot_can_drive_cmd_pack(buf, &d, sizeof buf) == (int)PIVOT_CAN_DRIVE_CMD_LENGTH) {
+        (void)hal_can_send(PIVOT_CAN_DRIVE_CMD_FRAME_ID, buf, PIVOT_CAN_DRIVE_CMD_LENGTH);
+    }
+}
+
+static uint32_t failsafes(app_t *a)
+{
+    const params_t *p = &a->params;
+    uint32_t inhibit = 0;
+    const uint64_t link_ms = (uint64_t)p->fs_link_ms * 1000u;
+    const bool stale = !a->manual_seen || (a->now_us - a->last_manual_us) > link_ms;
+    if (stale) {
+        if (a->manual_seen && !a->link_lost) {
+            app_statustext(a, MAV_SEVERITY_CRITICAL, "failsafe: joystick link lost, drive stopped");
+        }
+        a->link_lost = a->manual_seen;
+        inhibit |= FLAG_LINK_LOSS;
+    } else if (a->link_lost) {
+        a->link_lost = false;
+        a->throttle_wait = true;
+    }
+    if (a->throttle_wait) {
+        if (sticks_near_zero(&a->in.js)) {
+            a->throttle_wait = false;
+            app_statustext(a, MAV_SEVERITY_NOTICE, "failsafe cleared: joystick link back");
+        } else {
+            inhibit |= FLAG_THROTTLE_WAIT;
+        }
+    }
+    const uint64_t can_ms = (uint64_t)p->fs_can_ms * 1000u;
+    if (!a->pot_seen || (a->now_us - a->last_pot_us) > can_ms) {
+        inhibit |= FLAG_CAN_LOSS;
+    }
+    const uint64_t gcs_ms = (uint64_t)p->fs_gcs_ms * 1000u;
+    if (!a->gcs_seen || (a->now_us - a->last_gcs_hb_us) > gcs_ms) {
+        inhibit |= FLAG_GCS_LOST;
+    }
+    return inhibit;
+}
+
+static void report_flag_changes(app_t *a, uint32_t flags)
+{
+    const uint32_t rising = flags & ~a->last_flags;
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        if ((rising & FLAG_POT_FAULT(k)) != 0u) {
+            char t[51];
+            fmt_t f;
+            fmt_init(&f, t, sizeof t);
+            fmt_str(&f, "pot fault: wheel ");
+            fmt_int(&f, k + 1);
+            fmt_str(&f, " reads ");
+            fmt_int(&f, a->in.pot_counts[k]);
+            fmt_str(&f, ", pivot and drive stopped");
+            app_statustext(a, MAV_SEVERITY_CRITICAL, t);
+        }
+    }
+    if ((rising & FLAG_CAN_LOSS) != 0u && a->pot_seen) {
+        app_statustext(a, MAV_SEVERITY_CRITICAL, "failsafe: CAN lost, all motors off");
+    }
+    a->last_flags = flags;
+}
+
+void app_step(app_t *a, uint64_t now_us)
+{
+    a->now_us = now_us;
+    a->tick_pending = false;
+    a->in.inhibit = failsafes(a);
+    control_step(&a->ctl, &a->params, &a->in, now_us, &a->out);
+    a->in.pots_fresh = false;
+    a->steps++;
+    send_commands(&a->out);
+    report_flag_changes(a, a->out.flags);
+
+    if (now_us >= a->next_hb_us) {
+        send_heartbeat(a);
+        a->next_hb_us = now_us - (now_us % HEARTBEAT_US) + HEARTBEAT_US;
+    }
+    if (a->status_interval_us > 0 && now_us >= a->next_status_us) {
+        send_status(a);
+        const uint64_t iv = (uint64_t)a->status_interval_us;
+        a->next_status_us = now_us - (now_us % iv) + iv;
+    }
+    if (now_us >= a->next_counters_us) {
+        send_counters(a);
+        a->next_counters_us = now_us - (now_us % COUNTERS_US) + COUNTERS_US;
+    }
+}

@@ -1,0 +1,107 @@
+/*
+ * app.h - the firmware application: links (MAVLink, CAN), failsafes,
+ * telemetry and the control step. A port owns the I/O and the clock and
+ * calls these; the app answers through hal.h.
+ *
+ * Lockstep: a SIM_TICK frame makes a tick pending; the port then feeds
+ * MAVLink until app_tick_ready() (the rig's message with the tick's mav_seq
+ * has been handled) and calls app_step() with app_tick_time_us().
+ * Real time: the port calls app_set_time() as its clock runs and app_step()
+ * every control period.
+ */
+#ifndef PIVOT_APP_H
+#define PIVOT_APP_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "control.h"
+#include "params.h"
+#include "pcf.h"
+
+#define APP_SYSID 1u
+#define APP_COMPID 1u /* MAV_COMP_ID_AUTOPILOT1 */
+#define APP_MAV_CHANNELS 4u
+#define APP_MASTER_CHANNEL 0u /* the rig in lockstep: the first connection */
+
+#define APP_STATUS_DEFAULT_US 20000 /* PIVOT_STATUS at 50 Hz */
+
+#define FIRMWARE_VERSION_STR "pivot-fw 0.1.0"
+
+typedef struct {
+    uint32_t mav_bad_crc;
+    uint32_t mav_rejected;
+    uint32_t mav_unsigned;
+    uint32_t can_bad_frame;
+    uint32_t can_frames_rx;
+    uint32_t axis_clamped;
+    uint32_t mav_msgs_rx;
+    uint32_t mav_seq_gaps;
+} app_counters_t;
+
+typedef struct {
+    params_t params;
+    control_t ctl;
+    control_in_t in;
+    control_out_t out;
+    app_counters_t counters;
+
+    uint64_t now_us;
+    uint32_t steps;
+    uint32_t rate_hz;
+
+    /* links */
+    bool manual_seen;
+    uint64_t last_manual_us;
+    bool link_lost;
+    bool throttle_wait;
+    bool pot_seen;
+    uint64_t last_pot_us;
+    uint64_t last_gcs_hb_us;
+    bool gcs_seen;
+    uint8_t last_seq[APP_MAV_CHANNELS];
+    bool seq_seen[APP_MAV_CHANNELS];
+
+    /* lockstep */
+    bool tick_pending;
+    uint32_t tick;
+    uint8_t tick_mav_seq;
+    uint64_t tick_time_us;
+    uint32_t last_time32;
+    uint64_t time_hi;
+    bool time_seen;
+
+    /* telemetry */
+    int64_t status_interval_us; /* < 0: off */
+    uint64_t next_status_us;
+    uint64_t next_hb_us;
+    uint64_t next_counters_us;
+    uint32_t last_flags;
+} app_t;
+
+/* Initialise with defaults, then load stored params when the port has storage.
+ * rate_hz: control rate (for real-time stepping and telemetry maths). */
+void app_init(app_t *a, uint32_t rate_hz);
+
+/* The port's clock (real time). In lockstep the tick time sets it. */
+void app_set_time(app_t *a, uint64_t now_us);
+
+/* One received MAVLink byte on channel chan (< APP_MAV_CHANNELS). */
+void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte);
+
+/* One received CAN frame. Wrong id or length: counted, ignored. */
+void app_on_can_frame(app_t *a, uint16_t id, const uint8_t *data, uint8_t dlc);
+
+bool app_tick_pending(const app_t *a);
+/* The pending tick may run: the rig's MAVLink up to its mav_seq is handled. */
+bool app_tick_ready(const app_t *a);
+uint64_t app_tick_time_us(const app_t *a);
+
+/* Run one control step at now_us: failsafes, control, CAN commands out,
+ * telemetry due. Clears a pending tick. */
+void app_step(app_t *a, uint64_t now_us);
+
+/* Send a STATUSTEXT (severity MAV_SEVERITY_*). */
+void app_statustext(app_t *a, uint8_t severity, const char *text);
+
+#endif

@@ -1,0 +1,150 @@
+#include "control.h"
+
+#include <math.h>
+
+#define DEFAULT_DT_S 0.005f
+
+static float clamp1(float v)
+{
+    return v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+}
+
+float control_pot_to_rad(const params_t *p, int k, uint16_t counts)
+{
+    const float ofs[PIVOT_WHEELS] = {p->pot1_ofs, p->pot2_ofs, p->pot3_ofs, p->pot4_ofs};
+    return (POT_CENTER_COUNTS + ofs[k] - (float)counts) / POT_COUNTS_PER_RAD;
+}
+
+static void fill_drive_cfg(drive_cfg_t *d, const params_t *p)
+{
+    d->mode = (uint8_t)p->drive_mode;
+    d->orientation = (uint8_t)p->orientation;
+    d->steering = (uint8_t)p->steering;
+    d->lim_rad = p->arc_lim_deg * PIVOT_DEG2RAD;
+    d->deadband = p->deadband;
+    d->wheel_base_in = p->wheel_base_in;
+    d->track_in = p->track_in;
+}
+
+void control_init(control_t *c, const params_t *p)
+{
+    fill_drive_cfg(&c->drive_cfg, p);
+    drive_configure(&c->drive_cfg);
+    const float zero[PIVOT_WHEELS] = {0.0f, 0.0f, 0.0f, 0.0f};
+    drive_reset(&c->drive, zero);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        filter_reset(&c->filter[k]);
+        pid_reset(&c->pid[k]);
+        c->setpoint_rad[k] = 0.0f;
+    }
+    c->last_us = 0;
+    c->started = false;
+    c->lft = (p->lft < 0.0f) ? -1 : 1;
+}
+
+void control_apply_params(control_t *c, const params_t *p)
+{
+    drive_cfg_t d;
+    fill_drive_cfg(&d, p);
+    const bool geometry = (d.wheel_base_in > c->drive_cfg.wheel_base_in ||
+                           d.wheel_base_in < c->drive_cfg.wheel_base_in ||
+                           d.track_in > c->drive_cfg.track_in || d.track_in < c->drive_cfg.track_in);
+    const bool travel = d.mode != c->drive_cfg.mode || d.orientation != c->drive_cfg.orientation;
+    c->drive_cfg = d;
+    if (geometry) {
+        drive_configure(&c->drive_cfg);
+    }
+    if (travel) {
+        float est[PIVOT_WHEELS];
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            est[k] = c->filter[k].angle_rad;
+        }
+        drive_reset(&c->drive, est);
+    }
+    c->lft = (p->lft < 0.0f) ? -1 : 1;
+}
+
+void control_step(control_t *c, const params_t *p, const control_in_t *in, uint64_t now_us,
+                  control_out_t *out)
+{
+    float dt_s = DEFAULT_DT_S;
+    if (c->started && now_us > c->last_us) {
+        dt_s = (float)(now_us - c->last_us) * 1e-6f;
+    }
+    c->last_us = now_us;
+
+    const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate};
+    uint32_t flags = in->inhibit;
+    float est[PIVOT_WHEELS];
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        const uint16_t cnt = in->pot_counts[k];
+        const bool valid = (float)cnt >= p->pot_min && (float)cnt <= p->pot_max;
+        if (!valid) {
+            flags |= FLAG_POT_FAULT(k);
+        } else if (in->pots_fresh || !c->filter[k].primed) {
+            if (filter_update(&c->filter[k], &fcfg, control_pot_to_rad(p, k, cnt), dt_s) != 0) {
+                c->filter[k].rejects++;
+            }
+        }
+        est[k] = c->filter[k].angle_rad;
+        out->estimate_rad[k] = est[k];
+    }
+    if (!c->started) {
+        /* first step: hold where the pivots are */
+        drive_reset(&c->drive, est);
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            c->setpoint_rad[k] = est[k];
+        }
+        c->started = true;
+    }
+
+    /* Setpoints follow the stick unless a fault or failsafe freezes them. */
+    const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
+    float speed[PIVOT_WHEELS] = {0.0f, 0.0f, 0.0f, 0.0f};
+    if (!freeze) {
+        drive_out_t d;
+        drive_compute(&c->drive, &c->drive_cfg, &in->js, est, &d);
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            c->setpoint_rad[k] = d.m[k].angle_rad;
+            speed[k] = d.m[k].speed_frac;
+        }
+        if (d.arc_limited) {
+            flags |= FLAG_ARC_LIMIT;
+        }
+    }
+
+    /* Drive interlock: hold drive while any pivot is far off its setpoint,
+     * scale by cos(error) below that. */
+    const float hold_rad = p->hold_deg * PIVOT_DEG2RAD;
+    float err[PIVOT_WHEELS];
+    bool far = false;
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        err[k] = c->setpoint_rad[k] - est[k];
+        if (fabsf(err[k]) > hold_rad) {
+            far = true;
+        }
+    }
+    if (far) {
+        flags |= FLAG_DRIVE_INTERLOCK;
+    }
+    const bool drive_off = far || freeze || (flags & (FLAG_STALL_ANY | FLAG_THROTTLE_WAIT)) != 0u;
+
+    const pid_gains_t g = {p->steer_kp, p->steer_ki, p->steer_kd, p->steer_imax,
+                           p->arc_lim_deg * PIVOT_DEG2RAD};
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        bool at_limit = false;
+        float u = pid_update(&c->pid[k], &g, c->setpoint_rad[k], est[k], dt_s, &at_limit);
+        if (at_limit) {
+            flags |= FLAG_ARC_LIMIT;
+        }
+        if ((flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
+            u = 0.0f;
+            pid_reset(&c->pid[k]);
+        }
+        out->steer_cmd[k] = u;
+        const float rolling = drive_off ? 0.0f : speed[k] * cosf(err[k]);
+        out->drive_cmd[k] = clamp1(rolling * k_motor_wiring[k] * (float)c->lft);
+        out->setpoint_rad[k] = c->setpoint_rad[k];
+    }
+    out->flags = flags;
+}

@@ -1,0 +1,402 @@
+/*
+ * pivot-sitl - the firmware as a native process (software in the loop).
+ *
+ * Links: MAVLink on a TCP server (up to APP_MAV_CHANNELS ground stations),
+ * CAN on a TCP server carrying the compact framing of core/pcf.h. Both on
+ * loopback. --lockstep (default) steps on the plant's SIM_TICK frames;
+ * --realtime steps on CLOCK_MONOTONIC at --rate-hz.
+ */
+#define _GNU_SOURCE
+#include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "app.h"
+#include "hal.h"
+#include "pcf.h"
+#include "posix_storage.h"
+
+#define TX_CAP (256u * 1024u)
+
+typedef struct {
+    int fd;
+} client_t;
+
+static app_t g_app;
+static client_t g_mav[APP_MAV_CHANNELS];
+static int g_can_fd = -1;
+static bool g_lockstep = true;
+static volatile sig_atomic_t g_stop = 0;
+
+static uint8_t g_mav_tx[TX_CAP];
+static size_t g_mav_tx_len;
+static uint8_t g_can_tx[TX_CAP];
+static size_t g_can_tx_len;
+static uint32_t g_tx_dropped;
+
+/* ---- HAL ---------------------------------------------------------------- */
+
+int hal_mavlink_write(const uint8_t *buf, size_t len)
+{
+    if (g_mav_tx_len + len > TX_CAP) {
+        g_tx_dropped++;
+        return HAL_EFULL;
+    }
+    memcpy(&g_mav_tx[g_mav_tx_len], buf, len);
+    g_mav_tx_len += len;
+    return HAL_OK;
+}
+
+int hal_can_send(uint16_t id, const uint8_t *data, uint8_t dlc)
+{
+    if (g_can_tx_len + PCF_MAX_FRAME > TX_CAP) {
+        g_tx_dropped++;
+        return HAL_EFULL;
+    }
+    const size_t n = pcf_encode(id, data, dlc, &g_can_tx[g_can_tx_len]);
+    if (n == 0u) {
+        return HAL_ERANGE;
+    }
+    g_can_tx_len += n;
+    return HAL_OK;
+}
+
+/* ---- sockets ------------------------------------------------------------ */
+
+static void close_fd(int *fd)
+{
+    if (*fd >= 0) {
+        close(*fd);
+        *fd = -1;
+    }
+}
+
+/* Blocking write of all bytes (lockstep: nothing may be lost); in real time a
+ * client that cannot take them is dropped from this write. */
+static int write_all(int fd, const uint8_t *p, size_t n)
+{
+    while (n > 0u) {
+        const ssize_t w = send(fd, p, n, MSG_NOSIGNAL | (g_lockstep ? 0 : MSG_DONTWAIT));
+        if (w < 0) {
+            if (errno == EINTR) {
+                continue;
+            }
+            if (errno == EAGAIN || errno == EWOULDBLOCK) {
+                g_tx_dropped++;
+                return 0;
+            }
+            return -1;
+        }
+        p += w;
+        n -= (size_t)w;
+    }
+    return 0;
+}
+
+static void flush_tx(void)
+{
+    if (g_mav_tx_len > 0u) {
+        for (unsigned c = 0; c < APP_MAV_CHANNELS; c++) {
+            if (g_mav[c].fd >= 0 && write_all(g_mav[c].fd, g_mav_tx, g_mav_tx_len) != 0) {
+                close_fd(&g_mav[c].fd);
+            }
+        }
+        g_mav_tx_len = 0;
+    }
+    if (g_can_tx_len > 0u) {
+        if (g_can_fd >= 0 && write_all(g_can_fd, g_can_tx, g_can_tx_len) != 0) {
+            close_fd(&g_can_fd);
+        }
+        g_can_tx_len = 0;
+    }
+}
+
+static int listen_on(const char *what, uint16_t port, uint16_t *bound)
+{
+    const int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd < 0) {
+        fprintf(stderr, "pivot-sitl: error: %s socket: %s\n", what, strerror(errno));
+        return -1;
+    }
+    const int one = 1;
+    (void)setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    a.sin_port = htons(port);
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (bind(fd, (struct sockaddr *)&a, sizeof a) != 0) {
+        if (errno == EADDRINUSE) {
+            fprintf(stderr, "pivot-sitl: error: %s port %u on 127.0.0.1 is in use\n", what, port);
+        } else {
+            fprintf(stderr, "pivot-sitl: error: %s bind 127.0.0.1:%u: %s\n", what, port,
+                    strerror(errno));
+        }
+        close(fd);
+        return -1;
+    }
+    if (listen(fd, 4) != 0) {
+        fprintf(stderr, "pivot-sitl: error: %s listen: %s\n", what, strerror(errno));
+        close(fd);
+        return -1;
+    }
+    socklen_t len = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &len);
+    *bound = ntohs(a.sin_port);
+    return fd;
+}
+
+static int accept_client(int lfd)
+{
+    const int fd = accept4(lfd, NULL, NULL, SOCK_CLOEXEC);
+    if (fd >= 0) {
+        const int one = 1;
+        (void)setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    }
+    return fd;
+}
+
+static uint64_t mono_us(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+}
+
+/* ---- CAN receive: frames are fed until a tick becomes pending ----------- */
+
+static pcf_decoder_t g_pcf;
+static uint8_t g_can_rx[8192];
+static size_t g_can_rx_len;
+static size_t g_can_rx_pos;
+
+static void feed_can(void)
+{
+    while (g_can_rx_pos < g_can_rx_len && !(g_lockstep && app_tick_pending(&g_app))) {
+        pcf_frame_t f;
+        if (pcf_feed(&g_pcf, g_can_rx[g_can_rx_pos++], &f) == 1) {
+            app_on_can_frame(&g_app, f.id, f.data, f.dlc);
+        }
+    }
+    g_app.counters.can_bad_frame += g_pcf.bad_frames;
+    g_pcf.bad_frames = 0;
+}
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+}
+
+static void usage(void)
+{
+    fprintf(stderr,
+            "usage: pivot-sitl [--mavlink-port P] [--can tcp:127.0.0.1:P] [--lockstep|--realtime]\n"
+            "                  [--rate-hz N] [--params FILE]\n"
+            "  port 0 picks a free port; the bound ports are printed on stdout.\n");
+}
+
+static int parse_can(const char *s, uint16_t *port)
+{
+    const char *pre = "tcp:127.0.0.1:";
+    if (strncmp(s, pre, strlen(pre)) != 0) {
+        fprintf(stderr, "pivot-sitl: error: --can %s: expected tcp:127.0.0.1:PORT (loopback only)\n", s);
+        return -1;
+    }
+    char *end = NULL;
+    const long p = strtol(s + strlen(pre), &end, 10);
+    if (end == NULL || *end != '\0' || p < 0 || p > 65535) {
+        fprintf(stderr, "pivot-sitl: error: --can %s: bad port\n", s);
+        return -1;
+    }
+    *port = (uint16_t)p;
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    long mav_port = 5760;
+    uint16_t can_port = 5761;
+    long rate_hz = 200;
+    const char *params_file = NULL;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        const bool has = i + 1 < argc;
+        if (strcmp(a, "--mavlink-port") == 0 && has) {
+            mav_port = strtol(argv[++i], NULL, 10);
+        } else if (strcmp(a, "--can") == 0 && has) {
+            if (parse_can(argv[++i], &can_port) != 0) {
+                return 2;
+            }
+        } else if (strcmp(a, "--lockstep") == 0) {
+            g_lockstep = true;
+        } else if (strcmp(a, "--realtime") == 0) {
+            g_lockstep = false;
+        } else if (strcmp(a, "--rate-hz") == 0 && has) {
+            rate_hz = strtol(argv[++i], NULL, 10);
+        } else if (strcmp(a, "--params") == 0 && has) {
+            params_file = argv[++i];
+        } else if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            usage();
+            return 0;
+        } else {
+            fprintf(stderr, "pivot-sitl: error: unknown or incomplete argument '%s'\n", a);
+            usage();
+            return 2;
+        }
+    }
+    if (mav_port < 0 || mav_port > 65535) {
+        fprintf(stderr, "pivot-sitl: error: --mavlink-port %ld: bad port\n", mav_port);
+        return 2;
+    }
+    if (rate_hz < 10 || rate_hz > 2000) {
+        fprintf(stderr, "pivot-sitl: error: --rate-hz %ld: must be 10..2000\n", rate_hz);
+        return 2;
+    }
+    signal(SIGPIPE, SIG_IGN);
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
+
+    if (posix_storage_open(params_file) != 0) {
+        return 2;
+    }
+    app_init(&g_app, (uint32_t)rate_hz);
+
+    uint16_t mav_bound = 0;
+    uint16_t can_bound = 0;
+    const int mav_lfd = listen_on("mavlink", (uint16_t)mav_port, &mav_bound);
+    if (mav_lfd < 0) {
+        return 3;
+    }
+    const int can_lfd = listen_on("can", can_port, &can_bound);
+    if (can_lfd < 0) {
+        return 3;
+    }
+    for (unsigned c = 0; c < APP_MAV_CHANNELS; c++) {
+        g_mav[c].fd = -1;
+    }
+    pcf_decoder_init(&g_pcf);
+    printf("pivot-sitl: mavlink tcp:127.0.0.1:%u\n", mav_bound);
+    printf("pivot-sitl: can tcp:127.0.0.1:%u\n", can_bound);
+    printf("pivot-sitl: %s at %ld Hz, %s\n", g_lockstep ? "lockstep" : "realtime", rate_hz,
+           FIRMWARE_VERSION_STR);
+    printf("pivot-sitl: ready\n");
+    fflush(stdout);
+
+    const uint64_t period_us = 1000000u / (uint64_t)rate_hz;
+    const uint64_t t0 = mono_us();
+    uint64_t next_step = 0;
+
+    while (!g_stop) {
+        struct pollfd pfd[2 + APP_MAV_CHANNELS];
+        int n = 0;
+        pfd[n++] = (struct pollfd){mav_lfd, POLLIN, 0};
+        pfd[n++] = (struct pollfd){can_lfd, POLLIN, 0};
+        const int can_idx = (g_can_fd >= 0) ? n : -1;
+        if (g_can_fd >= 0) {
+            /* in lockstep with a tick waiting, only MAVLink may be read */
+            const bool hold_can = g_lockstep && app_tick_pending(&g_app);
+            pfd[n++] = (struct pollfd){g_can_fd, (short)(hold_can ? 0 : POLLIN), 0};
+        }
+        int mav_idx[APP_MAV_CHANNELS];
+        for (unsigned c = 0; c < APP_MAV_CHANNELS; c++) {
+            mav_idx[c] = -1;
+            if (g_mav[c].fd >= 0) {
+                mav_idx[c] = n;
+                pfd[n++] = (struct pollfd){g_mav[c].fd, POLLIN, 0};
+            }
+        }
+        int timeout_ms = -1;
+        if (!g_lockstep) {
+            const uint64_t now = mono_us() - t0;
+            timeout_ms = (next_step > now) ? (int)((next_step - now + 999u) / 1000u) : 0;
+        }
+        const int pr = poll(pfd, (nfds_t)n, timeout_ms);
+        if (pr < 0 && errno != EINTR) {
+            fprintf(stderr, "pivot-sitl: error: poll: %s\n", strerror(errno));
+            return 4;
+        }
+        if (!g_lockstep) {
+            app_set_time(&g_app, mono_us() - t0);
+        }
+        if (pr > 0) {
+            if (pfd[0].revents & POLLIN) {
+                const int fd = accept_client(mav_lfd);
+                unsigned c = 0;
+                while (c < APP_MAV_CHANNELS && g_mav[c].fd >= 0) {
+                    c++;
+                }
+                if (fd >= 0 && c < APP_MAV_CHANNELS) {
+                    g_mav[c].fd = fd;
+                    g_app.seq_seen[c] = false;
+                } else if (fd >= 0) {
+                    close(fd);
+                }
+            }
+            if (pfd[1].revents & POLLIN) {
+                const int fd = accept_client(can_lfd);
+                if (fd >= 0) {
+                    close_fd(&g_can_fd);
+                    g_can_fd = fd;
+                    g_can_rx_len = g_can_rx_pos = 0;
+                    pcf_decoder_init(&g_pcf);
+                }
+            }
+            for (unsigned c = 0; c < APP_MAV_CHANNELS; c++) {
+                if (mav_idx[c] >= 0 && (pfd[mav_idx[c]].revents & (POLLIN | POLLHUP | POLLERR))) {
+                    uint8_t buf[4096];
+                    const ssize_t r = recv(g_mav[c].fd, buf, sizeof buf, 0);
+                    if (r <= 0) {
+                        close_fd(&g_mav[c].fd);
+                        continue;
+                    }
+                    for (ssize_t i = 0; i < r; i++) {
+                        app_on_mavlink_byte(&g_app, (uint8_t)c, buf[i]);
+                    }
+                }
+            }
+            if (can_idx >= 0 && g_can_fd >= 0 && g_can_rx_pos >= g_can_rx_len &&
+                (pfd[can_idx].revents & (POLLIN | POLLHUP | POLLERR))) {
+                const ssize_t r = recv(g_can_fd, g_can_rx, sizeof g_can_rx, 0);
+                if (r <= 0) {
+                    close_fd(&g_can_fd);
+                } else {
+                    g_can_rx_len = (size_t)r;
+                    g_can_rx_pos = 0;
+                }
+            }
+        }
+        if (g_lockstep) {
+            feed_can();
+            while (app_tick_ready(&g_app)) {
+                app_step(&g_app, app_tick_time_us(&g_app));
+                flush_tx();
+                feed_can();
+            }
+        } else {
+            feed_can();
+            g_app.tick_pending = false;
+            const uint64_t now = mono_us() - t0;
+            if (now >= next_step) {
+                app_step(&g_app, now);
+                next_step += period_us;
+                if (next_step + 10u * period_us < now) {
+                    next_step = now + period_us; /* fell far behind: skip, don't burst */
+                }
+            }
+        }
+        flush_tx();
+    }
+    flush_tx();
+    return 0;
+}

@@ -1,0 +1,22 @@
+#ifndef PIVOT_HAL_STUB_H
+#define PIVOT_HAL_STUB_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "hal.h"
+
+typedef struct {
+    uint16_t id;
+    uint8_t dlc;
+    uint8_t data[8];
+} stub_can_frame_t;
+
+extern uint8_t g_stub_mav[65536];
+extern size_t g_stub_mav_len;
+extern stub_can_frame_t g_stub_can[256];
+extern size_t g_stub_can_count;
+
+void stub_reset(void);
+
+#endif

@@ -1,0 +1,119 @@
+"""pivotrig command line: run, sitl (and more as the rig grows)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from .errors import RigError
+
+EXIT_FAIL = 1  # an expectation failed
+EXIT_ERROR = 2  # bad input or a rig/firmware error
+
+
+def _print_report(rep: dict, out: Path) -> None:
+    verdict = "PASS" if rep.get("passed") else "FAIL"
+    print(f"{rep.get('scenario', '?')}: {verdict}")
+    for e in rep.get("expectations", []):
+        mark = "ok  " if e.get("passed") else "FAIL"
+        print(f"  {mark} {e.get('name')}: {e.get('detail', '')}")
+    m = rep.get("metrics", {})
+    for key in ("max_abs_angle_deg", "steady_rms_deg", "max_steady_error_deg"):
+        if key in m:
+            print(f"  {key}: {m[key]}")
+    print(f"  bag:    {out / 'bag'}")
+    print(f"  report: {out / 'report.json'}")
+    print(f"  plot:   {out / 'report.png'}")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .runner import run_scenario
+    from .scenario import load_scenario
+
+    scn = load_scenario(args.scenario)
+    out = Path(args.out)
+    result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware)
+    assert rep is not None
+    sim_s = scn.duration_s
+    rep_run = rep.get("run", {})
+    _print_report(rep, out)
+    print(f"  sim {sim_s:g} s in {rep_run.get('wall_s', result.wall_s):.2f} s wall")
+    return 0 if rep.get("passed") else EXIT_FAIL
+
+
+def cmd_sitl(args: argparse.Namespace) -> int:
+    from .canbus import PivotTcpBus
+    from .plant import Plant
+    from .realtime import RealtimePlant
+    from .scenario import FirmwareConfig, PlantConfig, load_scenario
+    from .sitl import SitlProcess
+
+    fw, plant_cfg = FirmwareConfig(), PlantConfig()
+    if args.scenario:
+        scn = load_scenario(args.scenario)
+        fw, plant_cfg = scn.firmware, scn.plant
+    lft = plant_cfg.lft if plant_cfg.lft is not None else fw.lft
+    proc = SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
+                       mavlink_port=args.mavlink_port, params_file=args.params)
+    with proc:
+        bus = PivotTcpBus(channel=proc.can_channel)
+        rt = RealtimePlant(Plant(plant_cfg, lft), bus)
+        print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
+              f"plant on CAN {proc.can_channel}")
+        print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
+        print("  Ctrl-C stops")
+        sys.stdout.flush()
+        stop = threading.Event()
+
+        def _stop(*_: object) -> None:
+            stop.set()
+            rt.stop()
+
+        signal.signal(signal.SIGINT, _stop)
+        signal.signal(signal.SIGTERM, _stop)
+        try:
+            rt.run(duration_s=args.duration)
+        finally:
+            bus.shutdown()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pivotrig", description="HIL test rig for pivot-wheel drive firmware")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a scenario against the firmware in lockstep")
+    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png)")
+    r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("sitl", help="firmware + plant in real time for a ground station")
+    s.add_argument("--scenario", help="take firmware and plant settings from this scenario")
+    s.add_argument("--mavlink-port", type=int, default=5760)
+    s.add_argument("--params", help="parameter storage file")
+    s.add_argument("--firmware", help="pivot-sitl binary")
+    s.add_argument("--duration", type=float, help="stop after this many seconds")
+    s.set_defaults(func=cmd_sitl)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except RigError as e:
+        print(f"pivotrig: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("pivotrig: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""The MAVLink link to the firmware (pymavlink, the generated pivot dialect).
+
+A link is one URL, as with pymavlink's ``mavlink_connection()``:
+``tcp:127.0.0.1:5760`` (SITL, QEMU) or ``serial:/dev/ttyACM0:115200`` (bench).
+Only loopback addresses are accepted for TCP.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from typing import Any
+
+from .errors import LinkError
+from .protocol import mav
+
+INT16_MAX = 32767
+RIG_SYSID = 255
+RIG_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
+FW_SYSID = 1
+FW_COMPID = 1
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def _axis(v: float) -> int:
+    return max(-1000, min(1000, int(round(v * 1000.0))))
+
+
+class MavLink:
+    """MAVLink 2 over TCP (loopback) or a serial port."""
+
+    def __init__(self, url: str, connect_timeout: float = 5.0, signing_key: bytes | None = None,
+                 sysid: int = RIG_SYSID, compid: int = RIG_COMPID) -> None:
+        self.url = url
+        self._sock: socket.socket | None = None
+        self._serial: Any = None
+        kind, _, rest = url.partition(":")
+        if kind == "tcp":
+            host, _, port_s = rest.rpartition(":")
+            host = host.strip("[]")
+            if host not in LOOPBACK:
+                raise LinkError(f"{url}: only loopback addresses (127.0.0.1, ::1) are allowed")
+            try:
+                port = int(port_s)
+            except ValueError:
+                raise LinkError(f"{url}: bad port {port_s!r}") from None
+            self._sock = self._connect(host, port, connect_timeout)
+        elif kind == "serial":
+            dev, _, baud_s = rest.rpartition(":")
+            if not dev:
+                dev, baud_s = rest, "115200"
+            try:
+                import serial  # pyserial, a python-can dependency
+
+                self._serial = serial.Serial(dev, int(baud_s), timeout=0)
+            except (OSError, ValueError) as e:
+                raise LinkError(f"{url}: cannot open serial port: {e}") from e
+        else:
+            raise LinkError(f"{url}: expected tcp:HOST:PORT or serial:DEVICE:BAUD")
+        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.setup_signing(signing_key)
+        self.rx_msgs = 0
+        self.rx_bad = 0
+        self.seq_gaps = 0
+        self._last_rx_seq: int | None = None
+
+    @staticmethod
+    def _connect(host: str, port: int, timeout: float) -> socket.socket:
+        deadline = time.monotonic() + timeout
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        while True:
+            s = socket.socket(family, socket.SOCK_STREAM)
+            try:
+                s.connect((host, port))
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                return s
+            except OSError as e:
+                s.close()
+                if time.monotonic() > deadline:
+                    raise LinkError(f"tcp:{host}:{port}: cannot connect: {e.strerror or e}") from e
+                time.sleep(0.01)
+
+    def setup_signing(self, key: bytes, link_id: int = 0) -> None:
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        self.mav.signing.secret_key = key
+        self.mav.signing.link_id = link_id
+        self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+        self.mav.signing.sign_outgoing = True
+
+    # -- sending ------------------------------------------------------------
+    @property
+    def last_seq(self) -> int:
+        """Sequence number of the last message sent."""
+        return (self.mav.seq - 1) & 0xFF
+
+    def send(self, msg: Any) -> int:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.write(buf)
+        return self.last_seq
+
+    def write(self, buf: bytes) -> None:
+        try:
+            if self._sock is not None:
+                self._sock.sendall(buf)
+            else:
+                self._serial.write(buf)
+        except OSError as e:
+            raise LinkError(f"{self.url}: send failed: {e}") from e
+
+    def heartbeat(self) -> int:
+        return self.send(mav.MAVLink_heartbeat_message(
+            mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3))
+
+    def manual_control(self, x: float, y: float, r: float, buttons: int = 0) -> tuple[int, int, int]:
+        """Send the note's (x, y, r); returns the axes as sent (MAVLink x, y, r)."""
+        mx, my, mr = _axis(y), _axis(x), _axis(r)
+        self.send(mav.MAVLink_manual_control_message(FW_SYSID, mx, my, 0, mr, buttons))
+        return mx, my, mr
+
+    def command_long(self, command: int, *params: float) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.send(mav.MAVLink_command_long_message(FW_SYSID, FW_COMPID, command, 0, *p))
+
+    def set_mode(self, mode: int, orientation: int = 0) -> int:
+        return self.command_long(mav.MAV_CMD_DO_SET_MODE, 1.0, float(mode), float(orientation))
+
+    def param_set(self, name: str, value: float) -> int:
+        return self.send(mav.MAVLink_param_set_message(
+            FW_SYSID, FW_COMPID, name.encode("ascii"), float(value), mav.MAV_PARAM_TYPE_REAL32))
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        return self.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(interval_us))
+
+    # -- receiving ----------------------------------------------------------
+    def _read_bytes(self, timeout: float) -> bytes:
+        if self._sock is not None:
+            r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
+            if not r:
+                return b""
+            try:
+                data = self._sock.recv(262144)
+            except OSError as e:
+                raise LinkError(f"{self.url}: receive failed: {e}") from e
+            if not data:
+                raise LinkError(f"{self.url}: connection closed by the firmware")
+            return data
+        data = self._serial.read(65536)
+        if not data and timeout > 0:
+            time.sleep(min(timeout, 0.001))
+        return data
+
+    def poll(self, timeout: float = 0.0) -> list[Any]:
+        """Messages that have arrived, waiting up to timeout for the first bytes."""
+        data = self._read_bytes(timeout)
+        if not data:
+            return []
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as e:  # pymavlink raises its own MAVError types
+            self.rx_bad += 1
+            raise LinkError(f"{self.url}: bad MAVLink data: {e}") from e
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            self.rx_msgs += 1
+            seq = m.get_seq()
+            if self._last_rx_seq is not None and seq != (self._last_rx_seq + 1) & 0xFF:
+                self.seq_gaps += 1
+            self._last_rx_seq = seq
+            out.append(m)
+        return out
+
+    def recv_match(self, type_: str | tuple[str, ...], timeout: float,
+                   cond: Any = None, keep: list[Any] | None = None) -> Any:
+        """First message of type(s) within timeout (others go to keep), else None."""
+        types = (type_,) if isinstance(type_, str) else type_
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining < 0:
+                return None
+            for m in self.poll(min(remaining, 0.05)):
+                if m.get_type() in types and (cond is None or cond(m)):
+                    return m
+                if keep is not None:
+                    keep.append(m)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        if self._serial is not None:
+            self._serial.close()
+            self._serial = None

@@ -1,0 +1,124 @@
+"""The protocol sources, as the rig sees them.
+
+- the CAN database ``protocol/pivot.dbc`` loaded with cantools; for the tick
+  path each message also gets a :class:`FastCodec` derived from the same
+  database (shift-and-mask on one integer), checked against cantools in tests;
+- the MAVLink dialect module generated from ``protocol/pivot.xml`` by the
+  build (``make``), imported as :data:`mav`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from functools import lru_cache
+from pathlib import Path
+from types import ModuleType
+
+import cantools
+
+from .errors import RigError
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+REPO_DIR = PACKAGE_DIR.parent.parent
+DBC_PATH = REPO_DIR / "protocol" / "pivot.dbc"
+XML_PATH = REPO_DIR / "protocol" / "pivot.xml"
+
+WHEELS = 4
+K_C = 1024.0 / (1.5 * 3.141592653589793)  # pot counts per rad
+MOTOR_WIRING = (1.0, -1.0, -1.0, 1.0)
+
+MODES = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
+MODE_NAMES = {v: k for k, v in MODES.items()}
+
+FLAG_BITS = {
+    "pot_fault_1": 1 << 0, "pot_fault_2": 1 << 1, "pot_fault_3": 1 << 2, "pot_fault_4": 1 << 3,
+    "arc_limit": 1 << 4, "drive_interlock": 1 << 5, "link_loss": 1 << 6, "can_loss": 1 << 7,
+    "stall_1": 1 << 8, "stall_2": 1 << 9, "stall_3": 1 << 10, "stall_4": 1 << 11,
+    "param_fault": 1 << 12, "gcs_lost": 1 << 13, "throttle_wait": 1 << 14,
+    "calibrating": 1 << 15,
+}
+
+
+class FastCodec:
+    """Encode/decode one DBC message with plain integer arithmetic.
+
+    Supports little-endian (Intel) signals, which is all pivot.dbc uses; any
+    other layout raises at construction so a DBC edit cannot go unnoticed.
+    """
+
+    def __init__(self, message: cantools.database.Message) -> None:
+        self.name = message.name
+        self.frame_id = message.frame_id
+        self.length = message.length
+        self.signals: list[tuple[str, int, int, bool, float, float]] = []
+        for s in message.signals:
+            if s.byte_order != "little_endian":
+                raise RigError(f"{DBC_PATH}: {message.name}.{s.name}: fast codec needs Intel order")
+            self.signals.append((s.name, s.start, s.length, s.is_signed, float(s.scale),
+                                 float(s.offset)))
+        self.names = [s[0] for s in self.signals]
+
+    def encode_raw(self, raws: list[int] | tuple[int, ...]) -> bytes:
+        """Raw (unscaled) integer per signal, in DBC order."""
+        acc = 0
+        for (_, start, length, _, _, _), raw in zip(self.signals, raws):
+            acc |= (int(raw) & ((1 << length) - 1)) << start
+        return acc.to_bytes(self.length, "little")
+
+    def encode(self, values: list[float] | tuple[float, ...]) -> bytes:
+        """Physical values per signal, rounded to the nearest raw step and
+        saturated into the signal's raw range."""
+        raws = []
+        for (_, _, length, signed, scale, offset), v in zip(self.signals, values):
+            raw = round((v - offset) / scale)
+            lo, hi = ((-(1 << (length - 1)) + 1, (1 << (length - 1)) - 1) if signed
+                      else (0, (1 << length) - 1))
+            raws.append(lo if raw < lo else hi if raw > hi else raw)
+        return self.encode_raw(raws)
+
+    def decode_raw(self, data: bytes) -> list[int]:
+        if len(data) != self.length:
+            raise RigError(f"CAN {self.name} (0x{self.frame_id:X}): {len(data)} data bytes, "
+                           f"the DBC says {self.length}")
+        acc = int.from_bytes(data, "little")
+        out = []
+        for _, start, length, signed, _, _ in self.signals:
+            v = (acc >> start) & ((1 << length) - 1)
+            if signed and v >> (length - 1):
+                v -= 1 << length
+            out.append(v)
+        return out
+
+    def decode(self, data: bytes) -> list[float]:
+        return [raw * s[4] + s[5] for raw, s in zip(self.decode_raw(data), self.signals)]
+
+
+@lru_cache(maxsize=1)
+def dbc() -> cantools.database.Database:
+    try:
+        return cantools.database.load_file(str(DBC_PATH))
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as e:
+        raise RigError(f"{DBC_PATH}: cannot load the CAN database: {e}") from e
+
+
+@lru_cache(maxsize=None)
+def codec(name: str) -> FastCodec:
+    return FastCodec(dbc().get_message_by_name(name))
+
+
+@lru_cache(maxsize=1)
+def _mav_module() -> ModuleType:
+    try:
+        return importlib.import_module("pivotrig._generated.pivot_mavlink")
+    except ImportError as e:
+        raise RigError(
+            "the MAVLink dialect module is not generated: run `make` in the repository "
+            f"(protocol/gen.py python rig/pivotrig/_generated) [{e}]") from e
+
+
+class _LazyMav:
+    def __getattr__(self, name: str):  # noqa: ANN204
+        return getattr(_mav_module(), name)
+
+
+mav = _LazyMav()

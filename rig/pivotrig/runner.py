@@ -1,0 +1,404 @@
+"""The lockstep runner: plant as time master, firmware over CAN and MAVLink.
+
+One tick (docs/internals.md): the rig sends the MAVLink messages due, then
+POT_FEEDBACK and SIM_TICK in one write; the firmware answers STEER_CMD and
+DRIVE_CMD; the plant integrates one control period at 1 kHz.
+
+The same loop serves scripted scenarios and recorded sessions: both are a
+joystick source ``at(t_s) -> (x, y, r)``, the times where it jumps, and events.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .canbus import PivotTcpBus, encode_frame
+from .errors import FirmwareError, LinkError, RigError
+from .link import MavLink
+from .plant import Plant
+from .protocol import MODES, codec, mav
+from .record import RunRecord
+from .scenario import Event, Joystick, Scenario
+from .sitl import SitlProcess
+
+STEER_ID = 0x120
+DRIVE_ID = 0x121
+POT_ID = 0x110
+TICK_ID = 0x100
+REPLY_TIMEOUT_S = 5.0
+STEERING_IDS = {"table": 0, "continuous": 1}
+
+
+@dataclass
+class DriveInput:
+    """What drives a run: a joystick source and scripted events."""
+
+    at: Callable[[float], tuple[float, float, float]]
+    duration_s: float
+    jump_times_s: Sequence[float] = ()
+    events: Sequence[Event] = ()
+    joy_hz: int = 50  # MANUAL_CONTROL rate, plus one at every jump
+
+    @classmethod
+    def from_scenario(cls, scn: Scenario) -> "DriveInput":
+        js = Joystick(scn.joystick)
+        return cls(js.at, scn.duration_s, sorted({k.t_s for k in scn.joystick}), scn.events,
+                   scn.joy_hz)
+
+
+@dataclass
+class RunResult:
+    record: RunRecord
+    params: dict[str, float] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    link_stats: dict[str, int] = field(default_factory=dict)
+
+
+class FirmwareTarget:
+    """Where the firmware runs: a pivot-sitl process (lockstep)."""
+
+    def __init__(self, rate_hz: int, binary: str | None = None,
+                 params_file: str | os.PathLike[str] | None = None) -> None:
+        self.proc = SitlProcess(binary=binary, rate_hz=rate_hz, lockstep=True,
+                                params_file=params_file)
+
+    def start(self) -> tuple[str, str]:
+        self.proc.start()
+        return self.proc.mavlink_url, self.proc.can_channel
+
+    def alive(self) -> bool:
+        return self.proc.alive()
+
+    def describe_exit(self) -> str:
+        return self.proc.describe_exit()
+
+    def stop(self) -> None:
+        self.proc.stop()
+
+
+class LockstepRun:
+    """Run a DriveInput against a firmware target in lockstep."""
+
+    def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
+                 target: FirmwareTarget, progress: bool = True, label: str = "") -> None:
+        self.fw = firmware_cfg
+        self.drive = drive
+        self.target = target
+        self.progress = progress
+        self.label = label
+        lft = plant_cfg.lft if plant_cfg.lft is not None else firmware_cfg.lft
+        self.plant = Plant(plant_cfg, lft)
+        self.period_us = 1_000_000 // firmware_cfg.rate_hz
+        self.record = RunRecord({"rate_hz": firmware_cfg.rate_hz,
+                                 "telemetry_hz": firmware_cfg.telemetry_hz,
+                                 "plant_lft": lft})
+        self.params: dict[str, float] = {}
+        self.counters: dict[str, int] = {}
+        self.last_statustext = ""
+        self._acks: list[Any] = []
+        self.link: MavLink | None = None
+        self.bus: PivotTcpBus | None = None
+        self._t_us = 0
+        self._mav_muted_until_us = -1
+        self._can_dropped: list[tuple[int, int]] = []
+
+    # -- messages from the firmware --------------------------------------------
+    def _handle(self, msgs: Iterable[Any]) -> None:
+        rec = self.record
+        for m in msgs:
+            t = m.get_type()
+            if t == "PIVOT_STATUS":
+                rec.add_telemetry(m.time_usec, tuple(m.setpoint_rad), tuple(m.estimate_rad),
+                                  tuple(m.pot_counts), tuple(m.steer_cmd), tuple(m.drive_cmd),
+                                  m.flags, m.mode, m.orientation, tuple(m.reject_count),
+                                  m.lft, m.steering)
+            elif t == "STATUSTEXT":
+                text = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+                text = text.rstrip("\x00")
+                self.last_statustext = text
+                rec.add_statustext(self._t_us, m.severity, text)
+            elif t == "COMMAND_ACK":
+                rec.add_ack(self._t_us, m.command, m.result)
+                self._acks.append(m)
+            elif t == "PARAM_VALUE":
+                pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+                self.params[pid.rstrip("\x00")] = m.param_value
+            elif t == "PIVOT_COUNTERS":
+                self.counters = {k: getattr(m, k) for k in m.get_fieldnames()}
+
+    def _poll(self) -> None:
+        assert self.link is not None
+        msgs = self.link.poll(0.0)
+        if msgs:
+            self._handle(msgs)
+
+    def _firmware_failed(self, what: str) -> FirmwareError:
+        status = self.target.describe_exit()
+        last = f"; last STATUSTEXT: {self.last_statustext!r}" if self.last_statustext else ""
+        return FirmwareError(f"firmware {what} at t={self._t_us / 1e6:.3f} s ({status}){last}")
+
+    # -- events -------------------------------------------------------------------
+    def _apply_event(self, ev: Event) -> None:
+        link = self.link
+        assert link is not None
+        k, d = ev.kind, ev.data
+        if k == "mode":
+            link.set_mode(MODES[d["mode"]] if "mode" in d else int(d["value"]), 0)
+        elif k == "orientation":
+            link.set_mode(self._current_mode(), int(d["value"]))
+        elif k == "lft":
+            link.param_set("DRV_LFT", float(d["value"]))
+        elif k == "steering":
+            link.param_set("STEER_TABLE", float(d["value"]))
+        elif k == "param":
+            link.param_set(d["name"], float(d["value"]))
+        elif k == "fault":
+            self._apply_fault(ev)
+        else:
+            raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
+
+    def _current_mode(self) -> int:
+        tel = self.record.telemetry
+        return int(tel[-1][7]) if tel else MODES[self.fw.mode]
+
+    def _apply_fault(self, ev: Event) -> None:
+        d = ev.data
+        kind = d["fault"]
+        dur = d.get("duration_s")
+        t0 = round(ev.t_s * 1e6)
+        t1 = (1 << 62) if dur is None else t0 + round(dur * 1e6)
+        if kind in ("pot_open", "pot_short", "pivot_stall"):
+            self.plant.inject_fault(kind, int(d["wheel"]), ev.t_s, dur)
+        elif kind == "mavlink_drop":
+            self._mav_muted_until_us = t1
+        elif kind == "can_drop":
+            self._can_dropped.append((t0, t1))
+        else:
+            raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep runner")
+
+    def _can_down(self, t_us: int) -> bool:
+        return any(a <= t_us < b for a, b in self._can_dropped)
+
+    # -- the run ------------------------------------------------------------------
+    def _configure(self) -> None:
+        """Initial firmware state: applied before tick 0 (lockstep sync)."""
+        link = self.link
+        assert link is not None
+        fw = self.fw
+        link.heartbeat()
+        link.param_set("DRV_LFT", float(fw.lft))
+        link.param_set("STEER_TABLE", float(STEERING_IDS[fw.steering]))
+        for name, value in fw.params.items():
+            link.param_set(name, float(value))
+        link.set_mode(MODES[fw.mode], int(fw.orientation))
+        link.set_message_interval(mav.MAVLINK_MSG_ID_PIVOT_STATUS, 1e6 / fw.telemetry_hz)
+
+    def _check_configured(self) -> None:
+        fw = self.fw
+        wanted = {"DRV_LFT": float(fw.lft), "STEER_TABLE": float(STEERING_IDS[fw.steering])}
+        wanted.update({k: float(v) for k, v in fw.params.items()})
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            if all(k in self.params for k in wanted) and len(self._acks) >= 2:
+                break
+            self._handle(self.link.poll(0.02))  # type: ignore[union-attr]
+        for k, v in wanted.items():
+            got = self.params.get(k)
+            if got is None:
+                raise self._firmware_failed(f"did not answer PARAM_SET {k}")
+            if abs(got - v) > 1e-6 * max(1.0, abs(v)):
+                raise RigError(f"firmware rejected {k}={v:g} (it kept {got:g}): "
+                               f"{self.last_statustext}")
+        for a in self._acks:
+            if a.command == mav.MAV_CMD_DO_SET_MODE and a.result != mav.MAV_RESULT_ACCEPTED:
+                raise RigError(f"firmware denied mode {fw.mode} orientation {fw.orientation}: "
+                               f"{self.last_statustext}")
+
+    def run(self) -> RunResult:
+        wall0 = time.perf_counter()
+        try:
+            mav_url, can_channel = self.target.start()
+            self.link = MavLink(mav_url)
+            self.bus = PivotTcpBus(channel=can_channel)
+            self._configure()
+            self._loop()
+            self._drain()
+        except (LinkError, OSError) as e:
+            if not self.target.alive():
+                raise self._firmware_failed("died") from e
+            raise
+        finally:
+            if self.bus is not None:
+                self.bus.shutdown()
+            if self.link is not None:
+                self.link.close()
+            self.target.stop()
+        stats = {"mav_rx": self.link.rx_msgs, "mav_rx_bad": self.link.rx_bad,
+                 "mav_seq_gaps": self.link.seq_gaps,
+                 "can_bad_frames": self.bus.bad_frames if self.bus else 0}
+        return RunResult(self.record, dict(self.params), dict(self.counters),
+                         time.perf_counter() - wall0, stats)
+
+    def _loop(self) -> None:
+        link, bus, plant, rec = self.link, self.bus, self.plant, self.record
+        assert link is not None and bus is not None
+        period = self.period_us
+        dt_s = period * 1e-6
+        n_ticks = int(round(self.drive.duration_s * 1e6 / period)) + 1
+        rate = self.fw.rate_hz
+        joy_every = max(1, round(rate / self.drive.joy_hz))
+        tel_every = max(1, round(rate / self.fw.telemetry_hz))
+        hb_every = rate
+        at = self.drive.at
+        jumps = list(self.drive.jump_times_s)
+        ji = 0
+        events = sorted(self.drive.events, key=lambda e: e.t_s)
+        ei = 0
+        pot_c, tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        steer_c, drive_c = codec("STEER_CMD"), codec("DRIVE_CMD")
+        inv = 1.0 / 32767.0
+        steer = drive = None
+        bar = self._progress(n_ticks)
+        configured = False
+        for n in range(n_ticks):
+            t_us = n * period
+            self._t_us = t_us
+            t_s = t_us * 1e-6
+            while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
+                self._apply_event(events[ei])
+                ei += 1
+            jumped = False
+            while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
+                jumped = True
+                ji += 1
+            mav_up = t_us >= self._mav_muted_until_us
+            if mav_up and (n % joy_every == 0 or jumped):
+                x, y, r = at(t_s)
+                mx, my, mr = link.manual_control(x, y, r)
+                rec.add_joy(t_us, my / 1000.0, mx / 1000.0, mr / 1000.0)
+            if mav_up and n % hb_every == 0:
+                link.heartbeat()
+            can_up = not self._can_down(t_us)
+            wire = encode_frame(TICK_ID, tick_c.encode_raw(
+                (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
+            if can_up:
+                wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
+            bus.send_many(wire)
+            got_s = got_d = None
+            while got_s is None or got_d is None:
+                fr = bus.recv_raw(REPLY_TIMEOUT_S)
+                if fr is None:
+                    raise self._firmware_failed("did not answer the tick")
+                fid, data = fr
+                if fid == STEER_ID:
+                    got_s = data
+                elif fid == DRIVE_ID:
+                    got_d = data
+            if can_up:
+                steer = [v * inv for v in steer_c.decode_raw(got_s)]
+                drive = [v * inv for v in drive_c.decode_raw(got_d)]
+            else:
+                steer = drive = None  # frames lost on the way: motors time out
+            rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
+            if n % tel_every == 0:
+                rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
+                             plant.vy_mps, plant.wz_rads)
+            self._poll()
+            if not configured:
+                self._check_configured()
+                configured = True
+            plant.step(steer, drive, dt_s)
+            if bar is not None and n % rate == 0:
+                bar.update(min(rate, n_ticks - bar.n))
+        if bar is not None:
+            bar.close()
+
+    def _drain(self) -> None:
+        """Telemetry of the last tick was written before its CAN answer; read it all."""
+        assert self.link is not None
+        last_tel_us = self._t_us - (self._t_us % (1_000_000 // self.fw.telemetry_hz))
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            tel = self.record.telemetry
+            if tel and tel[-1][0] >= last_tel_us:
+                break
+            self._handle(self.link.poll(0.02))
+        self._handle(self.link.poll(0.0))
+
+    def _progress(self, n_ticks: int) -> Any:
+        if not self.progress or not sys.stderr.isatty():
+            return None
+        from tqdm import tqdm
+
+        return tqdm(total=n_ticks, delay=2.0, unit="tick", desc=self.label or "run",
+                    leave=False, file=sys.stderr)
+
+
+def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: Callable[[Any],
+                  dict[str, Any]], title: str) -> dict[str, Any]:
+    """Bag, report.json and report.png into a temporary folder, moved into place
+    only when complete (a failed run never leaves a result that looks whole)."""
+    import json
+
+    from . import bag, report
+
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        arrays = result.record.arrays()
+        bag.write_run(tmp / "bag", result.record)
+        rep = evaluate(arrays)
+        rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
+                                          "firmware_counters": result.counters,
+                                          "link": result.link_stats})
+        (tmp / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n")
+        report.plot(arrays, tmp / "report.png", title)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return rep
+
+
+def _json_default(o: Any) -> Any:
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:
+        pass
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress: bool = True,
+                 binary: str | None = None) -> tuple[RunResult, dict[str, Any] | None]:
+    """Run a scenario in lockstep against pivot-sitl; write outputs if out_dir."""
+    from . import report
+
+    target = FirmwareTarget(scn.firmware.rate_hz, binary=binary)
+    run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
+                      progress=progress, label=scn.name)
+    result = run.run()
+    rep = None
+    if out_dir is not None:
+        rep = write_outputs(out_dir, result, lambda arrays: report.evaluate(scn, arrays),
+                            scn.name)
+    return result, rep

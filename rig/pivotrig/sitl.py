@@ -1,0 +1,127 @@
+"""Start and stop pivot-sitl, the firmware as a native process."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+from .errors import FirmwareError
+from .protocol import REPO_DIR
+
+DEFAULT_BINARY = REPO_DIR / "build" / "bin" / "pivot-sitl"
+
+
+def find_binary(explicit: str | os.PathLike[str] | None = None) -> Path:
+    cand = Path(explicit) if explicit else Path(os.environ.get("PIVOT_SITL", DEFAULT_BINARY))
+    if not cand.exists():
+        raise FirmwareError(
+            f"firmware not built: {cand} does not exist. Build it with `make` in {REPO_DIR} "
+            "(or point PIVOT_SITL at a pivot-sitl binary)")
+    return cand
+
+
+class SitlProcess:
+    """pivot-sitl on free loopback ports; a context manager that always stops it."""
+
+    def __init__(self, binary: str | os.PathLike[str] | None = None, rate_hz: int = 200,
+                 lockstep: bool = True, params_file: str | os.PathLike[str] | None = None,
+                 mavlink_port: int = 0, can_port: int = 0, extra_args: list[str] | None = None):
+        self.binary = find_binary(binary)
+        self.args = [str(self.binary), "--mavlink-port", str(mavlink_port),
+                     "--can", f"tcp:127.0.0.1:{can_port}",
+                     "--lockstep" if lockstep else "--realtime", "--rate-hz", str(rate_hz)]
+        if params_file is not None:
+            self.args += ["--params", str(params_file)]
+        self.args += extra_args or []
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.mavlink_url = ""
+        self.can_channel = ""
+        self.stderr_tail: deque[str] = deque(maxlen=50)
+        self.stdout_tail: deque[str] = deque(maxlen=50)
+        self._threads: list[threading.Thread] = []
+
+    def _pump(self, stream, sink: deque[str]) -> None:
+        for raw in iter(stream.readline, b""):
+            sink.append(raw.decode("utf-8", "replace").rstrip())
+        stream.close()
+
+    def start(self, timeout: float = 10.0) -> "SitlProcess":
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     stdin=subprocess.DEVNULL)
+        t = threading.Thread(target=self._pump, args=(self.proc.stderr, self.stderr_tail),
+                             daemon=True)
+        t.start()
+        self._threads.append(t)
+        deadline = time.monotonic() + timeout
+        assert self.proc.stdout is not None
+        while True:
+            line = self.proc.stdout.readline().decode("utf-8", "replace").strip()
+            if line:
+                self.stdout_tail.append(line)
+            if line.startswith("pivot-sitl: mavlink "):
+                self.mavlink_url = line.split(" ", 2)[2]
+            elif line.startswith("pivot-sitl: can tcp:"):
+                self.can_channel = line.split("tcp:", 1)[1]
+            elif line == "pivot-sitl: ready":
+                break
+            if not line and self.proc.poll() is not None:
+                self._fail_start("exited before it was ready")
+            if time.monotonic() > deadline:
+                self.stop()
+                raise FirmwareError(f"{self.binary}: not ready after {timeout:.0f} s")
+        t = threading.Thread(target=self._pump, args=(self.proc.stdout, self.stdout_tail),
+                             daemon=True)
+        t.start()
+        self._threads.append(t)
+        return self
+
+    def _fail_start(self, what: str) -> None:
+        assert self.proc is not None
+        rc = self.proc.wait()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        err = "; ".join(self.stderr_tail) or "no output"
+        raise FirmwareError(f"{self.binary} {what} (exit status {rc}): {err}")
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def exit_status(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def describe_exit(self) -> str:
+        rc = self.exit_status()
+        if rc is None:
+            return "running"
+        if rc < 0:
+            return f"killed by signal {-rc}"
+        return f"exit status {rc}"
+
+    def stop(self, timeout: float = 3.0) -> None:
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for t in self._threads:
+            t.join(timeout=1.0)
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash or a power cut would."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+    def __enter__(self) -> "SitlProcess":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
