@@ -18,7 +18,7 @@ import struct
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -27,6 +27,9 @@ from rosbags.typesys import Stores, get_typestore
 from .errors import BagError
 from .record import RunRecord
 from .scenario import FLAGS
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 
@@ -235,7 +238,7 @@ class BagWriter:
         self._conns: dict[str, Any] = {}
         self._write: Any = None
 
-    def open(self) -> BagWriter:
+    def open(self) -> Self:
         try:
             writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
             writer.open()
@@ -255,7 +258,7 @@ class BagWriter:
             except Exception as e:
                 raise BagError(f"{self.path}: cannot finish bag: {e}") from e
 
-    def __enter__(self) -> BagWriter:
+    def __enter__(self) -> Self:
         return self.open()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -267,6 +270,12 @@ class BagWriter:
                 self.close()
             except BagError:
                 pass  # the original exception is the one to see
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string pair stored in metadata.yaml (custom_data) when the bag closes."""
+        if self._writer is None:
+            raise BagError(f"{self.path}: bag not open")
+        self._writer.set_custom_data(str(key), str(value))
 
     def write_raw(self, topic: str, t_us: int, data: bytes) -> None:
         """Write an already serialised (CDR) message of the topic's type."""
@@ -299,8 +308,10 @@ def severity_level(severity: int) -> int:
     return ERROR if severity <= 3 else WARN if severity == 4 else OK
 
 
-_FAULT_BITS = sum(FLAGS[n] for n in FLAGS if n.startswith(("pot_fault", "stall", "param"))
-                  or n in ("link_loss", "can_loss", "gcs_lost"))
+FAULT_FLAGS = ("pot_fault_1", "pot_fault_2", "pot_fault_3", "pot_fault_4", "link_loss",
+               "can_loss", "stall_1", "stall_2", "stall_3", "stall_4", "param_fault",
+               "gcs_lost")
+_FAULT_BITS = sum(FLAGS[name] for name in FAULT_FLAGS)
 
 
 def flag_names(flags: int) -> list[str]:
@@ -376,8 +387,7 @@ def write_run(path: str | Path, record: RunRecord, truth_stride: int | None = No
     """
     with BagWriter(path) as bag:
         for key, value in (metadata or {}).items():
-            assert bag._writer is not None
-            bag._writer.set_custom_data(str(key), str(value))
+            bag.set_custom_data(key, value)
         write = bag.write_raw
         for t, topic, data in _run_messages(record, truth_stride):
             write(topic, t, data)
@@ -425,11 +435,13 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None
                 out[topic].append((t_ns, reader.deserialize(raw, conn.msgtype)))
         except Exception as e:
             raise BagError(f"{path}: topic {topic}: cannot decode messages: {e}") from e
+        listed: dict[str, int] = {}
         for c in conns:
-            n = sum(1 for cc in conns if cc.topic == c.topic and cc.msgcount)
-            if n == 1 and c.msgcount and len(out[c.topic]) < c.msgcount:
-                raise BagError(f"{path}: topic {c.topic}: metadata lists {c.msgcount} "
-                               f"messages, read {len(out[c.topic])} (truncated bag?)")
+            listed[c.topic] = listed.get(c.topic, 0) + c.msgcount
+        for name, count in listed.items():
+            if len(out[name]) < count:
+                raise BagError(f"{path}: topic {name}: metadata lists {count} messages, "
+                               f"read {len(out[name])} (truncated bag?)")
         return out
     finally:
         reader.close()

@@ -136,7 +136,7 @@ class Plant:
         for u in (u1, u2, u3, u4):
             if not -1.0 <= u <= 1.0:  # also NaN
                 self.bad_cmd_count += 1
-                u = 0.0 if u != u else (1.0 if u > 0.0 else -1.0)
+                u = 0.0 if math.isnan(u) else (1.0 if u > 0.0 else -1.0)
             out.append(u)
         return out[0], out[1], out[2], out[3]
 

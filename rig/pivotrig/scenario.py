@@ -131,8 +131,8 @@ class PlantConfig:
     wheel_base_in: float = 14.0
     track_in: float = 10.0
     initial_angle_deg: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    pivot_max_rate_rads: float = 8.0
-    pivot_tau_s: float = 0.04
+    pivot_max_rate_rads: float = 12.0
+    pivot_tau_s: float = 0.03
     pivot_deadband: float = 0.02
     hard_stop_deg: float = 140.0
     drive_max_mps: float = 3.0
@@ -161,7 +161,7 @@ class Joystick:
     ``at`` costs one bisect and a few float operations.
     """
 
-    __slots__ = ("_t", "_x", "_y", "_r", "_dx", "_dy", "_dr", "_last", "_n")
+    __slots__ = ("_dr", "_dx", "_dy", "_last", "_n", "_r", "_t", "_x", "_y")
 
     def __init__(self, keyframes: Sequence[Keyframe]) -> None:
         self._t = [float(k.t_s) for k in keyframes]

@@ -1,0 +1,475 @@
+"""Metrics, expectation verdicts (report.json) and the plot (report.png) of a run.
+
+Inputs are ``RunRecord.arrays()``. Pivot setpoints come from telemetry (telemetry rate)
+and are held (zero-order hold) at the truth times (tick rate); errors are truth - setpoint
+in degrees, per wheel.
+
+Settling, as every checker uses it (per wheel, tol = settle.tol_deg, W = settle.within_s):
+- a *setpoint change* is a telemetry sample more than tol from the setpoint of the previous
+  change (the first sample, and the first sample after a pot fault or stall of that wheel
+  clears, count as changes too);
+- changes less than W apart form one *step*; its window runs from its last change to the
+  next step's first change (or the end of telemetry);
+- the step *settled* at the first time after which truth stays within tol to the end of the
+  window; it passes if that is at most W after its last change;
+- the *steady* part of the window starts W after the last change. Samples while the wheel's
+  pot_fault/stall flag is set, or while telemetry is stale (no PIVOT_STATUS for 2.5
+  periods), are left out.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .plant import WIRING
+from .record import Arrays
+from .scenario import FLAGS, MODES, SETTLE_DEFAULTS, Joystick, Scenario
+
+STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
+ORIENTATION_RAD = {1: 0.0, 2: -0.5 * math.pi, 3: math.pi, 4: 0.5 * math.pi}  # internals.md
+_MAX_LISTED = 5  # failures listed in one detail string
+
+
+def _wheel_fault_bits(k: int) -> int:
+    return FLAGS[f"pot_fault_{k + 1}"] | FLAGS[f"stall_{k + 1}"]
+
+
+_DRIVE_OFF_BITS = sum(FLAGS[n] for n in ("link_loss", "can_loss", "throttle_wait")) | sum(
+    _wheel_fault_bits(k) for k in range(4))
+
+
+@dataclass
+class Step:
+    """One setpoint step of one wheel (times in s, angles in degrees)."""
+
+    wheel: int
+    t_change: float  # last change of the step: settle time counts from here
+    t_end: float
+    to_deg: float
+    settle_s: float | None  # None: not settled by t_end
+    judged: bool  # window long enough (>= within_s) or settled
+    max_err_deg: float  # after settling time W, in the window (nan if no samples)
+    t_max_err: float
+
+
+class _Run:
+    """Arrays of one run, prepared once for all checkers."""
+
+    def __init__(self, scenario: Scenario, arrays: Arrays) -> None:
+        self.scenario = scenario
+        settle = scenario.expect.get("settle") or SETTLE_DEFAULTS
+        self.tol = float(settle["tol_deg"])
+        self.within = float(settle["within_s"])
+        tel, truth = arrays["telemetry"], arrays["truth"]
+        self.tel_t = tel["t_s"]
+        self.sp = np.degrees(tel["setpoint"])
+        self.est = np.degrees(tel["estimate"])
+        self.drive = tel["drive"]
+        self.flags = tel["flags"].astype(np.int64)
+        self.mode = tel["mode"]
+        self.orientation = tel["orientation"]
+        self.tel_lft = tel["lft"]
+        self.t = truth["t_s"]
+        self.truth = np.degrees(truth["angle"])
+        self.odom = arrays["odom"]
+        self.joy = arrays["joy"]
+        self.has_tel = len(self.tel_t) > 0
+        self.has_truth = len(self.t) > 0
+        if not (self.has_tel and self.has_truth):
+            self.steps: list[list[Step]] = [[] for _ in range(4)]
+            self.steady: list[list[tuple[float, float]]] = [[] for _ in range(4)]
+            return
+        idx = np.searchsorted(self.tel_t, self.t, side="right") - 1
+        self.valid = idx >= 0
+        idx = np.maximum(idx, 0)
+        period = float(np.median(np.diff(self.tel_t))) if len(self.tel_t) > 1 else math.inf
+        self.valid &= (self.t - self.tel_t[idx]) <= 2.5 * period
+        self.sp_at = self.sp[idx]
+        self.err = self.truth - self.sp_at
+        self.flags_at = self.flags[idx]
+        self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
+        self.steps = [self._steps(k) for k in range(4)]
+        self.steady = [[(s.t_change + self.within, s.t_end) for s in steps]
+                       for steps in self.steps]
+
+    def usable(self, k: int) -> np.ndarray:
+        """Truth samples of wheel k that can be judged against the setpoint."""
+        return self.valid & ((self.flags_at & _wheel_fault_bits(k)) == 0)
+
+    def _steps(self, k: int) -> list[Step]:
+        sp, t, bits = self.sp[:, k], self.tel_t, _wheel_fault_bits(k)
+        faulted = (self.flags & bits) != 0
+        changes: list[tuple[float, float]] = []  # (t, setpoint)
+        anchor, was_faulted = math.nan, True
+        for i in range(len(t)):
+            if faulted[i]:
+                was_faulted = True
+            elif was_faulted or abs(sp[i] - anchor) > self.tol:
+                anchor, was_faulted = float(sp[i]), False
+                changes.append((float(t[i]), anchor))
+        groups: list[list[tuple[float, float]]] = []
+        for change in changes:
+            if groups and change[0] - groups[-1][-1][0] < self.within:
+                groups[-1].append(change)
+            else:
+                groups.append([change])
+        usable = self.usable(k)
+        steps = []
+        for j, group in enumerate(groups):
+            t_change, to_deg = group[-1]
+            t_end = groups[j + 1][0][0] if j + 1 < len(groups) else self.t_end
+            steps.append(self._judge(k, t_change, t_end, to_deg, usable))
+        return steps
+
+    def _judge(self, k: int, t_change: float, t_end: float, to_deg: float,
+               usable: np.ndarray) -> Step:
+        sel = usable & (self.t >= t_change) & (self.t < t_end)
+        t, err = self.t[sel], np.abs(self.err[sel, k])
+        settle_s: float | None = None
+        if len(t):
+            bad = np.flatnonzero(err > self.tol)
+            if not len(bad):
+                settle_s = 0.0
+            elif bad[-1] + 1 < len(t):
+                settle_s = float(t[bad[-1] + 1] - t_change)
+        late = t >= t_change + self.within
+        max_err, t_max = math.nan, math.nan
+        if late.any():
+            i = int(np.argmax(np.where(late, err, -1.0)))
+            max_err, t_max = float(err[i]), float(t[i])
+        judged = len(t) > 0 and (settle_s is not None or t_end - t_change >= self.within)
+        return Step(k + 1, t_change, t_end, to_deg, settle_s, judged, max_err, t_max)
+
+    def steady_mask(self, k: int, times: np.ndarray) -> np.ndarray:
+        mask = np.zeros(len(times), dtype=bool)
+        for lo, hi in self.steady[k]:
+            mask |= (times >= lo) & (times < hi)
+        return mask
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def _f(v: float) -> float | None:
+    """JSON-safe float."""
+    return None if v is None or not math.isfinite(v) else round(float(v), 6)
+
+
+def _metrics(run: _Run) -> dict[str, Any]:
+    wheels = []
+    for k in range(4):
+        m: dict[str, Any] = {"wheel": k + 1}
+        if run.has_truth:
+            i = int(np.argmax(np.abs(run.truth[:, k])))
+            m["max_abs_angle_deg"] = _f(abs(run.truth[i, k]))
+            m["t_max_abs_angle_s"] = _f(run.t[i])
+        if run.has_truth and run.has_tel:
+            usable = run.valid
+            err = np.where(usable, np.abs(run.err[:, k]), -1.0)
+            i = int(np.argmax(err))
+            m["max_abs_error_deg"] = _f(err[i]) if usable.any() else None
+            m["t_max_abs_error_s"] = _f(run.t[i]) if usable.any() else None
+            steady = run.usable(k) & run.steady_mask(k, run.t)
+            e = run.err[steady, k]
+            m["steady_max_error_deg"] = _f(np.max(np.abs(e))) if len(e) else None
+            m["steady_rms_error_deg"] = _f(np.sqrt(np.mean(e * e))) if len(e) else None
+            m["steady_samples"] = len(e)
+            m["steps"] = [{"t_s": _f(s.t_change), "to_deg": _f(s.to_deg),
+                           "settle_s": _f(s.settle_s) if s.settle_s is not None else None}
+                          for s in run.steps[k]]
+        wheels.append(m)
+    out: dict[str, Any] = {
+        "wheels": wheels,
+        "telemetry_samples": len(run.tel_t),
+        "truth_samples": len(run.t),
+        "flags_seen": [n for n, bit in FLAGS.items() if run.has_tel and (run.flags & bit).any()],
+    }
+    if len(run.odom["t_s"]):
+        o = run.odom
+        out["odom_final"] = {"t_s": _f(o["t_s"][-1]), "x_m": _f(o["x"][-1]),
+                             "y_m": _f(o["y"][-1]), "yaw_deg": _f(math.degrees(o["yaw"][-1]))}
+    return out
+
+
+# --------------------------------------------------------------------------- checkers
+
+Verdict = dict[str, Any]
+Checker = Callable[[_Run, Any], list[Verdict]]
+
+
+def _verdict(name: str, passed: bool, detail: str) -> Verdict:
+    return {"name": name, "passed": bool(passed), "detail": detail}
+
+
+def _listed(failures: list[str]) -> str:
+    more = len(failures) - _MAX_LISTED
+    return "; ".join(failures[:_MAX_LISTED]) + (f"; and {more} more" if more > 0 else "")
+
+
+def check_max_abs_angle(run: _Run, limit: float) -> list[Verdict]:
+    name = "max_abs_angle_deg"
+    if not run.has_truth:
+        return [_verdict(name, False, "no plant truth recorded")]
+    failures, worst = [], (-1.0, 0, 0.0)
+    for k in range(4):
+        i = int(np.argmax(np.abs(run.truth[:, k])))
+        a, t = float(abs(run.truth[i, k])), float(run.t[i])
+        worst = max(worst, (a, k + 1, t))
+        if a > limit:
+            first = int(np.argmax(np.abs(run.truth[:, k]) > limit))
+            failures.append(f"wheel {k + 1}: true angle {run.truth[first, k]:.1f}° beyond "
+                            f"±{limit:g}° at t={run.t[first]:.3f} s (max {a:.1f}° at "
+                            f"t={t:.3f} s)")
+    if failures:
+        return [_verdict(name, False, _listed(failures))]
+    a, wheel, t = worst
+    return [_verdict(name, True, f"max |true angle| {a:.1f}° (wheel {wheel}, t={t:.3f} s) "
+                                 f"within ±{limit:g}°")]
+
+
+def check_settle(run: _Run, spec: dict[str, float]) -> list[Verdict]:
+    name = "settle"
+    if not (run.has_truth and run.has_tel):
+        return [_verdict(name, False, "no telemetry or no plant truth recorded")]
+    tol, within = spec["tol_deg"], spec["within_s"]
+    failures, judged, slowest = [], 0, (-1.0, 0, 0.0)
+    for steps in run.steps:
+        for s in steps:
+            if not s.judged:
+                continue
+            judged += 1
+            head = (f"wheel {s.wheel}: step to {s.to_deg:.1f}° at t={s.t_change:.3f} s "
+                    f"not within ±{tol:g}° after {within:g} s")
+            if s.settle_s is None:
+                failures.append(f"{head} (never settled; error {s.max_err_deg:.1f}° at "
+                                f"t={s.t_max_err:.3f} s)")
+            elif s.settle_s > within + 1e-9:
+                failures.append(f"{head} (settled after {s.settle_s:.3f} s)")
+            else:
+                slowest = max(slowest, (s.settle_s, s.wheel, s.t_change))
+    if failures:
+        return [_verdict(name, False, _listed(failures))]
+    if not judged:
+        return [_verdict(name, False, "no setpoint step long enough to judge")]
+    t_set, wheel, t = slowest
+    return [_verdict(name, True, f"{judged} steps settled within ±{tol:g}° in {within:g} s "
+                                 f"(slowest: wheel {wheel}, {t_set:.3f} s after t={t:.3f} s)")]
+
+
+def check_steady_error(run: _Run, limit: float) -> list[Verdict]:
+    name = "steady_error_deg"
+    if not (run.has_truth and run.has_tel):
+        return [_verdict(name, False, "no telemetry or no plant truth recorded")]
+    failures, worst, samples = [], (-1.0, 0, 0.0), 0
+    for k in range(4):
+        sel = np.flatnonzero(run.usable(k) & run.steady_mask(k, run.t))
+        samples += len(sel)
+        if not len(sel):
+            continue
+        e = np.abs(run.err[sel, k])
+        j = sel[int(np.argmax(e))]
+        err, t = float(abs(run.err[j, k])), float(run.t[j])
+        worst = max(worst, (err, k + 1, t))
+        if err > limit:
+            failures.append(f"wheel {k + 1}: |truth - setpoint| {err:.2f}° > {limit:g}° once "
+                            f"settled, at t={t:.3f} s (setpoint {run.sp_at[j, k]:.1f}°, "
+                            f"truth {run.truth[j, k]:.1f}°)")
+    if failures:
+        return [_verdict(name, False, _listed(failures))]
+    if not samples:
+        return [_verdict(name, False, "no settled samples to judge")]
+    err, wheel, t = worst
+    return [_verdict(name, True, f"max settled error {err:.2f}° (wheel {wheel}, t={t:.3f} s) "
+                                 f"<= {limit:g}°")]
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def _lft_at(run: _Run) -> np.ndarray:
+    """Firmware lft per telemetry sample: telemetry's own, else the scenario's script."""
+    scripted = np.full(len(run.tel_t), run.scenario.firmware.lft, dtype=np.int64)
+    for e in run.scenario.events:
+        if e.kind == "lft":
+            scripted[run.tel_t >= e.t_s] = e.data["value"]
+    return np.where(run.tel_lft != 0, run.tel_lft, scripted)
+
+
+def _sticks_at(run: _Run) -> tuple[np.ndarray, np.ndarray]:
+    """Joystick x, y as sent (zero-order hold) at the telemetry times."""
+    if len(run.joy["t_s"]):
+        i = np.searchsorted(run.joy["t_s"], run.tel_t, side="right") - 1
+        sent = i >= 0
+        i = np.maximum(i, 0)
+        return np.where(sent, run.joy["x"][i], 0.0), np.where(sent, run.joy["y"][i], 0.0)
+    player = Joystick(run.scenario.joystick)
+    xy = np.array([player.at(float(t))[:2] for t in run.tel_t]).reshape(-1, 2)
+    return xy[:, 0], xy[:, 1]
+
+
+def check_drive_crab(run: _Run, spec: dict[str, float]) -> list[Verdict]:
+    name = "drive_crab"
+    if not run.has_tel:
+        return [_verdict(name, False, "no telemetry recorded")]
+    tol = spec["tol"]
+    x, y = _sticks_at(run)
+    mag = np.maximum(np.abs(x), np.abs(y))
+    theta = np.array([ORIENTATION_RAD.get(int(o), math.nan) for o in run.orientation])
+    stick_deg = np.degrees(np.arctan2(-x, y) + theta)  # travel direction, body frame
+    lft = _lft_at(run)
+    judged = ((run.mode == MODES["crab"]) & (mag >= STICK_DEADBAND)
+              & ((run.flags & _DRIVE_OFF_BITS) == 0))
+    for k in range(4):
+        judged &= run.steady_mask(k, run.tel_t)
+    failures, n = [], int(judged.sum())
+    for k in range(4):
+        direct = np.abs(_wrap_deg(run.sp[:, k] - stick_deg)) < 90.0
+        expected = np.where(direct, 1.0, -1.0) * WIRING[k] * lft * mag
+        bad = np.flatnonzero(judged & (np.abs(run.drive[:, k] - expected) > tol))
+        if len(bad):
+            i = bad[0]
+            failures.append(
+                f"wheel {k + 1} at t={run.tel_t[i]:.3f} s: drive {run.drive[i, k]:+.3f}, "
+                f"expected {expected[i]:+.3f} ±{tol:g} (stick x={x[i]:+.2f} y={y[i]:+.2f}, "
+                f"setpoint {run.sp[i, k]:.1f}° {'direct' if direct[i] else 'reversed'}, "
+                f"lft {lft[i]:+d}; {len(bad)} samples off)")
+    if failures:
+        return [_verdict(name, False, _listed(failures))]
+    if not n:
+        return [_verdict(name, False, "no settled crab-mode samples with the stick off "
+                                      "centre to judge")]
+    return [_verdict(name, True, f"{n} settled crab samples: every drive command matches "
+                                 f"max(|x|, |y|) within ±{tol:g} with the wiring sign")]
+
+
+def check_odom_final(run: _Run, spec: dict[str, list[float]]) -> list[Verdict]:
+    o = run.odom
+    if not len(o["t_s"]):
+        return [_verdict(f"odom_final.{axis}", False, "no odometry recorded") for axis in spec]
+    final = {"x_m": float(o["x"][-1]), "y_m": float(o["y"][-1]),
+             "yaw_deg": math.degrees(float(o["yaw"][-1]))}
+    unit = {"x_m": "m", "y_m": "m", "yaw_deg": "°"}
+    out = []
+    for axis, (lo, hi) in spec.items():
+        v = final[axis]
+        ok = lo <= v <= hi
+        out.append(_verdict(f"odom_final.{axis}", ok,
+                            f"final {axis} {v:.3f} {unit[axis]} at t={o['t_s'][-1]:.3f} s "
+                            f"{'within' if ok else 'outside'} [{lo:g}, {hi:g}]"))
+    return out
+
+
+def _flag_times(run: _Run, flag: str) -> np.ndarray:
+    return run.tel_t[(run.flags & FLAGS[flag]) != 0] if run.has_tel else np.empty(0)
+
+
+def check_flags_never(run: _Run, names: list[str]) -> list[Verdict]:
+    out = []
+    for flag in names:
+        name = f"flags_never.{flag}"
+        if not run.has_tel:
+            out.append(_verdict(name, False, "no telemetry recorded"))
+            continue
+        times = _flag_times(run, flag)
+        out.append(_verdict(name, not len(times), (
+            f"{flag} set in {len(times)} telemetry samples, first at t={times[0]:.3f} s, "
+            f"last at t={times[-1]:.3f} s") if len(times) else (
+            f"{flag} never set in {len(run.tel_t)} telemetry samples")))
+    return out
+
+
+def check_flags_seen(run: _Run, names: list[str]) -> list[Verdict]:
+    out = []
+    for flag in names:
+        times = _flag_times(run, flag)
+        out.append(_verdict(f"flags_seen.{flag}", bool(len(times)), (
+            f"{flag} first set at t={times[0]:.3f} s ({len(times)} samples)") if len(times)
+            else f"{flag} never set in {len(run.tel_t)} telemetry samples"))
+    return out
+
+
+CHECKS: dict[str, Checker] = {
+    "max_abs_angle_deg": check_max_abs_angle,
+    "settle": check_settle,
+    "steady_error_deg": check_steady_error,
+    "drive_crab": check_drive_crab,
+    "odom_final": check_odom_final,
+    "flags_never": check_flags_never,
+    "flags_seen": check_flags_seen,
+}
+
+
+def evaluate(scenario: Scenario, arrays: Arrays) -> dict[str, Any]:
+    """report.json content: {scenario, passed, metrics, expectations: [{name, passed, detail}]}."""
+    run = _Run(scenario, arrays)
+    expectations: list[Verdict] = []
+    for key, checker in CHECKS.items():
+        if key in scenario.expect:
+            expectations += checker(run, scenario.expect[key])
+    return {
+        "scenario": scenario.name,
+        "passed": all(e["passed"] for e in expectations),
+        "metrics": _metrics(run),
+        "expectations": expectations,
+    }
+
+
+# --------------------------------------------------------------------------- plot
+
+_PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from above, N up
+
+
+def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
+    """Setpoint/truth/estimate per wheel (laid out as on the robot, front up), the path
+    from odometry and the drive commands, written as a PNG."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
+    fig = Figure(figsize=(12, 10), dpi=80)
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(3, 2)
+    for wheel, (row, col) in _PANEL_OF_WHEEL.items():
+        ax = fig.add_subplot(grid[row, col])
+        k = wheel - 1
+        ax.plot(truth["t_s"], np.degrees(truth["angle"][:, k]), lw=1.0, label="truth")
+        ax.step(tel["t_s"], np.degrees(tel["setpoint"][:, k]), where="post", lw=1.0,
+                label="setpoint")
+        ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
+                label="estimate")
+        for lim in (-135.0, 135.0):
+            ax.axhline(lim, color="red", lw=0.6, ls=":")
+        ax.set_title(f"pivot {wheel}", fontsize=9)
+        ax.set_ylabel("angle (deg)")
+        ax.set_xlabel("t (s)")
+        ax.grid(True, lw=0.3)
+        if wheel == 3:
+            ax.legend(fontsize=7, loc="upper right")
+    ax = fig.add_subplot(grid[2, 0])
+    ax.plot(odom["x"], odom["y"], lw=1.0)
+    if len(odom["x"]):
+        ax.plot(odom["x"][:1], odom["y"][:1], "go", ms=4)
+        ax.plot(odom["x"][-1:], odom["y"][-1:], "rs", ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("path (odom)", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.3)
+    ax = fig.add_subplot(grid[2, 1])
+    for k in range(4):
+        ax.plot(tel["t_s"], tel["drive"][:, k], lw=0.8, label=f"drive {k + 1}")
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_title("drive commands", fontsize=9)
+    ax.set_xlabel("t (s)")
+    ax.legend(fontsize=7, ncol=4, loc="lower right")
+    ax.grid(True, lw=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path_png)
