@@ -40,6 +40,7 @@ $(VENV)/.stamp: pyproject.toml
 gen: $(GEN_PY)/pivot_mavlink.py
 $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
+	$(VPY) -m compileall -q $(GEN_PY)
 
 # --- firmware (CMake) -------------------------------------------------------------
 firmware: $(BUILD)/.deps $(VENV)/.stamp

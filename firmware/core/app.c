@@ -527,6 +527,9 @@ void app_step(app_t *a, uint64_t now_us)
 {
     a->now_us = now_us;
     a->tick_pending = false;
+    if (a->steps == 0u) {
+        app_statustext(a, MAV_SEVERITY_INFO, FIRMWARE_VERSION_STR " started");
+    }
     a->in.inhibit = failsafes(a);
     control_step(&a->ctl, &a->params, &a->in, now_us, &a->out);
     a->in.pots_fresh = false;

@@ -73,7 +73,8 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     }
     c->last_us = now_us;
 
-    const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate};
+    const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate,
+                               p->kf_u_rate, p->kf_u_tau};
     uint32_t flags = in->inhibit;
     float est[PIVOT_WHEELS];
     for (int k = 0; k < PIVOT_WHEELS; k++) {
@@ -81,9 +82,13 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
         const bool valid = (float)cnt >= p->pot_min && (float)cnt <= p->pot_max;
         if (!valid) {
             flags |= FLAG_POT_FAULT(k);
+            c->filter[k].primed = false; /* re-initialise on the first valid reading */
         } else if (in->pots_fresh || !c->filter[k].primed) {
-            if (filter_update(&c->filter[k], &fcfg, control_pot_to_rad(p, k, cnt), dt_s) != 0) {
-                c->filter[k].rejects++;
+            const float meas_rad = control_pot_to_rad(p, k, cnt);
+            if (p->kf_enable > 0.5f) {
+                (void)filter_update(&c->filter[k], &fcfg, meas_rad, dt_s); /* counts rejects */
+            } else {
+                filter_bypass(&c->filter[k], meas_rad);
             }
         }
         est[k] = c->filter[k].angle_rad;
@@ -142,6 +147,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             pid_reset(&c->pid[k]);
         }
         out->steer_cmd[k] = u;
+        filter_command(&c->filter[k], &fcfg, u, dt_s); /* the filter's control input */
         const float rolling = drive_off ? 0.0f : speed[k] * cosf(err[k]);
         out->drive_cmd[k] = clamp1(rolling * k_motor_wiring[k] * (float)c->lft);
         out->setpoint_rad[k] = c->setpoint_rad[k];

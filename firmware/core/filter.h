@@ -1,10 +1,28 @@
 /*
- * filter.h - pivot angle estimate from pot readings.
+ * filter.h - pivot angle estimate from pot readings: one Kalman filter per pivot.
  *
- * One estimator per pivot: state angle and angular rate. Readings outside
- * the pot's valid band never reach it (the control step treats them as a
- * pot fault). A reading whose innovation exceeds the gate is rejected and
- * counted; the estimate then coasts on its prediction.
+ * State x = [angle_rad, rate_rads], constant-velocity model with the steering
+ * command as a control input u (rad/s, the pivot rate the last command is
+ * expected to produce, see filter_command):
+ *   x' = F x + B u,  F = [[1, dt], [0, 1]],  B = [dt, 0]',  H = [1, 0],
+ *   R = cfg.r (rad^2),
+ *   Q = [[q_angle*dt + q_rate*dt^3/3, q_rate*dt^2/2],
+ *        [q_rate*dt^2/2,              q_rate*dt    ]]
+ * i.e. continuous white-noise acceleration of density q_rate (rad^2/s^3)
+ * integrated exactly over dt, plus a white-noise angle random walk of
+ * density q_angle (rad^2/s). rate_rads is then the rate the command does not
+ * explain. tests/kalman/gen_vectors.py builds the same F, B, H, Q, R for
+ * filterpy.kalman.KalmanFilter.
+ *
+ * Readings outside the pot's valid band never reach the filter (the control
+ * step treats them as a pot fault). Innovation gating: with y = z - angle_pred
+ * and S = P_pred[0][0] + R, a reading with y^2 > gate^2 * S is rejected and
+ * counted in `rejects`; the estimate then coasts on its prediction. After more
+ * than FILTER_REJECT_RUN consecutive rejects the filter re-initialises on the
+ * reading (a real jump, e.g. a slipped pot, is not ignored forever).
+ *
+ * float only, no allocation, no loops: every call is a fixed few dozen float
+ * operations.
  */
 #ifndef PIVOT_FILTER_H
 #define PIVOT_FILTER_H
@@ -12,27 +30,58 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+/* Consecutive rejects tolerated; the next one re-initialises on the reading. */
+#define FILTER_REJECT_RUN 10u
+/* Rate variance ((rad/s)^2) given to the filter when it (re)initialises. */
+#define FILTER_RATE_VAR0 1.0f
+
+#if FILTER_REJECT_RUN < 1u || FILTER_REJECT_RUN > 254u
+#error "FILTER_REJECT_RUN must fit consecutive_rejects (uint8_t)"
+#endif
+
 typedef struct {
     float angle_rad;
     float rate_rads;
-    float p[2][2]; /* covariance (Kalman) */
-    bool primed;
-    uint16_t rejects; /* wraps */
+    float p[2][2]; /* covariance, kept symmetric */
+    float u_rads;  /* control input of the next predict: mean commanded rate */
+    float cmd_rate_rads; /* modelled motor rate at the end of the last command */
+    bool primed;   /* false: the next reading initialises the state */
+    uint16_t rejects; /* gate rejections since reset; wraps */
     uint8_t consecutive_rejects;
 } pivot_filter_t;
 
 typedef struct {
     float q_angle; /* process noise density, angle (rad^2/s) */
-    float q_rate;  /* process noise density, rate (rad^2/s^3) */
-    float r;       /* measurement variance (rad^2) */
+    float q_rate;  /* process noise density, acceleration (rad^2/s^3) */
+    float r;       /* measurement variance (rad^2), > 0 */
     float gate;    /* innovation gate in standard deviations, 0 = off */
+    float u_rate;  /* pivot rate at full steering command (rad/s), 0 = no control input */
+    float u_tau;   /* steering motor time constant (s) */
 } filter_cfg_t;
 
+/* Results of filter_update. */
+#define FILTER_USED 0      /* reading used (or, unprimed, initialised the state) */
+#define FILTER_REJECTED 1  /* gate rejected it: counted in rejects, state predicted only */
+#define FILTER_REINIT 2    /* rejected more than FILTER_REJECT_RUN times in a row:
+                              state re-initialised on this reading (not counted) */
+#define FILTER_EINVAL (-1) /* meas_rad not finite or r not > 0: state unchanged */
+
+/* Zero state, unit covariance, not primed, counters cleared. Cannot fail. */
 void filter_reset(pivot_filter_t *f);
 
-/* Predict over dt_s and correct with meas_rad.
- * Returns 0 when the reading was used, 1 when the gate rejected it.
- * Cost: bounded, a few dozen float operations. */
+/* Predict over dt_s with control input f->u_rads (dt_s <= 0 or not finite:
+ * no prediction), then gate and correct with meas_rad. Returns FILTER_USED, FILTER_REJECTED, FILTER_REINIT
+ * or FILTER_EINVAL (see above). Cost: bounded, ~40 float operations. */
 int filter_update(pivot_filter_t *f, const filter_cfg_t *cfg, float meas_rad, float dt_s);
+
+/* The steering command steer_cmd (in [-1, 1]) is applied for the next dt_s:
+ * model the motor as a first-order lag (u_tau) toward u_rate * steer_cmd and
+ * set f->u_rads to its mean rate over dt_s (the next predict's control input).
+ * u_rate = 0 (or bad input) gives u_rads = 0. Cannot fail; one expf. */
+void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd, float dt_s);
+
+/* Filter bypassed (KF_ENABLE = 0): the estimate is the reading itself, rate 0;
+ * the filter re-initialises on the next filter_update. Cannot fail. */
+void filter_bypass(pivot_filter_t *f, float meas_rad);
 
 #endif

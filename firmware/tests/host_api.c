@@ -94,3 +94,25 @@ void host_drive_reset(const float angle[4])
 {
     drive_reset(&g_host.ctl.drive, angle);
 }
+
+/* Run one pivot filter from reset over n readings (cfg as filter_cfg_t:
+ * q_angle, q_rate, r, gate; no command model). Per step i: dt_s[i], the
+ * control input u_rads[i] (rad/s, NULL = none) and meas_rad[i] in; the
+ * estimate, the rate, P[0][0] and filter_update's result out. Returns the
+ * filter's reject count at the end. */
+uint32_t host_filter_run(float q_angle, float q_rate, float r, float gate, uint32_t n,
+                         const float *dt_s, const float *u_rads, const float *meas_rad,
+                         float *angle_rad, float *rate_rads, float *var_rad2, int32_t *result)
+{
+    const filter_cfg_t cfg = {q_angle, q_rate, r, gate, 0.0f, 0.0f};
+    pivot_filter_t f;
+    filter_reset(&f);
+    for (uint32_t i = 0; i < n; i++) {
+        f.u_rads = (u_rads != NULL) ? u_rads[i] : 0.0f;
+        result[i] = filter_update(&f, &cfg, meas_rad[i], dt_s[i]);
+        angle_rad[i] = f.angle_rad;
+        rate_rads[i] = f.rate_rads;
+        var_rad2[i] = f.p[0][0];
+    }
+    return f.rejects;
+}

@@ -161,10 +161,32 @@ class PivotTcpBus(BusABC):
             raise CanOperationError(f"pivot_tcp: send failed: {e}") from e
         self.frames_tx += 1
 
-    def recv_raw(self, timeout: float | None) -> tuple[int, bytes] | None:
-        """Next (id, data), or None on timeout. Bulk-reads the socket."""
+    def recv_raw(self, timeout: float | None, spin_s: float = 0.0) -> tuple[int, bytes] | None:
+        """Next (id, data), or None on timeout. Bulk-reads the socket.
+
+        spin_s: poll without sleeping for up to this long first (the lockstep
+        tick path, where the answer is tens of microseconds away).
+        """
         if self._rx:
             return self._rx.popleft()
+        if spin_s > 0.0:
+            end = time.perf_counter() + spin_s
+            sock = self._sock
+            while time.perf_counter() < end:
+                try:
+                    data = sock.recv(65536, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    continue
+                except OSError as e:
+                    raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
+                if not data:
+                    raise CanOperationError(
+                        f"pivot_tcp: {self.channel_info}: connection closed by peer")
+                frames = self._decoder.feed(data)
+                if frames:
+                    self.frames_rx += len(frames)
+                    self._rx.extend(frames)
+                    return self._rx.popleft()
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             if deadline is not None:

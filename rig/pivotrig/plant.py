@@ -185,12 +185,16 @@ class Plant:
 
     # ---------------------------------------------------------------- physics
 
-    def _decay_for(self, h_us: int) -> tuple[float, float, float, float]:
-        """Exact zero-order-hold discretisation of the first-order lags over h_us."""
+    def _decay_for(self, h_us: int) -> tuple[float, float, float, float, float]:
+        """Exact zero-order-hold discretisation of the first-order lags over h_us.
+
+        Over a step h with target T held, x' = (T - x)/tau gives x(h) = T + (x0 - T) a and
+        mean(x) = T + (x0 - T) b / h with a = exp(-h/tau), b = tau (1 - a).
+        """
         h = h_us * 1e-6
-        ap = math.exp(-h / self.cfg.pivot_tau_s)
-        ad = math.exp(-h / self.cfg.drive_tau_s)
-        return h, ap, self.cfg.pivot_tau_s * (1.0 - ap), ad
+        tp, td = self.cfg.pivot_tau_s, self.cfg.drive_tau_s
+        ap, ad = math.exp(-h / tp), math.exp(-h / td)
+        return h, ap, tp * (1.0 - ap), ad, td * (1.0 - ad) / h
 
     def step(self, steer_cmd: Sequence[float] | None, drive_cmd: Sequence[float] | None,
              dt_s: float) -> None:
@@ -207,15 +211,18 @@ class Plant:
     def _stalled(self, k: int, t_us: int) -> bool:
         return any(w == k and s <= t_us < e for w, s, e in self._stalls)
 
-    def _integrate(self, n: int, h_us: int, decay: tuple[float, float, float, float]) -> None:
+    def _integrate(self, n: int, h_us: int,
+                   decay: tuple[float, float, float, float, float]) -> None:
         """n substeps of h_us, the four modules unrolled, the state held in locals.
 
-        Wheel velocity vectors and the chassis position are complex numbers (x + iy):
-        e_k = rect(v_k, alpha_k); the least-squares twist of the centred rectangle is
-        vx + i vy = c * sum(e_k) and wz = Im(sum(q_k * e_k)), with c and q_k read off
-        the 3x8 pseudo-inverse (see __init__).
+        Pivot angles and rates, and wheel speeds, follow their exact solutions. The chassis
+        uses each wheel's mean rolling speed over the substep at its midpoint angle, as
+        complex vectors e_k = rect(v_k, alpha_k): the least-squares twist of the centred
+        rectangle is vx + i vy = c * sum(e_k), wz = Im(sum(q_k * e_k)) with c and q_k read
+        off the 3x8 pseudo-inverse (_complex_form); the pose advances with the midpoint
+        heading. The twist exposed is that mean over the last substep.
         """
-        h, ap, bp, ad = decay
+        h, ap, bp, ad, md = decay
         t = self.t_us
         lim = self._lim
         nlim = -lim
@@ -242,6 +249,7 @@ class Plant:
             if stalls:
                 s1, s2, s3, s4 = (self._stalled(k, t) for k in range(4))
             # pivots: exact first-order velocity lag; hard stop clamps angle, zeroes rate
+            m1, m2, m3, m4 = a1, a2, a3, a4
             if s1:
                 w1 = 0.0
             else:
@@ -282,13 +290,14 @@ class Plant:
                     a4, w4 = lim, 0.0
                 elif a4 < nlim:
                     a4, w4 = nlim, 0.0
-            # drive wheels: exact first-order speed lag
-            v1 = V1 + (v1 - V1) * ad
-            v2 = V2 + (v2 - V2) * ad
-            v3 = V3 + (v3 - V3) * ad
-            v4 = V4 + (v4 - V4) * ad
+            # drive wheels: exact first-order speed lag; d* = mean speed over the substep
+            d1, d2, d3, d4 = v1 - V1, v2 - V2, v3 - V3, v4 - V4
+            v1, v2, v3, v4 = V1 + d1 * ad, V2 + d2 * ad, V3 + d3 * ad, V4 + d4 * ad
             # chassis twist (body frame), then pose with the midpoint heading
-            e1, e2, e3, e4 = rect(v1, a1), rect(v2, a2), rect(v3, a3), rect(v4, a4)
+            e1 = rect(V1 + d1 * md, 0.5 * (m1 + a1))
+            e2 = rect(V2 + d2 * md, 0.5 * (m2 + a2))
+            e3 = rect(V3 + d3 * md, 0.5 * (m3 + a3))
+            e4 = rect(V4 + d4 * md, 0.5 * (m4 + a4))
             vxy = c * (e1 + e2 + e3 + e4)
             wz = (q1 * e1 + q2 * e2 + q3 * e3 + q4 * e4).imag
             z += vxy * rect(h, yaw + 0.5 * wz * h)

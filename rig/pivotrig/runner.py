@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from can import CanError
+
 from .canbus import PivotTcpBus, encode_frame
 from .errors import FirmwareError, LinkError, RigError
 from .link import MavLink
@@ -35,6 +37,7 @@ DRIVE_ID = 0x121
 POT_ID = 0x110
 TICK_ID = 0x100
 REPLY_TIMEOUT_S = 5.0
+SPIN_S = float(os.environ.get("PIVOTRIG_SPIN_US", "0")) * 1e-6  # busy-wait for the tick answer
 STEERING_IDS = {"table": 0, "continuous": 1}
 
 
@@ -78,6 +81,10 @@ class FirmwareTarget:
 
     def alive(self) -> bool:
         return self.proc.alive()
+
+    def wait_exit(self, timeout: float) -> bool:
+        """True when the firmware has exited (waiting up to timeout for it)."""
+        return self.proc.wait_exit(timeout)
 
     def describe_exit(self) -> str:
         return self.proc.describe_exit()
@@ -233,8 +240,8 @@ class LockstepRun:
             self._configure()
             self._loop()
             self._drain()
-        except (LinkError, OSError) as e:
-            if not self.target.alive():
+        except (LinkError, OSError, CanError) as e:
+            if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
             raise
         finally:
@@ -296,8 +303,9 @@ class LockstepRun:
             bus.send_many(wire)
             got_s = got_d = None
             while got_s is None or got_d is None:
-                fr = bus.recv_raw(REPLY_TIMEOUT_S)
+                fr = bus.recv_raw(REPLY_TIMEOUT_S, SPIN_S)
                 if fr is None:
+                    self.target.wait_exit(0.5)
                     raise self._firmware_failed("did not answer the tick")
                 fid, data = fr
                 if fid == STEER_ID:

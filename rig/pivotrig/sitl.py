@@ -90,6 +90,15 @@ class SitlProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
+    def wait_exit(self, timeout: float) -> bool:
+        if self.proc is None:
+            return True
+        try:
+            self.proc.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
     def exit_status(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
 

@@ -1,0 +1,88 @@
+"""Bad input and failures explain themselves (issue 2): scenario errors, firmware
+missing, port in use, firmware crash. No process is left behind."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from pivotrig.errors import FirmwareError
+from pivotrig.runner import FirmwareTarget, run_scenario
+from pivotrig.scenario import load_scenario
+from pivotrig.sitl import SitlProcess
+
+REPO = Path(__file__).resolve().parent.parent
+PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]
+
+
+def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(PIVOTRIG + list(args), capture_output=True, text=True, env=env,
+                          timeout=120)
+
+
+def test_unknown_scenario_key_names_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nduration_s: 1\nfirmware: {mode: crab, orientatoin: 2}\n")
+    r = _cli("run", str(bad), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert str(bad) in r.stderr and "firmware.orientatoin" in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists(), "a failed run must not leave an output folder"
+
+
+def test_bad_value_names_key_and_reason(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nduration_s: 1\nfirmware: {mode: hover}\n")
+    r = _cli("run", str(bad), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert "firmware.mode" in r.stderr and "hover" in r.stderr, r.stderr
+
+
+def test_firmware_not_built_says_how_to_build(tmp_path):
+    scn = REPO / "scenarios" / "crab_steps.yaml"
+    r = _cli("run", str(scn), "--out", str(tmp_path / "o"), "--firmware", str(tmp_path / "nope"))
+    assert r.returncode == 2
+    assert "not built" in r.stderr and "make" in r.stderr, r.stderr
+
+
+def test_port_in_use_says_which(sitl_binary):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        with pytest.raises(FirmwareError, match=rf"port {port} .*in use"):
+            SitlProcess(binary=sitl_binary, mavlink_port=port).start()
+
+
+def test_firmware_crash_is_reported_and_nothing_is_left(tmp_path, sitl_binary, monkeypatch):
+    procs = []
+    real_start = FirmwareTarget.start
+
+    def start_then_crash(self):
+        urls = real_start(self)
+        procs.append(self.proc.proc)
+        threading.Timer(0.5, self.proc.kill).start()
+        return urls
+
+    monkeypatch.setattr(FirmwareTarget, "start", start_then_crash)
+    scn = load_scenario(REPO / "scenarios" / "crab_sweep_60s.yaml")
+    with pytest.raises(FirmwareError) as e:
+        run_scenario(scn, tmp_path / "out", progress=False, binary=str(sitl_binary))
+    msg = str(e.value)
+    assert "killed by signal 9" in msg, msg
+    assert "pivot-fw" in msg, f"the last STATUSTEXT should be named: {msg}"
+    assert procs and procs[0].poll() is not None, "pivot-sitl still running"
+    assert not (tmp_path / "out").exists()
+
+
+def test_pivot_sitl_rejects_bad_arguments(sitl_binary):
+    r = subprocess.run([str(sitl_binary), "--can", "tcp:10.0.0.1:5000"], capture_output=True,
+                       text=True, timeout=10)
+    assert r.returncode == 2 and "loopback only" in r.stderr
+    r = subprocess.run([str(sitl_binary), "--rate-hz", "5"], capture_output=True, text=True,
+                       timeout=10)
+    assert r.returncode == 2 and "--rate-hz" in r.stderr

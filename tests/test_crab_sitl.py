@@ -1,0 +1,150 @@
+"""Crab mode end to end in SITL lockstep (issue 2): firmware + CAN plant + MAVLink rig.
+
+The scenario steps the stick from straight ahead to full left (alpha = +90),
+full right (-90), rear-left (135: reversed to -45) and straight back
+(reversed to 0). Everything is asserted on what the run recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pivotrig import bag
+from pivotrig.protocol import MOTOR_WIRING
+from pivotrig.runner import run_scenario
+from pivotrig.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+
+pytestmark = pytest.mark.sitl
+
+# (t_s of the step, expected setpoint deg, drive sign before wiring (+1 direct, -1 reversed),
+#  max(|x|, |y|) of the stick)
+STEPS = [(0.0, 0.0, 1, 0.6), (2.0, 90.0, 1, 0.6), (4.0, -90.0, 1, 0.6), (6.0, -45.0, -1, 0.5),
+         (8.0, 0.0, -1, 0.6), (10.0, 0.0, 1, 0.6)]
+
+
+@pytest.fixture(scope="module")
+def crab_run(tmp_path_factory, sitl_binary):
+    scn = load_scenario(SCENARIOS / "crab_steps.yaml")
+    out = tmp_path_factory.mktemp("crab") / "run"
+    result, rep = run_scenario(scn, out, progress=False, binary=str(sitl_binary))
+    return scn, result.record.arrays(), rep, out
+
+
+def _at(t_us: np.ndarray, values: np.ndarray, t_s: float) -> np.ndarray:
+    """Zero-order hold of a telemetry column at t_s."""
+    i = np.searchsorted(t_us, t_s * 1e6, side="right") - 1
+    return values[max(i, 0)]
+
+
+def test_setpoints_follow_the_arc_rules(crab_run):
+    _, a, _, _ = crab_run
+    tel = a["telemetry"]
+    for t_step, want_deg, _, _ in STEPS:
+        sp = np.degrees(_at(tel["time_us"], tel["setpoint"], t_step + 0.3))
+        for k in range(4):
+            assert sp[k] == pytest.approx(want_deg, abs=0.05), (
+                f"wheel {k + 1}: setpoint {sp[k]:.2f} deg at t={t_step + 0.3:.1f} s, "
+                f"expected {want_deg} deg")
+
+
+def test_each_pivot_settles_within_2deg_in_half_a_second_and_stays(crab_run):
+    _, a, _, _ = crab_run
+    tel, tr = a["telemetry"], a["truth"]
+    t = tr["time_us"] * 1e-6
+    bounds = [s[0] for s in STEPS] + [t[-1] + 1e-9]
+    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:]):
+        window = (t >= t_step + 0.5) & (t < t_next)
+        err = np.degrees(tr["angle"][window]) - want_deg
+        worst = np.abs(err).max(axis=0)
+        for k in range(4):
+            assert worst[k] < 2.0, (
+                f"wheel {k + 1}: |truth - setpoint| up to {worst[k]:.2f} deg between "
+                f"t={t_step + 0.5:.2f} and {t_next:.2f} s (setpoint {want_deg} deg)")
+    assert tel["time_us"][0] == 0, "telemetry must start at firmware time zero"
+
+
+def test_steady_state_error_below_half_a_degree(crab_run):
+    _, a, _, _ = crab_run
+    tr = a["truth"]
+    t = tr["time_us"] * 1e-6
+    bounds = [s[0] for s in STEPS] + [t[-1] + 1e-9]
+    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:]):
+        window = (t >= t_step + 1.0) & (t < t_next)
+        worst = np.abs(np.degrees(tr["angle"][window]) - want_deg).max()
+        assert worst < 0.5, f"steady-state error {worst:.3f} deg after the step at {t_step} s"
+
+
+def test_no_true_angle_beyond_the_arc(crab_run):
+    _, a, _, _ = crab_run
+    worst = np.degrees(np.abs(a["truth"]["angle"])).max()
+    assert worst <= 135.0, f"a pivot reached {worst:.2f} deg"
+
+
+def test_drive_commands_once_settled(crab_run):
+    _, a, _, _ = crab_run
+    tel = a["telemetry"]
+    t = tel["time_us"] * 1e-6
+    for t_step, _, sign, mag in STEPS:
+        row = np.searchsorted(t, t_step + 0.8)
+        drive = tel["drive"][row]
+        for k in range(4):
+            want = mag * sign * MOTOR_WIRING[k]
+            assert drive[k] == pytest.approx(want, abs=0.01), (
+                f"wheel {k + 1}: drive {drive[k]:+.3f} at t={t[row]:.2f} s, expected {want:+.3f}")
+
+
+def test_drive_held_while_pivots_travel(crab_run):
+    """Just after the 180 deg reversal at 4 s the interlock holds the drive at zero."""
+    _, a, _, _ = crab_run
+    tel = a["telemetry"]
+    t = tel["time_us"] * 1e-6
+    row = np.searchsorted(t, 4.05)
+    assert np.all(tel["drive"][row] == 0.0), f"drive {tel['drive'][row]} during the reversal"
+    assert tel["flags"][row] & (1 << 5), "drive interlock flag not set during the reversal"
+
+
+def test_robot_moves_where_the_stick_points(crab_run):
+    """Forward stick for 2 s at 0.6 of 3 m/s (minus the spin-up): the robot goes +x."""
+    _, a, _, _ = crab_run
+    od = a["odom"]
+    i = np.searchsorted(od["time_us"], 2.0e6)
+    assert od["x"][i] > 2.5, f"x = {od['x'][i]:.2f} m after 2 s forward"
+    assert abs(od["y"][i]) < 0.05
+    j = np.searchsorted(od["time_us"], 4.0e6)
+    assert od["y"][j] - od["y"][i] > 2.0, "full left must move +y (REP 103: y to the left)"
+
+
+def test_report_and_outputs(crab_run):
+    _, _, rep, out = crab_run
+    assert rep["passed"], [e for e in rep["expectations"] if not e["passed"]]
+    assert (out / "report.png").stat().st_size > 10_000
+    msgs = bag.read_bag(out / "bag")
+    for topic in ("/joy", "/pivot/setpoint", "/pivot/estimate", "/pivot/truth", "/drive/command",
+                  "/robot/odom", "/diagnostics"):
+        assert msgs.get(topic), f"topic {topic} missing or empty in the bag"
+    first_joy = msgs["/joy"][0][1]
+    assert list(first_joy.axes) == pytest.approx([0.0, 0.6, 0.0])
+    sp = msgs["/pivot/setpoint"][0][1]
+    assert list(sp.name) == ["pivot_1", "pivot_2", "pivot_3", "pivot_4"]
+    assert sp.header.stamp.sec == 0 and sp.header.stamp.nanosec == 0
+
+
+def test_lockstep_is_deterministic(tmp_path, sitl_binary):
+    scn = load_scenario(SCENARIOS / "crab_steps.yaml")
+    outs = []
+    for i in range(2):
+        run_scenario(scn, tmp_path / f"r{i}", progress=False, binary=str(sitl_binary))
+        outs.append(bag.read_bag(tmp_path / f"r{i}" / "bag"))
+    for topic in ("/pivot/setpoint", "/pivot/truth", "/drive/command", "/joy", "/robot/odom"):
+        a, b = outs
+        assert len(a[topic]) == len(b[topic]) > 0, topic
+        for (ta, ma), (tb, mb) in zip(a[topic], b[topic]):
+            assert ta == tb, f"{topic}: stamps differ ({ta} vs {tb})"
+            assert repr(ma) == repr(mb), f"{topic} at {ta} ns differs between two runs"
+    assert math.isfinite(outs[0]["/pivot/truth"][-1][1].position[0])
