@@ -32,6 +32,12 @@
       <entry value="16384" name="PIVOT_FLAG_THROTTLE_WAIT"><description>Link back, waiting for the sticks near zero.</description></entry>
       <entry value="32768" name="PIVOT_FLAG_CALIBRATING"><description>Pot-offset calibration running.</description></entry>
     </enum>
+    <enum name="MAV_CMD">
+      <entry value="31100" name="MAV_CMD_PIVOT_CLEAR_FAULTS" hasLocation="false" isDestination="false">
+        <description>Clear latched drive faults (pivot stalls). Answered by COMMAND_ACK.</description>
+        <param index="1">Reserved (0)</param>
+      </entry>
+    </enum>
     <enum name="PIVOT_STEERING">
       <description>Steering law of snake and automobile modes (param STEER_TABLE).</description>
       <entry value="0" name="PIVOT_STEERING_TABLE"><description>The note's 21 discrete ranges.</description></entry>

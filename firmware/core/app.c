@@ -184,6 +184,41 @@ static int set_param(app_t *a, uint16_t i, float v)
     return rc;
 }
 
+/* ---- signing and faults -------------------------------------------------- */
+
+static mavlink_signing_t g_signing;
+static mavlink_signing_streams_t g_signing_streams;
+
+static bool accept_unsigned(const mavlink_status_t *status, uint32_t msgid)
+{
+    (void)status;
+    return msgid != MAVLINK_MSG_ID_MANUAL_CONTROL && msgid != MAVLINK_MSG_ID_COMMAND_LONG &&
+           msgid != MAVLINK_MSG_ID_PARAM_SET;
+}
+
+void app_set_signing_key(app_t *a, const uint8_t key[32])
+{
+    memset(&g_signing, 0, sizeof g_signing);
+    memset(&g_signing_streams, 0, sizeof g_signing_streams);
+    memcpy(g_signing.secret_key, key, sizeof g_signing.secret_key);
+    g_signing.accept_unsigned_callback = accept_unsigned;
+    for (uint8_t c = 0; c < APP_MAV_CHANNELS; c++) {
+        mavlink_status_t *st = mavlink_get_channel_status(c);
+        st->signing = &g_signing;
+        st->signing_streams = &g_signing_streams;
+    }
+    a->signing = true;
+}
+
+void app_clear_faults(app_t *a)
+{
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        a->stalled[k] = false;
+        a->stall_watch[k] = false;
+    }
+    app_statustext(a, MAV_SEVERITY_NOTICE, "faults cleared");
+}
+
 /* ---- MAVLink input ------------------------------------------------------ */
 
 static float axis_of(app_t *a, int16_t raw)
@@ -210,8 +245,7 @@ static void on_manual_control(app_t *a, const mavlink_message_t *msg)
     a->in.js.x = axis_of(a, mc.y);
     a->in.js.y = axis_of(a, mc.x);
     a->in.js.r = axis_of(a, mc.r);
-    a->manual_seen = true;
-    a->last_manual_us = a->now_us;
+    a->manual_fresh = true;
 }
 
 static void on_command_long(app_t *a, const mavlink_message_t *msg)
@@ -268,6 +302,10 @@ static void on_command_long(app_t *a, const mavlink_message_t *msg)
         }
         break;
     }
+    case MAV_CMD_PIVOT_CLEAR_FAULTS:
+        app_clear_faults(a);
+        result = MAV_RESULT_ACCEPTED;
+        break;
     case MAV_CMD_REQUEST_MESSAGE:
         if (c.param1 > 54999.5f && c.param1 < 55000.5f) {
             send_status(a);
@@ -333,8 +371,9 @@ static void handle_message(app_t *a, uint8_t chan, const mavlink_message_t *msg)
     a->seq_seen[chan] = true;
     switch (msg->msgid) {
     case MAVLINK_MSG_ID_HEARTBEAT:
-        a->gcs_seen = true;
-        a->last_gcs_hb_us = a->now_us;
+        if (msg->sysid != APP_SYSID) {
+            a->gcs_fresh = true;
+        }
         break;
     case MAVLINK_MSG_ID_MANUAL_CONTROL:
         on_manual_control(a, msg);
@@ -370,6 +409,11 @@ void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte)
         handle_message(a, chan, &msg);
     } else if (r == MAVLINK_FRAMING_BAD_CRC) {
         a->counters.mav_bad_crc++;
+    } else if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
+        /* ignored, counted; its sequence still counts for the lockstep sync */
+        a->counters.mav_unsigned++;
+        a->last_seq[chan] = msg.seq;
+        a->seq_seen[chan] = true;
     }
 }
 
@@ -389,8 +433,6 @@ void app_on_can_frame(app_t *a, uint16_t id, const uint8_t *data, uint8_t dlc)
             a->in.pot_counts[k] = c[k] > 1023u ? 1023u : c[k];
         }
         a->in.pots_fresh = true;
-        a->pot_seen = true;
-        a->last_pot_us = a->now_us;
         break;
     }
     case PIVOT_CAN_SIM_TICK_FRAME_ID: {
@@ -408,7 +450,6 @@ void app_on_can_frame(app_t *a, uint16_t id, const uint8_t *data, uint8_t dlc)
         a->tick_mav_seq = t.mav_seq;
         a->tick_time_us = a->time_hi + t.sim_time_us;
         a->tick_pending = true;
-        a->last_pot_us = a->tick_time_us; /* pots came with this tick */
         break;
     }
     default:
@@ -466,10 +507,59 @@ static void send_commands(const control_out_t *o)
     }
 }
 
+/* A pivot commanded hard for STALL_MS without moving 2 degrees has stalled:
+ * its steering motor goes off until the fault is cleared. */
+#define STALL_MOVE_RAD (2.0f * PIVOT_DEG2RAD)
+
+static void watch_stalls(app_t *a)
+{
+    const params_t *p = &a->params;
+    const uint64_t stall_us = (uint64_t)p->stall_ms * 1000u;
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        const float est = a->out.estimate_rad[k];
+        const bool pushing = fabsf(a->out.steer_cmd[k]) >= p->stall_cmd;
+        if (a->stalled[k] || !pushing || fabsf(est - a->stall_ref_rad[k]) > STALL_MOVE_RAD) {
+            a->stall_watch[k] = pushing && !a->stalled[k];
+            a->stall_since_us[k] = a->now_us;
+            a->stall_ref_rad[k] = est;
+            continue;
+        }
+        if (a->stall_watch[k] && a->now_us - a->stall_since_us[k] >= stall_us) {
+            a->stalled[k] = true;
+            char t[51];
+            fmt_t f;
+            fmt_init(&f, t, sizeof t);
+            fmt_str(&f, "pivot stall: wheel ");
+            fmt_int(&f, k + 1);
+            fmt_str(&f, " steering motor off, clear to retry");
+            app_statustext(a, MAV_SEVERITY_CRITICAL, t);
+        }
+    }
+}
+
 static uint32_t failsafes(app_t *a)
 {
     const params_t *p = &a->params;
     uint32_t inhibit = 0;
+    if (a->manual_fresh) {
+        a->manual_fresh = false;
+        a->manual_seen = true;
+        a->last_manual_us = a->now_us;
+    }
+    if (a->in.pots_fresh) {
+        a->pot_seen = true;
+        a->last_pot_us = a->now_us;
+    }
+    if (a->gcs_fresh) {
+        a->gcs_fresh = false;
+        a->gcs_seen = true;
+        a->last_gcs_hb_us = a->now_us;
+    }
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        if (a->stalled[k]) {
+            inhibit |= FLAG_STALL(k);
+        }
+    }
     const uint64_t link_ms = (uint64_t)p->fs_link_ms * 1000u;
     const bool stale = !a->manual_seen || (a->now_us - a->last_manual_us) > link_ms;
     if (stale) {
@@ -497,6 +587,12 @@ static uint32_t failsafes(app_t *a)
     const uint64_t gcs_ms = (uint64_t)p->fs_gcs_ms * 1000u;
     if (!a->gcs_seen || (a->now_us - a->last_gcs_hb_us) > gcs_ms) {
         inhibit |= FLAG_GCS_LOST;
+        if (a->gcs_seen && !a->gcs_lost) {
+            app_statustext(a, MAV_SEVERITY_WARNING, "ground station heartbeat lost");
+        }
+        a->gcs_lost = a->gcs_seen;
+    } else {
+        a->gcs_lost = false;
     }
     return inhibit;
 }
@@ -533,6 +629,7 @@ void app_step(app_t *a, uint64_t now_us)
     a->in.inhibit = failsafes(a);
     control_step(&a->ctl, &a->params, &a->in, now_us, &a->out);
     a->in.pots_fresh = false;
+    watch_stalls(a);
     a->steps++;
     send_commands(&a->out);
     report_flag_changes(a, a->out.flags);

@@ -51,6 +51,7 @@ typedef struct {
     uint32_t rate_hz;
 
     /* links */
+    bool manual_fresh; /* a MANUAL_CONTROL since the last step */
     bool manual_seen;
     uint64_t last_manual_us;
     bool link_lost;
@@ -59,6 +60,17 @@ typedef struct {
     uint64_t last_pot_us;
     uint64_t last_gcs_hb_us;
     bool gcs_seen;
+    bool gcs_lost;
+    bool gcs_fresh;
+
+    /* stall detection, per pivot */
+    uint64_t stall_since_us[PIVOT_WHEELS];
+    float stall_ref_rad[PIVOT_WHEELS];
+    bool stall_watch[PIVOT_WHEELS];
+    bool stalled[PIVOT_WHEELS];
+
+    /* MAVLink 2 signing (a key set: MANUAL_CONTROL, COMMAND_LONG, PARAM_SET must be signed) */
+    bool signing;
     uint8_t last_seq[APP_MAV_CHANNELS];
     bool seq_seen[APP_MAV_CHANNELS];
 
@@ -100,6 +112,14 @@ uint64_t app_tick_time_us(const app_t *a);
 /* Run one control step at now_us: failsafes, control, CAN commands out,
  * telemetry due. Clears a pending tick. */
 void app_step(app_t *a, uint64_t now_us);
+
+/* Require MAVLink 2 signatures with this 32-byte key on MANUAL_CONTROL,
+ * COMMAND_LONG and PARAM_SET, on every channel; others pass unsigned.
+ * Rejected messages are counted in counters.mav_unsigned. */
+void app_set_signing_key(app_t *a, const uint8_t key[32]);
+
+/* Clear latched faults (pivot stalls). Also MAV_CMD_PIVOT_CLEAR_FAULTS. */
+void app_clear_faults(app_t *a);
 
 /* Send a STATUSTEXT (severity MAV_SEVERITY_*). */
 void app_statustext(app_t *a, uint8_t severity, const char *text);

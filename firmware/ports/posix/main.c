@@ -198,11 +198,41 @@ static void on_signal(int sig)
     g_stop = 1;
 }
 
+static int hexval(char c)
+{
+    if (c >= '0' && c <= '9') {
+        return c - '0';
+    }
+    if (c >= 'a' && c <= 'f') {
+        return c - 'a' + 10;
+    }
+    if (c >= 'A' && c <= 'F') {
+        return c - 'A' + 10;
+    }
+    return -1;
+}
+
+static int parse_key(const char *hex, uint8_t key[32])
+{
+    if (strlen(hex) != 64u) {
+        return -1;
+    }
+    for (size_t i = 0; i < 32u; i++) {
+        const int hi = hexval(hex[2 * i]);
+        const int lo = hexval(hex[2 * i + 1]);
+        if (hi < 0 || lo < 0) {
+            return -1;
+        }
+        key[i] = (uint8_t)(hi * 16 + lo);
+    }
+    return 0;
+}
+
 static void usage(void)
 {
     fprintf(stderr,
             "usage: pivot-sitl [--mavlink-port P] [--can tcp:127.0.0.1:P] [--lockstep|--realtime]\n"
-            "                  [--rate-hz N] [--params FILE]\n"
+            "                  [--rate-hz N] [--params FILE] [--signing-key HEX64]\n"
             "  port 0 picks a free port; the bound ports are printed on stdout.\n");
 }
 
@@ -229,6 +259,7 @@ int main(int argc, char **argv)
     uint16_t can_port = 5761;
     long rate_hz = 200;
     const char *params_file = NULL;
+    const char *signing_hex = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const bool has = i + 1 < argc;
@@ -246,6 +277,8 @@ int main(int argc, char **argv)
             rate_hz = strtol(argv[++i], NULL, 10);
         } else if (strcmp(a, "--params") == 0 && has) {
             params_file = argv[++i];
+        } else if (strcmp(a, "--signing-key") == 0 && has) {
+            signing_hex = argv[++i];
         } else if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
             usage();
             return 0;
@@ -271,6 +304,14 @@ int main(int argc, char **argv)
         return 2;
     }
     app_init(&g_app, (uint32_t)rate_hz);
+    if (signing_hex != NULL) {
+        uint8_t key[32];
+        if (parse_key(signing_hex, key) != 0) {
+            fprintf(stderr, "pivot-sitl: error: --signing-key: expected 64 hex digits (32 bytes)\n");
+            return 2;
+        }
+        app_set_signing_key(&g_app, key);
+    }
 
     uint16_t mav_bound = 0;
     uint16_t can_bound = 0;
