@@ -6,6 +6,7 @@ PYTHON ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
 BUILD := build
+BUILD_M4 := build-m4
 GEN_PY := rig/pivotrig/_generated
 JOBS ?= 2
 # Debian packages the build and the suite use (installed when missing).
@@ -13,7 +14,7 @@ APT_PKGS := cmake gcc make valgrind gcc-arm-none-eabi libnewlib-arm-none-eabi qe
 BENCH_SCENARIO ?= scenarios/crab_steps.yaml
 BENCH_OUT ?= out/bench
 
-.PHONY: all deps venv gen firmware test test-c test-py bench benchmarks clean lint
+.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py bench benchmarks clean lint
 
 all: venv gen firmware
 
@@ -47,11 +48,17 @@ firmware: $(BUILD)/.deps $(VENV)/.stamp
 	@test -f $(BUILD)/CMakeCache.txt || cmake -S firmware -B $(BUILD) -DPIVOT_PYTHON=$(abspath $(VPY)) -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
 	cmake --build $(BUILD) -j$(JOBS)
 
+# Cortex-M4 images (STM32F405, run under QEMU netduinoplus2): build-m4/pivot-m4.elf, .bin
+firmware-m4: $(BUILD)/.deps $(VENV)/.stamp
+	@test -f $(BUILD_M4)/CMakeCache.txt || cmake -S firmware -B $(BUILD_M4) -DPIVOT_PYTHON=$(abspath $(VPY)) \
+	  -DCMAKE_TOOLCHAIN_FILE=$(abspath firmware/ports/stm32f4/toolchain-arm-none-eabi.cmake) > /dev/null
+	cmake --build $(BUILD_M4) -j$(JOBS)
+
 # --- the two commands -------------------------------------------------------------
 bench: all
 	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
 
-test: all test-c test-py
+test: all firmware-m4 test-c test-py
 
 test-c: firmware
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
@@ -66,4 +73,4 @@ lint: venv
 	$(VENV)/bin/ruff check rig tests bench
 
 clean:
-	rm -rf $(BUILD) $(GEN_PY) out
+	rm -rf $(BUILD) $(BUILD_M4) $(GEN_PY) out

@@ -25,8 +25,8 @@ set(PIVOT_STRICT -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion
                  -Wdouble-promotion -Wfloat-equal -Wshadow -Wstrict-prototypes)
 
 set(CORE_SOURCES
-  core/app.c core/arc.c core/control.c core/drive.c core/filter.c core/fmt.c
-  core/params.c core/pcf.c core/pid.c)
+  core/app.c core/arc.c core/control.c core/drive.c core/drive_tables.c core/filter.c core/fmt.c
+  core/params.c core/pcf.c core/pid.c core/storage.c core/calibrate.c)
 
 # Generated CAN code: its own library, not held to the strict flags.
 add_library(pivot_can STATIC ${GEN_DIR}/can/pivot_can.c)
@@ -44,7 +44,7 @@ endfunction()
 
 if(CMAKE_SYSTEM_NAME STREQUAL "Generic")
   # Cortex-M4 build: see ports/stm32f4/CMakeLists.txt
-  add_subdirectory(ports/stm32f4)
+  include(ports/stm32f4/CMakeLists.txt) # paths there resolve from firmware/
   return()
 endif()
 
@@ -54,6 +54,12 @@ add_executable(pivot-sitl ports/posix/main.c ports/posix/posix_storage.c)
 target_compile_options(pivot-sitl PRIVATE ${PIVOT_STRICT})
 target_link_libraries(pivot-sitl PRIVATE pivot_core)
 set_target_properties(pivot-sitl PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+# The control step in a loop, counted by bench/step_cost under callgrind.
+add_executable(bench_step tests/bench_step.c)
+target_compile_options(bench_step PRIVATE ${PIVOT_STRICT})
+target_link_libraries(bench_step PRIVATE pivot_core)
+set_target_properties(bench_step PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 # Host shared library for ctypes tests (hypothesis, filterpy vectors) and the
 # instruction-count benchmark.

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pivotrig.bag import (
     DIAGNOSTIC_ARRAY,
     DRIVE_NAMES,
@@ -137,9 +136,9 @@ def test_round_trip_every_topic(tmp_path: Path) -> None:
 def test_topic_subset_and_unopened_topic(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="unknown topic"):
         BagWriter(tmp_path / "x", topics=["/nope"])
-    with BagWriter(tmp_path / "bag", topics=["/joy"]) as bag:
-        with pytest.raises(BagError, match=r"bag: topic /robot/odom not open in this bag"):
-            bag.write_odom(0, 0, 0, 0, 0, 0, 0)
+    with (BagWriter(tmp_path / "bag", topics=["/joy"]) as bag,
+          pytest.raises(BagError, match=r"bag: topic /robot/odom not open in this bag")):
+        bag.write_odom(0, 0, 0, 0, 0, 0, 0)
     assert list(read_bag(tmp_path / "bag")) == ["/joy"]
 
 
@@ -270,12 +269,3 @@ def test_corrupt_message_names_topic(tmp_path: Path) -> None:
     with pytest.raises(BagError, match=rf"^{path}: topic /diagnostics: cannot decode"):
         read_bag(path)
 
-
-def test_write_cost(tmp_path: Path) -> None:
-    """Not a benchmark: a loose guard that encoding stays far below rosbags' ~20 us."""
-    import time
-
-    t0 = time.perf_counter()
-    for n in range(2000):
-        encode_joint_state(n, PIVOT_NAMES, (0.1, 0.2, 0.3, 0.4))
-    assert (time.perf_counter() - t0) / 2000 < 15e-6

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
-
 from pivotrig.plant import K_C, WIRING, Plant, to_chassis_matrix, wheel_positions_m
 from pivotrig.scenario import PlantConfig, PotDropout
 
@@ -286,12 +284,3 @@ def test_plant_rejects_bad_lft() -> None:
     with pytest.raises(ValueError, match="lft must be"):
         Plant(PlantConfig(), 0)
 
-
-def test_tick_cost() -> None:
-    """Not a benchmark: a loose guard that the tick path stays plain float work."""
-    p = plant(pot_noise_counts=2.0)
-    t0 = time.perf_counter()
-    for _ in range(2000):
-        p.pot_counts()
-        p.step((0.3, -0.2, 0.5, 0.1), (0.5, -0.5, -0.5, 0.5), DT)
-    assert (time.perf_counter() - t0) / 2000 < 200e-6

@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
 from pivotrig.errors import ScenarioError
 from pivotrig.scenario import (
     EXPECT,
@@ -178,8 +177,8 @@ def test_required_and_type_errors() -> None:
     assert errors_of({}) == ["x.yaml: name: missing (required)",
                              "x.yaml: duration_s: missing (required)"]
     assert errors_of(["a"]) == ["x.yaml: (top level): must be a mapping, got a list of 1"]
-    assert errors_of(minimal(firmware=[1])) == ["x.yaml: firmware: must be a mapping, got a "
-                                                "list of 1"]
+    assert errors_of(minimal(firmware=[1])) == [
+        "x.yaml: firmware: must be a mapping, got a list of 1"]
     assert errors_of(minimal(joystick={"t_s": 0})) == [
         "x.yaml: joystick: must be a list of keyframes {t_s, x, y, r}, got a mapping"]
     assert errors_of(minimal(duration_s=float("nan")))[0].startswith(
@@ -226,15 +225,15 @@ def test_event_rules() -> None:
     ]))
     assert errs == [
         "x.yaml: events[0].t_s: must be within duration_s 5, got 6",
-        "x.yaml: events[1]: needs at least one of: mode, orientation, lft, steering, param, fault",
+        "x.yaml: events[1]: needs at least one of: mode, orientation, lft, steering, param, fault, command",
         "x.yaml: events[2].wheel: only allowed with a fault",
         "x.yaml: events[3].wheel: missing (required for fault pot_open)",
-        "x.yaml: events[4].wheel: not allowed for fault firmware_kill (only for pot_open, "
-        "pot_short, pivot_stall)",
-        "x.yaml: events[5].fault: must be one of pot_open, pot_short, pivot_stall, can_drop, "
-        "mavlink_drop, firmware_kill, got 'meteor'",
-        "x.yaml: events[6].param.TOO_LONG_PARAMETER_NAME: parameter names are 1-16 characters "
-        "A-Z, 0-9, _ starting with a letter",
+        ("x.yaml: events[4].wheel: not allowed for fault firmware_kill (only for pot_open, "
+         "pot_short, pivot_stall)"),
+        ("x.yaml: events[5].fault: must be one of pot_open, pot_short, pivot_stall, can_drop, "
+         "mavlink_drop, firmware_kill, got 'meteor'"),
+        ("x.yaml: events[6].param.TOO_LONG_PARAMETER_NAME: parameter names are 1-16 "
+         "characters A-Z, 0-9, _ starting with a letter"),
         "x.yaml: events[7].t_s: missing (required)",
         "x.yaml: events[8]: must be a mapping, got 'crab'",
     ]

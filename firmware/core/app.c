@@ -167,7 +167,7 @@ static void reject_param(app_t *a, const char *name, size_t name_len, const char
 
 /* Set a param after the checks bounds alone cannot make. Returns params_set's
  * code, or PARAMS_ERANGE for a drive mode this build lacks. */
-static int set_param(app_t *a, uint16_t i, float v)
+static int app_param_check(uint16_t i, float v)
 {
     const param_def_t *d = params_def(i);
     if (d != NULL && strcmp(d->name, "DRV_MODE") == 0 && isfinite(v) &&
@@ -175,6 +175,14 @@ static int set_param(app_t *a, uint16_t i, float v)
         return PARAMS_ERANGE;
     }
     if (d != NULL && strcmp(d->name, "DRV_LFT") == 0 && isfinite(v) && v > -0.5f && v < 0.5f) {
+        return PARAMS_ERANGE;
+    }
+    return 0;
+}
+
+static int set_param(app_t *a, uint16_t i, float v)
+{
+    if (app_param_check(i, v) != 0) {
         return PARAMS_ERANGE;
     }
     const int rc = params_set(&a->params, i, v);
@@ -217,6 +225,306 @@ void app_clear_faults(app_t *a)
         a->stall_watch[k] = false;
     }
     app_statustext(a, MAV_SEVERITY_NOTICE, "faults cleared");
+}
+
+/* ---- parameter storage -------------------------------------------------- */
+
+/* Storage behaviour (ArduPilot-like): a PARAM_SET that changes a value is
+ * saved at once, before its PARAM_VALUE answer goes out, so an answered set
+ * survives a power cut. MAV_CMD_PREFLIGHT_STORAGE param1 = 0 reloads the
+ * stored set (RAM unchanged if storage holds no valid set), 1 saves. */
+
+static void tell_param_fault(app_t *a)
+{
+    char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+    fmt_t f;
+    fmt_init(&f, t, sizeof t);
+    switch (a->param_fault_rc) {
+    case STORAGE_EEMPTY:
+        fmt_str(&f, "params: storage empty or corrupt, using defaults");
+        break;
+    case STORAGE_ETABLE:
+        fmt_str(&f, "params: stored set of another table, defaults");
+        break;
+    case STORAGE_EVALUE: {
+        const param_def_t *d = params_def((uint16_t)a->param_fault_index);
+        fmt_str(&f, "params: stored ");
+        fmt_str(&f, d != NULL ? d->name : "?");
+        fmt_str(&f, " out of range, default");
+        break;
+    }
+    default:
+        fmt_str(&f, "params: storage failed (");
+        fmt_str(&f, storage_error_text(a->param_fault_rc));
+        fmt_str(&f, "), defaults");
+        break;
+    }
+    app_statustext(a, MAV_SEVERITY_CRITICAL, t);
+    a->param_fault_told = a->gcs_seen;
+}
+
+/* Bounds and app-level checks on a loaded set: a bad value -> its default. */
+static int check_loaded(params_t *p, int rc, int *bad)
+{
+    for (uint16_t i = 0; i < PARAM_COUNT; i++) {
+        if (app_param_check(i, params_get(p, i)) != 0) {
+            (void)params_set(p, i, params_def(i)->def);
+            if (rc == STORAGE_OK) {
+                *bad = (int)i;
+                rc = STORAGE_EVALUE;
+            }
+        }
+    }
+    return rc;
+}
+
+int app_load_params(app_t *a)
+{
+    int bad = -1;
+    int rc = storage_load(&storage_hal_io, &a->params, &a->storage, &bad);
+    rc = check_loaded(&a->params, rc, &bad);
+    a->param_fault = rc != STORAGE_OK;
+    a->param_fault_rc = (int8_t)rc;
+    a->param_fault_index = (int16_t)bad;
+    control_init(&a->ctl, &a->params);
+    if (a->param_fault) {
+        tell_param_fault(a);
+    }
+    return rc;
+}
+
+static int save_params(app_t *a)
+{
+    const int rc = storage_save(&storage_hal_io, &a->params, &a->storage);
+    if (rc != STORAGE_OK) {
+        char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+        fmt_t f;
+        fmt_init(&f, t, sizeof t);
+        fmt_str(&f, "params: save failed: ");
+        fmt_str(&f, storage_error_text(rc));
+        app_statustext(a, MAV_SEVERITY_CRITICAL, t);
+        a->param_fault = true;
+        a->param_fault_rc = (int8_t)rc;
+        a->param_fault_told = true;
+    } else {
+        a->param_fault = false; /* storage now holds what runs */
+    }
+    return rc;
+}
+
+static uint8_t storage_command(app_t *a, float action)
+{
+    if (cal_running(&a->cal)) {
+        app_statustext(a, MAV_SEVERITY_WARNING, "PREFLIGHT_STORAGE rejected: calibrating");
+        return MAV_RESULT_TEMPORARILY_REJECTED;
+    }
+    if (isfinite(action) && fabsf(action) < 0.5f) {
+        params_t p;
+        storage_state_t st;
+        int bad = -1;
+        int rc = storage_load(&storage_hal_io, &p, &st, &bad);
+        if (rc == STORAGE_OK || rc == STORAGE_EVALUE) {
+            rc = check_loaded(&p, rc, &bad);
+            a->params = p;
+            a->storage = st;
+            control_apply_params(&a->ctl, &a->params);
+            a->param_fault = rc != STORAGE_OK;
+            a->param_fault_rc = (int8_t)rc;
+            a->param_fault_index = (int16_t)bad;
+            if (a->param_fault) {
+                tell_param_fault(a);
+                return MAV_RESULT_FAILED;
+            }
+            return MAV_RESULT_ACCEPTED;
+        }
+        char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+        fmt_t f;
+        fmt_init(&f, t, sizeof t);
+        fmt_str(&f, "params: reload failed: ");
+        fmt_str(&f, storage_error_text(rc));
+        app_statustext(a, MAV_SEVERITY_WARNING, t);
+        return MAV_RESULT_FAILED;
+    }
+    if (isfinite(action) && fabsf(action - 1.0f) < 0.5f) {
+        return save_params(a) == STORAGE_OK ? MAV_RESULT_ACCEPTED : MAV_RESULT_FAILED;
+    }
+    a->counters.mav_rejected++;
+    app_statustext(a, MAV_SEVERITY_WARNING, "PREFLIGHT_STORAGE: param1 0 reloads, 1 saves");
+    return MAV_RESULT_DENIED;
+}
+
+/* ---- pot-offset calibration --------------------------------------------- */
+
+/* MAV_CMD_PREFLIGHT_CALIBRATION with param5 = 4 (the "simple" calibration
+ * slot; all other params 0) runs it; all params 0 cancels a running one. */
+#define CAL_CMD_PARAM5 4.0f
+
+static void send_cal_result(app_t *a, int k, bool stored)
+{
+    const cal_wheel_t *w = &a->cal.wheel[k];
+    mavlink_message_t msg;
+    mavlink_msg_pivot_cal_result_pack_chan(APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg,
+                                           w->offset_counts, w->sigma_counts, w->noise_counts,
+                                           (uint8_t)(k + 1), w->verdict, stored ? 1u : 0u);
+    send_msg(&msg);
+}
+
+static void tell_cal_wheel(app_t *a, int k)
+{
+    const cal_wheel_t *w = &a->cal.wheel[k];
+    char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+    fmt_t f;
+    fmt_init(&f, t, sizeof t);
+    fmt_str(&f, "cal wheel ");
+    fmt_int(&f, k + 1);
+    switch (w->verdict) {
+    case CAL_OK:
+        fmt_str(&f, " ok: ofs ");
+        fmt_float(&f, w->offset_counts, 2);
+        fmt_str(&f, "+-");
+        fmt_float(&f, w->sigma_counts, 2);
+        fmt_str(&f, ", noise ");
+        fmt_float(&f, w->noise_counts, 2);
+        break;
+    case CAL_NOISY:
+        fmt_str(&f, " too noisy: ");
+        fmt_float(&f, w->noise_counts, 2);
+        fmt_str(&f, " > CAL_NOISE_MAX ");
+        fmt_float(&f, a->params.cal_noise_max, 1);
+        break;
+    case CAL_OFFSET_RANGE:
+        fmt_str(&f, " ofs ");
+        fmt_float(&f, w->offset_counts, 1);
+        fmt_str(&f, " beyond POT_OFS_MAX ");
+        fmt_float(&f, a->params.pot_ofs_max, 1);
+        break;
+    case CAL_REVERSED:
+        fmt_str(&f, " reversed pot: counts rose ");
+        fmt_float(&f, w->move_counts, 1);
+        break;
+    case CAL_NO_MOVE:
+        fmt_str(&f, " did not move: change ");
+        fmt_float(&f, w->move_counts, 1);
+        break;
+    default:
+        fmt_str(&f, " pot fault: reads outside POT_MIN..MAX");
+        break;
+    }
+    app_statustext(a, w->verdict == CAL_OK ? MAV_SEVERITY_INFO : MAV_SEVERITY_ERROR, t);
+}
+
+static void finish_calibration(app_t *a)
+{
+    const bool ok = cal_all_ok(&a->cal);
+    bool stored = false;
+    int rc = STORAGE_OK;
+    if (ok) {
+        static const char *const names[PIVOT_WHEELS] = {"POT1_OFS", "POT2_OFS", "POT3_OFS",
+                                                        "POT4_OFS"};
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            const int i = params_find(names[k], 16u);
+            if (i >= 0) {
+                (void)params_set(&a->params, (uint16_t)i, a->cal.wheel[k].offset_counts);
+            }
+        }
+        rc = save_params(a);
+        stored = rc == STORAGE_OK;
+    }
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        send_cal_result(a, k, stored);
+        tell_cal_wheel(a, k);
+    }
+    if (ok) {
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            static const char *const names[PIVOT_WHEELS] = {"POT1_OFS", "POT2_OFS", "POT3_OFS",
+                                                            "POT4_OFS"};
+            const int i = params_find(names[k], 16u);
+            if (i >= 0) {
+                send_param(a, (uint16_t)i); /* ground stations see the new values */
+            }
+        }
+    }
+    app_statustext(a, stored ? MAV_SEVERITY_NOTICE : MAV_SEVERITY_ERROR,
+                   stored ? "calibration done: offsets stored"
+                          : (ok ? "calibration done: offsets NOT stored (save failed)"
+                                : "calibration failed: nothing stored"));
+    /* Restart the control from the new offsets. The wheels were straight and
+     * the move went out and back: hold setpoint 0 (control_init zeroes it). */
+    control_init(&a->ctl, &a->params);
+    if (ok) {
+        a->ctl.started = true;
+        a->ctl.last_us = a->now_us;
+    }
+}
+
+static uint8_t calibration_command(app_t *a, const mavlink_command_long_t *c)
+{
+    const float others[6] = {c->param1, c->param2, c->param3, c->param4, c->param6, c->param7};
+    bool others_zero = true;
+    for (int i = 0; i < 6; i++) {
+        if (!isfinite(others[i]) || fabsf(others[i]) >= 0.5f) {
+            others_zero = false;
+        }
+    }
+    const bool p5_zero = isfinite(c->param5) && fabsf(c->param5) < 0.5f;
+    const bool p5_pots = isfinite(c->param5) && fabsf(c->param5 - CAL_CMD_PARAM5) < 0.5f;
+    if (others_zero && p5_zero) {
+        if (cal_running(&a->cal)) {
+            cal_abort(&a->cal);
+            control_init(&a->ctl, &a->params);
+            app_statustext(a, MAV_SEVERITY_WARNING, "calibration cancelled: nothing stored");
+        }
+        return MAV_RESULT_ACCEPTED;
+    }
+    if (!(others_zero && p5_pots)) {
+        a->counters.mav_rejected++;
+        app_statustext(a, MAV_SEVERITY_WARNING, "calibration: only param5=4 (pot offsets)");
+        return MAV_RESULT_UNSUPPORTED;
+    }
+    if (cal_running(&a->cal)) {
+        return MAV_RESULT_TEMPORARILY_REJECTED;
+    }
+    cal_start(&a->cal, &a->params, a->now_us);
+    a->cal_phase_told = CAL_SETTLE;
+    app_statustext(a, MAV_SEVERITY_NOTICE, "calibration: pot offsets, wheels straight");
+    return MAV_RESULT_ACCEPTED;
+}
+
+/* One calibration step after control_step: override steering, hold drive. */
+static void step_calibration(app_t *a, uint64_t now_us)
+{
+    if ((a->in.inhibit & FLAG_CAN_LOSS) != 0u) {
+        cal_abort(&a->cal);
+        control_init(&a->ctl, &a->params);
+        app_statustext(a, MAV_SEVERITY_ERROR, "calibration aborted: CAN lost, nothing stored");
+        return;
+    }
+    float steer[PIVOT_WHEELS];
+    const bool done = cal_step(&a->cal, &a->params, a->in.pot_counts, a->in.pots_fresh, now_us,
+                               steer);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        const bool faulted = (a->out.flags & FLAG_POT_FAULT(k)) != 0u;
+        a->out.steer_cmd[k] = faulted ? 0.0f : steer[k];
+        a->out.drive_cmd[k] = 0.0f;
+    }
+    a->out.flags |= FLAG_CALIBRATING;
+    if (a->cal.phase != a->cal_phase_told) {
+        a->cal_phase_told = a->cal.phase;
+        if (a->cal.phase == CAL_SAMPLE) {
+            char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+            fmt_t f;
+            fmt_init(&f, t, sizeof t);
+            fmt_str(&f, "calibration: sampling pots for ");
+            fmt_int(&f, (int32_t)(a->cal.sample_us / 1000u));
+            fmt_str(&f, " ms");
+            app_statustext(a, MAV_SEVERITY_INFO, t);
+        } else if (a->cal.phase == CAL_MOVE_OUT) {
+            app_statustext(a, MAV_SEVERITY_INFO, "calibration: polarity check (small move)");
+        }
+    }
+    if (done) {
+        finish_calibration(a);
+    }
 }
 
 /* ---- MAVLink input ------------------------------------------------------ */
@@ -306,6 +614,12 @@ static void on_command_long(app_t *a, const mavlink_message_t *msg)
         app_clear_faults(a);
         result = MAV_RESULT_ACCEPTED;
         break;
+    case MAV_CMD_PREFLIGHT_STORAGE:
+        result = storage_command(a, c.param1);
+        break;
+    case MAV_CMD_PREFLIGHT_CALIBRATION:
+        result = calibration_command(a, &c);
+        break;
     case MAV_CMD_REQUEST_MESSAGE:
         if (c.param1 > 54999.5f && c.param1 < 55000.5f) {
             send_status(a);
@@ -354,9 +668,15 @@ static void on_param_set(app_t *a, const mavlink_message_t *msg)
         reject_param(a, s.param_id, sizeof s.param_id, "unknown parameter", 0.0f, -1);
         return;
     }
+    const float before = params_get(&a->params, (uint16_t)i);
     const int rc = set_param(a, (uint16_t)i, s.param_value);
     if (rc != 0) {
         reject_param(a, s.param_id, sizeof s.param_id, param_error_text(rc), s.param_value, i);
+    } else {
+        const float after = params_get(&a->params, (uint16_t)i);
+        if (memcmp(&before, &after, sizeof before) != 0 || a->param_fault || !a->storage.valid) {
+            (void)save_params(a); /* saved before the answer: an answered set persists */
+        }
     }
     send_param(a, (uint16_t)i);
 }
@@ -516,15 +836,20 @@ static void watch_stalls(app_t *a)
     const params_t *p = &a->params;
     const uint64_t stall_us = (uint64_t)p->stall_ms * 1000u;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        const float est = a->out.estimate_rad[k];
+        /* the raw pot, not the estimate: did the pivot physically move? */
+        const float est = control_pot_to_rad(p, k, a->in.pot_counts[k]);
         const bool pushing = fabsf(a->out.steer_cmd[k]) >= p->stall_cmd;
-        if (a->stalled[k] || !pushing || fabsf(est - a->stall_ref_rad[k]) > STALL_MOVE_RAD) {
-            a->stall_watch[k] = pushing && !a->stalled[k];
+        if (a->stalled[k] || !pushing) {
+            a->stall_watch[k] = false;
+            continue;
+        }
+        if (!a->stall_watch[k] || fabsf(est - a->stall_ref_rad[k]) > STALL_MOVE_RAD) {
+            a->stall_watch[k] = true; /* (re)start the window where the pivot is now */
             a->stall_since_us[k] = a->now_us;
             a->stall_ref_rad[k] = est;
             continue;
         }
-        if (a->stall_watch[k] && a->now_us - a->stall_since_us[k] >= stall_us) {
+        if (a->now_us - a->stall_since_us[k] >= stall_us) {
             a->stalled[k] = true;
             char t[51];
             fmt_t f;
@@ -626,9 +951,15 @@ void app_step(app_t *a, uint64_t now_us)
     if (a->steps == 0u) {
         app_statustext(a, MAV_SEVERITY_INFO, FIRMWARE_VERSION_STR " started");
     }
-    a->in.inhibit = failsafes(a);
+    a->in.inhibit = failsafes(a) | (a->param_fault ? FLAG_PARAM_FAULT : 0u);
     control_step(&a->ctl, &a->params, &a->in, now_us, &a->out);
+    if (cal_running(&a->cal)) {
+        step_calibration(a, now_us);
+    }
     a->in.pots_fresh = false;
+    if (a->param_fault && !a->param_fault_told && a->gcs_seen) {
+        tell_param_fault(a); /* the boot-time text went out before anyone listened */
+    }
     watch_stalls(a);
     a->steps++;
     send_commands(&a->out);

@@ -15,9 +15,11 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "calibrate.h"
 #include "control.h"
 #include "params.h"
 #include "pcf.h"
+#include "storage.h"
 
 #define APP_SYSID 1u
 #define APP_COMPID 1u /* MAV_COMP_ID_AUTOPILOT1 */
@@ -89,11 +91,26 @@ typedef struct {
     uint64_t next_hb_us;
     uint64_t next_counters_us;
     uint32_t last_flags;
+
+    /* parameter storage and calibration */
+    storage_state_t storage;
+    bool param_fault;          /* running on defaults: storage empty, corrupt or failing */
+    bool param_fault_told;     /* the fault's STATUSTEXT reached a ground station */
+    int8_t param_fault_rc;     /* STORAGE_E* of the fault */
+    int16_t param_fault_index; /* STORAGE_EVALUE: the first param reset to default */
+    cal_t cal;
+    uint8_t cal_phase_told;
 } app_t;
 
 /* Initialise with defaults, then load stored params when the port has storage.
  * rate_hz: control rate (for real-time stepping and telemetry maths). */
 void app_init(app_t *a, uint32_t rate_hz);
+
+/* Load the stored params (after app_init; a port without storage skips it).
+ * Empty or corrupt storage: defaults, FLAG_PARAM_FAULT and a STATUSTEXT
+ * (repeated to the first ground station that sends a heartbeat).
+ * Returns 0 or the STORAGE_E* code. */
+int app_load_params(app_t *a);
 
 /* The port's clock (real time). In lockstep the tick time sets it. */
 void app_set_time(app_t *a, uint64_t now_us);

@@ -48,7 +48,8 @@ void control_apply_params(control_t *c, const params_t *p)
     fill_drive_cfg(&d, p);
     const bool geometry = (d.wheel_base_in > c->drive_cfg.wheel_base_in ||
                            d.wheel_base_in < c->drive_cfg.wheel_base_in ||
-                           d.track_in > c->drive_cfg.track_in || d.track_in < c->drive_cfg.track_in);
+                           d.track_in > c->drive_cfg.track_in || d.track_in < c->drive_cfg.track_in ||
+                           d.lim_rad > c->drive_cfg.lim_rad || d.lim_rad < c->drive_cfg.lim_rad);
     const bool travel = d.mode != c->drive_cfg.mode || d.orientation != c->drive_cfg.orientation;
     c->drive_cfg = d;
     if (geometry) {
@@ -74,7 +75,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     c->last_us = now_us;
 
     const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate,
-                               p->kf_u_rate, p->kf_u_tau};
+                               p->kf_u_rate, p->kf_u_tau, p->kf_u_db};
     uint32_t flags = in->inhibit;
     float est[PIVOT_WHEELS];
     for (int k = 0; k < PIVOT_WHEELS; k++) {

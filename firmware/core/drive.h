@@ -122,6 +122,18 @@ float drive_theta_max_rad(uint8_t mode, uint8_t bias);
  * Cost: one sinf/cosf pair, two atan2f, two sqrtf. */
 int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t);
 
+/* The same turn from the ICR, one tanf, four atan2f and four sqrtf: the
+ * direct-trigonometry baseline of bench/step_cost (STEERING_DIRECT). */
+int drive_turn_direct(uint8_t mode, uint8_t bias, float x, drive_turn_t *t);
+
+/* 1 if table entry i of that mode and bias was limited by the arc, 0 if not,
+ * -1 for a bad mode, bias or index. */
+int drive_table_limited(uint8_t mode, uint8_t bias, int i);
+
+/* Range of the note's table that stick x in [-1, 1] falls in:
+ * [-1, -0.95) -> 0, ..., [-0.05, 0.05) -> n/2, ..., [0.95, 1] -> n. */
+int drive_table_index(float x);
+
 /* Compute module states. NaN or out-of-range stick axes are treated as 0 or
  * clamped into [-1, 1]. Cost: bounded, no allocation. */
 void drive_compute(drive_state_t *s, const drive_cfg_t *cfg, const joystick_t *js,

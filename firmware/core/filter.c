@@ -97,7 +97,7 @@ void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd,
         f->cmd_rate_rads = 0.0f;
         return;
     }
-    const float target = cfg->u_rate * steer_cmd;
+    const float target = fabsf(steer_cmd) < cfg->u_db ? 0.0f : cfg->u_rate * steer_cmd;
     if (!(cfg->u_tau > 0.0f)) {
         f->u_rads = target;
         f->cmd_rate_rads = target;

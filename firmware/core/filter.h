@@ -57,6 +57,7 @@ typedef struct {
     float gate;    /* innovation gate in standard deviations, 0 = off */
     float u_rate;  /* pivot rate at full steering command (rad/s), 0 = no control input */
     float u_tau;   /* steering motor time constant (s) */
+    float u_db;    /* steering motor deadband: |command| below it does not move (frac) */
 } filter_cfg_t;
 
 /* Results of filter_update. */
@@ -75,7 +76,8 @@ void filter_reset(pivot_filter_t *f);
 int filter_update(pivot_filter_t *f, const filter_cfg_t *cfg, float meas_rad, float dt_s);
 
 /* The steering command steer_cmd (in [-1, 1]) is applied for the next dt_s:
- * model the motor as a first-order lag (u_tau) toward u_rate * steer_cmd and
+ * model the motor as a first-order lag (u_tau) toward u_rate * steer_cmd (0
+ * while |steer_cmd| < u_db) and
  * set f->u_rads to its mean rate over dt_s (the next predict's control input).
  * u_rate = 0 (or bad input) gives u_rads = 0. Cannot fail; one expf. */
 void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd, float dt_s);

@@ -44,12 +44,13 @@
     X(stall_ms,      "STALL_MS",     PARAM_INT,    50.0f, 10000.0f,  500.0f)   \
     X(stall_cmd,     "STALL_CMD",    PARAM_REAL,    0.05f,  1.0f,      0.5f)   \
     X(kf_q_angle,    "KF_Q_ANG",     PARAM_REAL,    0.0f,   1.0f,     1e-6f)   \
-    X(kf_q_rate,     "KF_Q_RATE",    PARAM_REAL,    0.0f, 100.0f,     0.5f)    \
-    X(kf_r,          "KF_R",         PARAM_REAL,   1e-8f,   1.0f,    2e-4f)    \
-    X(kf_gate,       "KF_GATE",      PARAM_REAL,    0.0f,  100.0f,    4.0f)    \
+    X(kf_q_rate,     "KF_Q_RATE",    PARAM_REAL,    0.0f, 100.0f,    0.02f)    \
+    X(kf_r,          "KF_R",         PARAM_REAL,   1e-8f,   1.0f,  1.9e-4f)    \
+    X(kf_gate,       "KF_GATE",      PARAM_REAL,    0.0f,  100.0f,    5.0f)    \
     X(kf_enable,     "KF_ENABLE",    PARAM_INT,     0.0f,    1.0f,    1.0f)    \
     X(kf_u_rate,     "KF_U_RATE",    PARAM_REAL,    0.0f,  100.0f,   12.0f)    \
     X(kf_u_tau,      "KF_U_TAU",     PARAM_REAL,    0.0f,    1.0f,   0.03f)    \
+    X(kf_u_db,       "KF_U_DB",      PARAM_REAL,    0.0f,    0.5f,   0.02f)    \
     X(cal_time_ms,   "CAL_TIME_MS",  PARAM_INT,   100.0f, 60000.0f, 2000.0f)   \
     X(cal_noise_max, "CAL_NOISE_MAX", PARAM_REAL,   0.1f,  50.0f,     10.0f)
 

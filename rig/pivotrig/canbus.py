@@ -190,9 +190,8 @@ class PivotTcpBus(BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             if deadline is not None:
-                remaining = deadline - time.monotonic()
-                if remaining < 0:
-                    return None
+                # timeout 0 still looks once (the real-time plant polls with 0)
+                remaining = max(0.0, deadline - time.monotonic())
                 r, _, _ = select.select([self._sock], [], [], remaining)
                 if not r:
                     return None

@@ -1,4 +1,4 @@
-"""pivotrig command line: run, sitl (and more as the rig grows)."""
+"""pivotrig command line: run, sitl, calibrate (and more as the rig grows)."""
 
 from __future__ import annotations
 
@@ -30,13 +30,31 @@ def _print_report(rep: dict, out: Path) -> None:
     print(f"  plot:   {out / 'report.png'}")
 
 
+def _signing_key(text: str | None) -> bytes | None:
+    """A MAVLink 2 signing key: 64 hex digits, or @FILE holding them."""
+    if not text:
+        return None
+    if text.startswith("@"):
+        text = Path(text[1:]).read_text().strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise RigError("--signing-key: expected 64 hex digits (a 32-byte key) or @FILE")
+    return key
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
     from .scenario import load_scenario
 
     scn = load_scenario(args.scenario)
     out = Path(args.out)
-    result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware)
+    key = _signing_key(args.signing_key)
+    result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware,
+                               on_firmware_loss=args.on_firmware_loss, signing_key=key,
+                               target=args.target)
     assert rep is not None
     sim_s = scn.duration_s
     rep_run = rep.get("run", {})
@@ -82,6 +100,32 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import calibrate, format_result
+    from .link import MavLink
+
+    if not args.yes:
+        try:
+            input("align all four wheels straight, then press Enter (Ctrl-C cancels) ")
+        except EOFError:
+            raise RigError("calibrate: no operator input (stdin closed): use --yes to skip "
+                           "the prompt") from None
+    link = MavLink(args.url)
+    try:
+        def _progress(frac: float, msg: str) -> None:
+            bar = "#" * int(frac * 30)
+            print(f"\r  [{bar:<30}] {frac * 100:3.0f}%  {msg[:50]:<50}", end="", flush=True)
+
+        res = calibrate(link, cal_time_ms=args.cal_time_ms,
+                        progress=None if args.no_progress else _progress)
+    finally:
+        if not args.no_progress:
+            print()
+        link.close()
+    print(format_result(res))
+    return 0 if res.stored else EXIT_FAIL
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pivotrig", description="HIL test rig for pivot-wheel drive firmware")
     sub = p.add_subparsers(dest="command", required=True)
@@ -89,8 +133,16 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario against the firmware in lockstep")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png)")
-    r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    r.add_argument("--target", choices=("sitl", "qemu"), default="sitl",
+                   help="where the firmware runs: sitl (pivot-sitl, default) or qemu "
+                   "(the STM32F405 image build-m4/pivot-m4.elf under qemu-system-arm)")
+    r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl), or "
+                   "with --target qemu the M4 ELF (default: build-m4/pivot-m4.elf)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--on-firmware-loss", choices=("abort", "restart"), default="abort",
+                   help="when the firmware dies mid-run: abort (default) or restart it and go on")
+    r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE); "
+                   "the firmware is started with it and the rig signs")
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sitl", help="firmware + plant in real time for a ground station")
@@ -100,6 +152,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--firmware", help="pivot-sitl binary")
     s.add_argument("--duration", type=float, help="stop after this many seconds")
     s.set_defaults(func=cmd_sitl)
+
+    c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
+    c.add_argument("--url", default="tcp:127.0.0.1:5760",
+                   help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")
+    c.add_argument("--yes", action="store_true", help="skip the alignment prompt (automation)")
+    c.add_argument("--cal-time-ms", type=int, help="set CAL_TIME_MS (sampling time) first")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.set_defaults(func=cmd_calibrate)
     return p
 
 

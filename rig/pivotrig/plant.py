@@ -68,7 +68,8 @@ class Plant:
     State (read freely, do not assign): ``t_us``, ``angle_rad``, ``rate_rads``,
     ``wheel_mps`` (rolling speeds), ``x_m``, ``y_m``, ``yaw_rad`` (world frame, yaw
     continuous, not wrapped), ``vx_mps``, ``vy_mps``, ``wz_rads`` (body frame).
-    ``bad_cmd_count`` counts commands clamped into [-1, 1] or NaN replaced by 0.
+    ``bad_cmd_count`` counts commands clamped into [-1, 1] or NaN replaced by 0;
+    ``spike_count[k]`` the wiper spikes in the samples ``pot_counts`` returned for wheel k+1.
     """
 
     def __init__(self, cfg: PlantConfig, lft: int) -> None:
@@ -111,6 +112,8 @@ class Plant:
         self._noisy = cfg.pot_noise_counts > 0.0 or cfg.pot_spike_prob > 0.0
         self._noise: list[float] = []
         self._noise_i = 0
+        self._spikes: list[int] = []  # per noise sample: 1 where a wiper spike was added
+        self.spike_count = [0, 0, 0, 0]  # spikes in the samples pot_counts returned
 
     # ---------------------------------------------------------------- views
 
@@ -328,6 +331,7 @@ class Plant:
             hit = self._rng.random((_NOISE_BLOCK, 4)) < cfg.pot_spike_prob
             sign = np.where(self._rng.random((_NOISE_BLOCK, 4)) < 0.5, -1.0, 1.0)
             block += hit * sign * cfg.pot_spike_counts
+            self._spikes = hit.ravel().astype(int).tolist()
         self._noise = block.ravel().tolist()
         self._noise_i = 0
 
@@ -353,9 +357,23 @@ class Plant:
             c3 += n[i + 2]
             c4 += n[i + 3]
             self._noise_i = i + 4
+            if self._spikes:
+                sp, cnt = self._spikes, self.spike_count
+                cnt[0] += sp[i]
+                cnt[1] += sp[i + 1]
+                cnt[2] += sp[i + 2]
+                cnt[3] += sp[i + 3]
         counts = [0 if c < 0.5 else POT_MAX if c >= POT_MAX else int(c + 0.5)
                   for c in (c1, c2, c3, c4)]
+        railed = False
         for k, start, end, rail in self._rails:
             if start <= t < end:
                 counts[k] = rail
+                railed = True
+        if railed and self._spikes:  # a spike on a railed sample never reached the pot
+            i = self._noise_i - 4
+            for k, start, end, _ in self._rails:
+                if start <= t < end and self._spikes[i + k]:
+                    self.spike_count[k] -= 1
+                    self._spikes[i + k] = 0
         return counts

@@ -75,6 +75,7 @@ class _Run:
         self.mode = tel["mode"]
         self.orientation = tel["orientation"]
         self.tel_lft = tel["lft"]
+        self.tel_steering = tel["steering"] if "steering" in tel else None
         self.t = truth["t_s"]
         self.truth = np.degrees(truth["angle"])
         self.odom = arrays["odom"]
@@ -395,6 +396,84 @@ def check_flags_seen(run: _Run, names: list[str]) -> list[Verdict]:
     return out
 
 
+def check_turn_radius(run: _Run, spec: dict[str, Any]) -> list[Verdict]:
+    """Steady-state turn of snake / automobile: the radius of the centre's path from
+    odometry (|v| / |yaw rate|, median over the window) against the steering law's for
+    that stick x, mode, bias and steering (steering.py); the yaw sign (x > 0 turns right
+    going forward) and the travel direction (toward the front the orientation picks).
+    Window: window_s if given, else the last stretch with stick x at spec x, |y| >= the
+    deadband, drive on, from settle_s after its start."""
+    from . import steering
+
+    name = "turn_radius"
+    o = run.odom
+    if not run.has_tel or not len(o["t_s"]):
+        return [_verdict(name, False, "no telemetry or no odometry recorded")]
+    x_want, tol = float(spec["x"]), float(spec["tol_frac"])
+    x, y = _sticks_at(run)
+    turning = {MODES["snake"], MODES["auto"]}
+    off = _DRIVE_OFF_BITS | FLAGS["drive_interlock"]
+    on = ((np.abs(x - x_want) < 1e-3) & (np.abs(y) >= STICK_DEADBAND)
+          & np.isin(run.mode, list(turning)) & ((run.flags & off) == 0))
+    idx = np.flatnonzero(on)
+    if not len(idx):
+        return [_verdict(name, False, f"no telemetry sample in snake/auto mode with stick "
+                                      f"x={x_want:g}, |y| >= {STICK_DEADBAND} and drive on")]
+    if spec.get("window_s") is not None:
+        lo, hi = (float(v) for v in spec["window_s"])
+    else:
+        breaks = np.flatnonzero(np.diff(idx) > 1)
+        first = idx[breaks[-1] + 1] if len(breaks) else idx[0]
+        lo, hi = float(run.tel_t[first]) + float(spec["settle_s"]), float(run.tel_t[idx[-1]])
+    sel_tel = on & (run.tel_t >= lo) & (run.tel_t <= hi)
+    sel = (o["t_s"] >= lo) & (o["t_s"] <= hi)
+    if hi <= lo or not sel_tel.any() or not sel.any():
+        return [_verdict(name, False, f"steady window [{lo:.3f}, {hi:.3f}] s is empty "
+                                      f"(shorten settle_s or hold the stick longer)")]
+    modes = set(run.mode[sel_tel].tolist())
+    orients = set(run.orientation[sel_tel].tolist())
+    steers = set(run.tel_steering[sel_tel].tolist()) if run.tel_steering is not None else {
+        0 if run.scenario.firmware.steering == "table" else 1}
+    signs = set(np.sign(y[sel_tel]).tolist())
+    if len(modes) > 1 or len(orients) > 1 or len(steers) > 1 or len(signs) > 1:
+        return [_verdict(name, False, f"mode, orientation, steering or throttle sign changed "
+                                      f"within [{lo:.3f}, {hi:.3f}] s")]
+    mode_name = {v: k for k, v in MODES.items()}[modes.pop()]
+    orient, table, y_sign = int(orients.pop()), steers.pop() == 0, float(signs.pop())
+    params = run.scenario.firmware.params
+    want, limited = steering.centre_radius_m(
+        mode_name, orient, x_want, table, params.get("GEO_BASE_IN", 14.0),
+        params.get("GEO_TRACK_IN", 10.0), params.get("ARC_LIM_DEG", 130.0))
+    speed = np.hypot(o["vx"][sel], o["vy"][sel])
+    wz = o["wz"][sel]
+    with np.errstate(divide="ignore"):
+        radius = np.where(np.abs(wz) > 1e-6, speed / np.abs(wz), np.inf)
+    got = float(np.median(radius))
+    where = (f"{mode_name} orientation {orient} ({steering.bias_of(orient)}-bias, "
+             f"{'table' if table else 'continuous'}) x={x_want:g}, t=[{lo:.2f}, {hi:.2f}] s")
+    if math.isinf(want):
+        ok = math.isinf(got) or got > 50.0
+        out = [_verdict(name, ok, f"{where}: straight expected, measured radius {got:.3f} m")]
+    else:
+        err = abs(got - want) / want
+        out = [_verdict(name, err <= tol, (
+            f"{where}: centre path radius {got:.4f} m, steering law {want:.4f} m"
+            f"{' (arc-limited turn)' if limited else ''}, error {100 * err:.2f}% "
+            f"(tol {100 * tol:g}%)"))]
+    if x_want != 0.0:
+        w = float(np.median(wz))
+        expect_sign = -math.copysign(1.0, x_want) * y_sign
+        out.append(_verdict(f"{name}.yaw_sign", w * expect_sign > 0, (
+            f"{where}: median yaw rate {w:+.3f} rad/s, expected "
+            f"{'clockwise (turns right)' if expect_sign < 0 else 'counter-clockwise (left)'}")))
+    th = ORIENTATION_RAD[orient]
+    along = float(np.median(o["vx"][sel] * math.cos(th) + o["vy"][sel] * math.sin(th)))
+    out.append(_verdict(f"{name}.front", along * y_sign > 0, (
+        f"{where}: median body velocity along the orientation's front {along:+.3f} m/s "
+        f"with throttle {'+' if y_sign > 0 else '-'}")))
+    return out
+
+
 CHECKS: dict[str, Checker] = {
     "max_abs_angle_deg": check_max_abs_angle,
     "settle": check_settle,
@@ -403,6 +482,7 @@ CHECKS: dict[str, Checker] = {
     "odom_final": check_odom_final,
     "flags_never": check_flags_never,
     "flags_seen": check_flags_seen,
+    "turn_radius": check_turn_radius,
 }
 
 
@@ -413,40 +493,113 @@ def evaluate(scenario: Scenario, arrays: Arrays) -> dict[str, Any]:
     for key, checker in CHECKS.items():
         if key in scenario.expect:
             expectations += checker(run, scenario.expect[key])
+    metrics = _metrics(run)
+    est = estimator_arrays(scenario, arrays)
+    arrays["estimator"] = est  # for plot(): the same arrays go to it (runner.write_outputs)
+    metrics["filter"] = filter_metrics(run, arrays, est)
     return {
         "scenario": scenario.name,
         "passed": all(e["passed"] for e in expectations),
-        "metrics": _metrics(run),
+        "metrics": metrics,
         "expectations": expectations,
     }
+
+
+# --------------------------------------------------------------------------- pot filter
+
+
+def estimator_arrays(scenario: Scenario | None, arrays: Arrays) -> dict[str, np.ndarray]:
+    """At the telemetry times: the raw pot angle ("raw", rad, (N, 4), converted as the
+    firmware does) and the rig's own filterpy estimate over the raw pot telemetry ("rig"),
+    with the firmware params of the scenario (params.h defaults without one)."""
+    from . import estimator
+
+    tel = arrays["telemetry"]
+    cfg = estimator.KfConfig.from_params(scenario.firmware.params if scenario else {})
+    rig, rejects = estimator.estimate(tel["t_s"], tel["pot_counts"].reshape(-1, 4),
+                                      tel["steer"].reshape(-1, 4), cfg)
+    raw = estimator.pot_to_rad(tel["pot_counts"].reshape(-1, 4), cfg.pot_ofs)
+    valid = (tel["pot_counts"] >= cfg.pot_min) & (tel["pot_counts"] <= cfg.pot_max)
+    return {"t_s": tel["t_s"], "raw": raw, "raw_valid": valid.reshape(-1, 4), "rig": rig,
+            "rig_rejects": rejects}
+
+
+def _rms_deg(e: np.ndarray) -> float | None:
+    return _f(math.degrees(math.sqrt(float(np.mean(e * e))))) if len(e) else None
+
+
+def filter_metrics(run: _Run, arrays: Arrays, est: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Per wheel, over the steady samples at the telemetry rate (settled, pot valid, no
+    fault of that wheel): RMS (deg) of raw pot - truth, firmware estimate - truth, rig
+    estimate - truth, truth - setpoint (tracking); steering chatter = sum |du| per second
+    between consecutive steady telemetry samples; the firmware's and the rig's reject
+    counts at the end."""
+    tel = arrays["telemetry"]
+    truth = arrays["truth"]
+    wheels: list[dict[str, Any]] = []
+    n = len(run.tel_t)
+    if not (n and run.has_truth):
+        return {"wheels": wheels, "samples_per_s": None}
+    i = np.maximum(np.searchsorted(truth["t_s"], run.tel_t, side="right") - 1, 0)
+    true_rad = truth["angle"][i]
+    period = float(np.median(np.diff(run.tel_t))) if n > 1 else math.nan
+    for k in range(4):
+        sel = (run.steady_mask(k, run.tel_t) & est["raw_valid"][:, k]
+               & ((run.flags & _wheel_fault_bits(k)) == 0))
+        tr = true_rad[sel, k]
+        pairs = sel[1:] & sel[:-1]
+        du = np.abs(np.diff(tel["steer"][:, k]))[pairs]
+        wheels.append({
+            "wheel": k + 1,
+            "samples": int(sel.sum()),
+            "raw_pot_error_rms_deg": _rms_deg(est["raw"][sel, k] - tr),
+            "fw_estimate_error_rms_deg": _rms_deg(tel["estimate"][sel, k] - tr),
+            "rig_estimate_error_rms_deg": _rms_deg(est["rig"][sel, k] - tr),
+            "tracking_rms_deg": _rms_deg(tr - tel["setpoint"][sel, k]),
+            "chatter_per_s": _f(float(du.sum()) / (len(du) * period)) if len(du) else None,
+            "fw_rejects": int(tel["reject_count"][-1, k]),
+            "rig_rejects": int(est["rig_rejects"][k]),
+        })
+    return {"wheels": wheels, "samples_per_s": _f(1.0 / period)}
 
 
 # --------------------------------------------------------------------------- plot
 
 _PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from above, N up
+_WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front"}
 
 
 def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
-    """Setpoint/truth/estimate per wheel (laid out as on the robot, front up), the path
-    from odometry and the drive commands, written as a PNG."""
+    """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
+    out as on the robot, front up), the path from odometry and the drive commands, written
+    as a PNG. arrays["estimator"] (left by evaluate) is used when present."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
+    filt = arrays.get("estimator") or estimator_arrays(None, arrays)
     fig = Figure(figsize=(12, 10), dpi=80)
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(3, 2)
+    # fixed margins: tight_layout would cost a second full draw
+    grid = fig.add_gridspec(3, 2, left=0.06, right=0.98, bottom=0.05, top=0.93, hspace=0.38,
+                            wspace=0.16)
     for wheel, (row, col) in _PANEL_OF_WHEEL.items():
         ax = fig.add_subplot(grid[row, col])
         k = wheel - 1
+        if len(filt["t_s"]):
+            ax.plot(filt["t_s"], np.degrees(filt["raw"][:, k]), lw=0.5, color="0.7",
+                    label="raw pot", zorder=1)
         ax.plot(truth["t_s"], np.degrees(truth["angle"][:, k]), lw=1.0, label="truth")
         ax.step(tel["t_s"], np.degrees(tel["setpoint"][:, k]), where="post", lw=1.0,
                 label="setpoint")
         ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
                 label="estimate")
+        if len(filt["t_s"]):
+            ax.plot(filt["t_s"], np.degrees(filt["rig"][:, k]), lw=0.8, ls=":",
+                    label="rig estimate (filterpy)")
         for lim in (-135.0, 135.0):
             ax.axhline(lim, color="red", lw=0.6, ls=":")
-        ax.set_title(f"pivot {wheel}", fontsize=9)
+        ax.set_title(f"pivot {wheel} ({_WHEEL_NAME[wheel]})", fontsize=9)
         ax.set_ylabel("angle (deg)")
         ax.set_xlabel("t (s)")
         ax.grid(True, lw=0.3)
@@ -471,5 +624,4 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
     ax.legend(fontsize=7, ncol=4, loc="lower right")
     ax.grid(True, lw=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
     fig.savefig(path_png)

@@ -31,6 +31,7 @@ from .protocol import MODES, codec, mav
 from .record import RunRecord
 from .scenario import Event, Joystick, Scenario
 from .sitl import SitlProcess
+from .qemu import QemuProcess
 
 STEER_ID = 0x120
 DRIVE_ID = 0x121
@@ -68,19 +69,46 @@ class RunResult:
 
 
 class FirmwareTarget:
-    """Where the firmware runs: a pivot-sitl process (lockstep)."""
+    """Where the firmware runs: a pivot-sitl process (lockstep).
+
+    Its parameter storage is a file that outlives the process, as flash
+    outlives a reset: a restart after a crash finds the params it had.
+    """
+
+    name = "sitl"
+    telemetry_hz_max = 1000
 
     def __init__(self, rate_hz: int, binary: str | None = None,
-                 params_file: str | os.PathLike[str] | None = None) -> None:
-        self.proc = SitlProcess(binary=binary, rate_hz=rate_hz, lockstep=True,
-                                params_file=params_file)
+                 params_file: str | os.PathLike[str] | None = None,
+                 signing_key: bytes | None = None) -> None:
+        self.rate_hz = rate_hz
+        self.binary = binary
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        if params_file is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="pivot-params-")
+            params_file = Path(self._tmp.name) / "params.bin"
+        self.params_file = params_file
+        self.extra = ["--signing-key", signing_key.hex()] if signing_key else []
+        self.proc = self._new_proc()
+
+    def _new_proc(self) -> SitlProcess:
+        return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=True,
+                           params_file=self.params_file, extra_args=self.extra)
 
     def start(self) -> tuple[str, str]:
         self.proc.start()
         return self.proc.mavlink_url, self.proc.can_channel
 
+    def restart(self) -> tuple[str, str]:
+        self.proc.stop()
+        self.proc = self._new_proc()
+        return self.start()
+
     def alive(self) -> bool:
         return self.proc.alive()
+
+    def kill(self) -> None:
+        self.proc.kill()
 
     def wait_exit(self, timeout: float) -> bool:
         """True when the firmware has exited (waiting up to timeout for it)."""
@@ -91,13 +119,90 @@ class FirmwareTarget:
 
     def stop(self) -> None:
         self.proc.stop()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+
+class QemuTarget:
+    """Where the firmware runs: the Cortex-M4 image under QEMU netduinoplus2 (lockstep).
+
+    Same interface as FirmwareTarget. QEMU's UARTs move ~10-16 kB/s, so the
+    telemetry rate is capped (telemetry_hz_max) and a run is slower than SITL.
+    Its flash is ROM: parameters do not survive a restart (ports/stm32f4/storage.c).
+    """
+
+    name = "qemu"
+    telemetry_hz_max = 25  # TX is not the bottleneck (crab_steps: 11.3 s wall at 10 Hz, 9.6 s at 50)
+
+    def __init__(self, rate_hz: int, image: str | None = None) -> None:
+        self.rate_hz = rate_hz
+        self.image = image
+        self.proc = QemuProcess(image=image, rate_hz=rate_hz, lockstep=True)
+
+    def start(self) -> tuple[str, str]:
+        self.proc.start()
+        return self.proc.mavlink_url, self.proc.can_channel
+
+    def wait_ready(self, link: MavLink) -> list[Any]:
+        """After both links are connected: the boot messages (see qemu.py)."""
+        return self.proc.wait_ready(link)
+
+    def restart(self) -> tuple[str, str]:
+        self.proc.stop()
+        self.proc = QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=True)
+        return self.start()
+
+    def alive(self) -> bool:
+        return self.proc.alive()
+
+    def kill(self) -> None:
+        self.proc.kill()
+
+    def wait_exit(self, timeout: float) -> bool:
+        return self.proc.wait_exit(timeout)
+
+    def describe_exit(self) -> str:
+        return self.proc.describe_exit()
+
+    def stop(self) -> None:
+        self.proc.stop()
+
+
+TARGETS = ("sitl", "qemu")
+
+
+def make_target(kind: str, rate_hz: int, binary: str | None = None,
+                params_file: str | os.PathLike[str] | None = None,
+                signing_key: bytes | None = None) -> FirmwareTarget | QemuTarget:
+    """A target by name: sitl (binary = pivot-sitl) or qemu (binary = the M4 ELF)."""
+    if kind == "sitl":
+        return FirmwareTarget(rate_hz, binary=binary, params_file=params_file,
+                              signing_key=signing_key)
+    if kind == "qemu":
+        if signing_key is not None or params_file is not None:
+            raise RigError("target qemu: signing keys and params files are SITL options")
+        return QemuTarget(rate_hz, image=binary)
+    raise RigError(f"target must be one of {', '.join(TARGETS)}, got {kind!r}")
+
+
+class FirmwareLost(Exception):
+    """The firmware went away in the middle of a tick."""
 
 
 class LockstepRun:
     """Run a DriveInput against a firmware target in lockstep."""
 
     def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
-                 target: FirmwareTarget, progress: bool = True, label: str = "") -> None:
+                 target: FirmwareTarget, progress: bool = True, label: str = "",
+                 on_firmware_loss: str = "abort", signing_key: bytes | None = None,
+                 telemetry_hz: int | None = None) -> None:
+        if on_firmware_loss not in ("abort", "restart"):
+            raise ValueError(f"on_firmware_loss must be abort or restart, got {on_firmware_loss!r}")
+        self.on_firmware_loss = on_firmware_loss
+        self.signing_key = signing_key
+        self.telemetry_hz = min(telemetry_hz or firmware_cfg.telemetry_hz,
+                                getattr(target, "telemetry_hz_max", 1000))
         self.fw = firmware_cfg
         self.drive = drive
         self.target = target
@@ -107,8 +212,11 @@ class LockstepRun:
         self.plant = Plant(plant_cfg, lft)
         self.period_us = 1_000_000 // firmware_cfg.rate_hz
         self.record = RunRecord({"rate_hz": firmware_cfg.rate_hz,
-                                 "telemetry_hz": firmware_cfg.telemetry_hz,
-                                 "plant_lft": lft})
+                                 "telemetry_hz": self.telemetry_hz,
+                                 "plant_lft": lft, "target": getattr(target, "name", "sitl")})
+        from .session import run_config  # the set-up a rig bag needs to replay this run
+
+        self.record.metadata.update(run_config(firmware_cfg, plant_cfg, drive))
         self.params: dict[str, float] = {}
         self.counters: dict[str, int] = {}
         self.last_statustext = ""
@@ -118,6 +226,8 @@ class LockstepRun:
         self._t_us = 0
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
+        self._last_fw_tick = -1
+        self.firmware_restarts: list[dict[str, Any]] = []
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -125,6 +235,10 @@ class LockstepRun:
         for m in msgs:
             t = m.get_type()
             if t == "PIVOT_STATUS":
+                if m.tick < self._last_fw_tick:
+                    rec.add_statustext(self._t_us, 4, f"rig: firmware rebooted (step counter "
+                                       f"{self._last_fw_tick} -> {m.tick})")
+                self._last_fw_tick = m.tick
                 rec.add_telemetry(m.time_usec, tuple(m.setpoint_rad), tuple(m.estimate_rad),
                                   tuple(m.pot_counts), tuple(m.steer_cmd), tuple(m.drive_cmd),
                                   m.flags, m.mode, m.orientation, tuple(m.reject_count),
@@ -171,6 +285,9 @@ class LockstepRun:
             link.param_set(d["name"], float(d["value"]))
         elif k == "fault":
             self._apply_fault(ev)
+        elif k == "command":
+            if d["command"] == "clear_faults":
+                link.command_long(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)
         else:
             raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
 
@@ -190,6 +307,8 @@ class LockstepRun:
             self._mav_muted_until_us = t1
         elif kind == "can_drop":
             self._can_dropped.append((t0, t1))
+        elif kind == "firmware_kill":
+            self.target.kill()
         else:
             raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep runner")
 
@@ -208,7 +327,7 @@ class LockstepRun:
         for name, value in fw.params.items():
             link.param_set(name, float(value))
         link.set_mode(MODES[fw.mode], int(fw.orientation))
-        link.set_message_interval(mav.MAVLINK_MSG_ID_PIVOT_STATUS, 1e6 / fw.telemetry_hz)
+        link.set_message_interval(mav.MAVLINK_MSG_ID_PIVOT_STATUS, 1e6 / self.telemetry_hz)
 
     def _check_configured(self) -> None:
         fw = self.fw
@@ -234,9 +353,7 @@ class LockstepRun:
     def run(self) -> RunResult:
         wall0 = time.perf_counter()
         try:
-            mav_url, can_channel = self.target.start()
-            self.link = MavLink(mav_url)
-            self.bus = PivotTcpBus(channel=can_channel)
+            self._connect(*self.target.start())
             self._configure()
             self._loop()
             self._drain()
@@ -245,16 +362,78 @@ class LockstepRun:
                 raise self._firmware_failed("died") from e
             raise
         finally:
-            if self.bus is not None:
-                self.bus.shutdown()
-            if self.link is not None:
-                self.link.close()
+            self._disconnect()
             self.target.stop()
         stats = {"mav_rx": self.link.rx_msgs, "mav_rx_bad": self.link.rx_bad,
                  "mav_seq_gaps": self.link.seq_gaps,
-                 "can_bad_frames": self.bus.bad_frames if self.bus else 0}
+                 "can_bad_frames": self.bus.bad_frames if self.bus else 0,
+                 "can_frames_rx": self.bus.frames_rx if self.bus else 0,
+                 "firmware_restarts": len(self.firmware_restarts)}
         return RunResult(self.record, dict(self.params), dict(self.counters),
                          time.perf_counter() - wall0, stats)
+
+    def _connect(self, mav_url: str, can_channel: str) -> None:
+        self.link = MavLink(mav_url, signing_key=self.signing_key)
+        self.bus = PivotTcpBus(channel=can_channel)
+        wait_ready = getattr(self.target, "wait_ready", None)
+        if wait_ready is not None:  # QEMU: the firmware boots once both links are up
+            self._handle(wait_ready(self.link))
+
+    def _disconnect(self) -> None:
+        if self.bus is not None:
+            self.bus.shutdown()
+        if self.link is not None:
+            self.link.close()
+
+    def _recover(self, err: BaseException) -> None:
+        """The firmware died mid-run: report it, then restart it or abort."""
+        if not self.target.wait_exit(1.0):
+            raise err
+        what = self.target.describe_exit()
+        t = self._t_us / 1e6
+        self.record.add_statustext(self._t_us, 2, f"rig: firmware lost at t={t:.3f} s ({what})")
+        if self.on_firmware_loss == "abort":
+            raise self._firmware_failed("lost (on_firmware_loss=abort)") from err
+        self._disconnect()
+        mode = self._current_mode()
+        orient = int(self.record.telemetry[-1][8]) if self.record.telemetry else self.fw.orientation
+        self._connect(*self.target.restart())
+        link = self.link
+        assert link is not None
+        link.heartbeat()
+        link.set_mode(mode, orient)
+        link.set_message_interval(mav.MAVLINK_MSG_ID_PIVOT_STATUS, 1e6 / self.telemetry_hz)
+        self.params.clear()  # what the restarted firmware holds comes back in PARAM_VALUEs
+        link.send(mav.MAVLink_param_request_list_message(1, 1))
+        self.firmware_restarts.append({"t_s": t, "cause": what})
+        self.record.add_statustext(self._t_us, 4, f"rig: firmware restarted at t={t:.3f} s")
+
+    def _send_joy(self, t_us: int) -> None:
+        assert self.link is not None
+        x, y, r = self.drive.at(t_us * 1e-6)
+        mx, my, mr = self.link.manual_control(x, y, r)
+        self.record.add_joy(t_us, my / 1000.0, mx / 1000.0, mr / 1000.0)
+
+    def _exchange(self, wire: bytes) -> tuple[bytes, bytes]:
+        """One tick on CAN: send, then the firmware's STEER_CMD and DRIVE_CMD."""
+        bus = self.bus
+        assert bus is not None
+        try:
+            bus.send_many(wire)
+            got_s = got_d = None
+            while got_s is None or got_d is None:
+                fr = bus.recv_raw(REPLY_TIMEOUT_S, SPIN_S)
+                if fr is None:
+                    self.target.wait_exit(0.5)
+                    raise FirmwareLost("no answer to the tick")
+                fid, data = fr
+                if fid == STEER_ID:
+                    got_s = data
+                elif fid == DRIVE_ID:
+                    got_d = data
+            return got_s, got_d
+        except (CanError, OSError) as e:
+            raise FirmwareLost(str(e)) from e
 
     def _loop(self) -> None:
         link, bus, plant, rec = self.link, self.bus, self.plant, self.record
@@ -266,7 +445,6 @@ class LockstepRun:
         joy_every = max(1, round(rate / self.drive.joy_hz))
         tel_every = max(1, round(rate / self.fw.telemetry_hz))
         hb_every = rate
-        at = self.drive.at
         jumps = list(self.drive.jump_times_s)
         ji = 0
         events = sorted(self.drive.events, key=lambda e: e.t_s)
@@ -281,37 +459,42 @@ class LockstepRun:
             t_us = n * period
             self._t_us = t_us
             t_s = t_us * 1e-6
-            while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
-                self._apply_event(events[ei])
-                ei += 1
-            jumped = False
-            while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
-                jumped = True
-                ji += 1
-            mav_up = t_us >= self._mav_muted_until_us
-            if mav_up and (n % joy_every == 0 or jumped):
-                x, y, r = at(t_s)
-                mx, my, mr = link.manual_control(x, y, r)
-                rec.add_joy(t_us, my / 1000.0, mx / 1000.0, mr / 1000.0)
-            if mav_up and n % hb_every == 0:
-                link.heartbeat()
+            try:
+                while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
+                    self._apply_event(events[ei])
+                    ei += 1
+                jumped = False
+                while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
+                    jumped = True
+                    ji += 1
+                mav_up = t_us >= self._mav_muted_until_us
+                if mav_up and (n % joy_every == 0 or jumped):
+                    self._send_joy(t_us)
+                if mav_up and n % hb_every == 0:
+                    link.heartbeat()
+            except LinkError:
+                if not self.target.wait_exit(0.5):
+                    raise
+                # the firmware is gone: the CAN exchange below detects and handles it
             can_up = not self._can_down(t_us)
             wire = encode_frame(TICK_ID, tick_c.encode_raw(
                 (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
             if can_up:
                 wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
-            bus.send_many(wire)
-            got_s = got_d = None
-            while got_s is None or got_d is None:
-                fr = bus.recv_raw(REPLY_TIMEOUT_S, SPIN_S)
-                if fr is None:
-                    self.target.wait_exit(0.5)
-                    raise self._firmware_failed("did not answer the tick")
-                fid, data = fr
-                if fid == STEER_ID:
-                    got_s = data
-                elif fid == DRIVE_ID:
-                    got_d = data
+            try:
+                got_s, got_d = self._exchange(wire)
+            except FirmwareLost as e:
+                if not self.target.wait_exit(1.0):
+                    raise self._firmware_failed(f"did not answer the tick: {e}") from e
+                self._recover(e)
+                link, bus = self.link, self.bus
+                assert link is not None and bus is not None
+                self._send_joy(t_us)
+                wire = encode_frame(TICK_ID, tick_c.encode_raw(
+                    (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
+                if can_up:
+                    wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
+                got_s, got_d = self._exchange(wire)
             if can_up:
                 steer = [v * inv for v in steer_c.decode_raw(got_s)]
                 drive = [v * inv for v in drive_c.decode_raw(got_d)]
@@ -321,7 +504,11 @@ class LockstepRun:
             if n % tel_every == 0:
                 rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
                              plant.vy_mps, plant.wz_rads)
-            self._poll()
+            try:
+                self._poll()
+            except LinkError:
+                if not self.target.wait_exit(0.2):
+                    raise
             if not configured:
                 self._check_configured()
                 configured = True
@@ -334,7 +521,7 @@ class LockstepRun:
     def _drain(self) -> None:
         """Telemetry of the last tick was written before its CAN answer; read it all."""
         assert self.link is not None
-        last_tel_us = self._t_us - (self._t_us % (1_000_000 // self.fw.telemetry_hz))
+        last_tel_us = self._t_us - (self._t_us % (1_000_000 // self.telemetry_hz))
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             tel = self.record.telemetry
@@ -365,7 +552,9 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: 
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         arrays = result.record.arrays()
-        bag.write_run(tmp / "bag", result.record)
+        from .session import run_metadata
+
+        bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
         rep = evaluate(arrays)
         rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
                                           "firmware_counters": result.counters,
@@ -397,14 +586,23 @@ def _json_default(o: Any) -> Any:
 
 
 def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress: bool = True,
-                 binary: str | None = None) -> tuple[RunResult, dict[str, Any] | None]:
-    """Run a scenario in lockstep against pivot-sitl; write outputs if out_dir."""
+                 binary: str | None = None, on_firmware_loss: str = "abort",
+                 signing_key: bytes | None = None, params_file: str | None = None,
+                 target: FirmwareTarget | QemuTarget | str | None = None
+                 ) -> tuple[RunResult, dict[str, Any] | None]:
+    """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
+    default pivot-sitl); write outputs if out_dir."""
     from . import report
 
-    target = FirmwareTarget(scn.firmware.rate_hz, binary=binary)
+    if target is None or isinstance(target, str):
+        target = make_target(target or "sitl", scn.firmware.rate_hz, binary=binary,
+                             params_file=params_file, signing_key=signing_key)
     run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
-                      progress=progress, label=scn.name)
+                      progress=progress, label=scn.name, on_firmware_loss=on_firmware_loss,
+                      signing_key=signing_key)
     result = run.run()
+    result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
+                                          "expect": scn.expect}
     rep = None
     if out_dir is not None:
         rep = write_outputs(out_dir, result, lambda arrays: report.evaluate(scn, arrays),

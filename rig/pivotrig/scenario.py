@@ -424,10 +424,13 @@ EXPECT: Spec = {
                              "yaw_deg": (_range, None)}), None),
     "flags_never": (_FLAG_LIST, None),
     "flags_seen": (_FLAG_LIST, None),
+    "turn_radius": (_section({"x": (_UNIT, None), "tol_frac": (_POS, 0.03),
+                              "settle_s": (_NONNEG, 1.5), "window_s": (_range, None)}), None),
 }
 SETTLE_DEFAULTS = {"tol_deg": 2.0, "within_s": 0.5}
 
-_EVENT_ACTIONS = ("mode", "orientation", "lft", "steering", "param", "fault")
+_EVENT_ACTIONS = ("mode", "orientation", "lft", "steering", "param", "fault", "command")
+COMMANDS = ("clear_faults",)  # scenario event `command:` -> firmware command
 _EVENT: Spec = {
     "t_s": (_NONNEG, None),
     "mode": (_choice(list(MODES)), None),
@@ -436,6 +439,7 @@ _EVENT: Spec = {
     "steering": (_choice(list(STEERING)), None),
     "param": (_params, None),
     "fault": (_choice(list(FAULTS)), None),
+    "command": (_choice(list(COMMANDS)), None),
     "wheel": (_WHEEL, None),
     "duration_s": (_POS, None),
 }
@@ -516,6 +520,8 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
         elif kind == "param":
             events += [Event(t, "param", {"name": n, "value": val})
                        for n, val in out["param"].items()]
+        elif kind == "command":
+            events.append(Event(t, "command", {"command": out["command"]}))
         else:
             events.append(Event(t, "fault", {"fault": fault, "wheel": out["wheel"],
                                              "duration_s": out["duration_s"]}))
@@ -530,6 +536,9 @@ def _parse_expect(chk: _Check, v: Any) -> dict[str, Any]:
         expect["odom_final"] = {k: val for k, val in odom.items() if val is not None}
         if not expect["odom_final"]:
             chk.fail("expect.odom_final", "needs at least one of x_m, y_m, yaw_deg")
+    turn = expect.get("turn_radius")
+    if turn is not None and turn["x"] is None:
+        chk.fail("expect.turn_radius.x", "missing (required: the stick x of the steady turn)")
     return expect
 
 

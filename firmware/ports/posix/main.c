@@ -304,6 +304,11 @@ int main(int argc, char **argv)
         return 2;
     }
     app_init(&g_app, (uint32_t)rate_hz);
+    if (params_file != NULL) {
+        /* without --params storage lives in memory for this run only: nothing
+         * to load, and no fault to report for it */
+        (void)app_load_params(&g_app);
+    }
     if (signing_hex != NULL) {
         uint8_t key[32];
         if (parse_key(signing_hex, key) != 0) {

@@ -12,6 +12,8 @@
 
 /* ---- core (ARMv7-M) ----------------------------------------------------- */
 #define SCB_CPACR REG32(0xE000ED88u)
+#define SCB_ICSR REG32(0xE000ED04u)
+#define SCB_ICSR_PENDSTSET (1u << 26)
 #define SCB_VTOR REG32(0xE000ED08u)
 #define SCB_AIRCR REG32(0xE000ED0Cu)
 #define SYST_CSR REG32(0xE000E010u)

@@ -1,0 +1,253 @@
+/*
+ * bench_main.c - the control step's cost on the Cortex-M4F, for
+ * bench/step_cost_m4. Runs under `qemu-system-arm -M netduinoplus2
+ * -icount shift=0 -semihosting-config enable=on,target=native`, where one
+ * guest instruction is one nanosecond of virtual time and SysTick counts the
+ * processor clock of that virtual time (QEMU models no DWT cycle counter).
+ *
+ * Calibration: a loop of a known instruction count gives instructions per
+ * SysTick count (expected 1e9 / 168e6 = 5.95). Every measurement has the
+ * cost of an empty measurement subtracted.
+ *
+ * Per valid drive mode and steering (table, continuous), BENCH_STEPS steps
+ * over a fixed joystick sweep, pots following the previous setpoints:
+ *   mode=crab steering=table m4_instr_per_step=N m4_instr_max=N app_instr_per_step=N
+ * m4_instr_per_step: control_step() alone (mean); m4_instr_max: its worst
+ * step; app_instr_per_step: app_step() with PIVOT_STATUS telemetry off
+ * (failsafes, control step, STEER_CMD/DRIVE_CMD packed and queued, the 1 Hz
+ * HEARTBEAT and PIVOT_COUNTERS amortised).
+ * Output ends with "bench: done"; exit status 0, or 1 when no mode ran.
+ */
+#include <math.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "app.h"
+#include "boot.h"
+#include "control.h"
+#include "drive.h"
+#include "fmt.h"
+#include "hal.h"
+#include "semihost.h"
+
+#define BENCH_STEPS 1024u
+#define SWEEP 64u
+#define CALIB_LOOPS 200000u
+#define CALIB_INSTR_PER_LOOP 2u /* subs + bne */
+
+static const char *const k_mode_names[6] = {"?", "crab", "snake", "auto", "tank", "swerve"};
+static const char *const k_steering_names[2] = {"table", "continuous"};
+
+static app_t g_app;
+static float g_js[SWEEP][3];
+static uint32_t g_sink;
+
+int hal_mavlink_write(const uint8_t *buf, size_t len)
+{
+    g_sink += (uint32_t)len + buf[0];
+    return HAL_OK;
+}
+
+int hal_can_send(uint16_t id, const uint8_t *data, uint8_t dlc)
+{
+    g_sink += id + dlc + (dlc > 0u ? data[0] : 0u);
+    return HAL_OK;
+}
+
+static void print_line(const char *s)
+{
+    semihost_write0(s);
+    semihost_write0("\n");
+}
+
+/* 2 instructions per pass, exactly: the count the calibration divides by. */
+static void known_loop(uint32_t n)
+{
+    __asm__ volatile("1: subs %0, %0, #1\n bne 1b" : "+r"(n)::"cc");
+}
+
+static uint64_t g_empty_counts; /* cost of one clock_cycles() pair */
+
+static uint64_t measure_empty(void)
+{
+    uint64_t best = UINT64_MAX;
+    for (int i = 0; i < 64; i++) {
+        const uint64_t t0 = clock_cycles();
+        const uint64_t t1 = clock_cycles();
+        if (t1 - t0 < best) {
+            best = t1 - t0;
+        }
+    }
+    return best;
+}
+
+static void sweep_init(void)
+{
+    /* a circle of directions at two magnitudes, rotation on and off, the
+     * centre, and full deflections: every branch of every mode */
+    for (uint32_t i = 0; i < SWEEP; i++) {
+        const float a = (float)i * (2.0f * PIVOT_PI / (float)SWEEP) * 3.0f;
+        const float m = (i & 1u) != 0u ? 1.0f : 0.45f;
+        g_js[i][0] = m * sinf(a);
+        g_js[i][1] = m * cosf(a);
+        g_js[i][2] = (i % 3u == 0u) ? 0.0f : 0.6f * sinf(0.5f * a);
+        if (i % 16u == 5u) {
+            g_js[i][0] = g_js[i][1] = g_js[i][2] = 0.0f;
+        }
+    }
+}
+
+static uint16_t counts_of(float angle_rad)
+{
+    const float c = POT_CENTER_COUNTS - POT_COUNTS_PER_RAD * angle_rad;
+    return (uint16_t)(c < 5.0f ? 5.0f : (c > 1018.0f ? 1018.0f : roundf(c)));
+}
+
+static void set_mode(params_t *p, uint8_t mode, uint8_t steering)
+{
+    p->drive_mode = (float)mode;
+    p->steering = (float)steering;
+}
+
+typedef struct {
+    uint64_t total;
+    uint64_t max;
+} cost_t;
+
+static void bench_control(uint8_t mode, uint8_t steering, float instr_per_count, cost_t *out)
+{
+    params_t p;
+    params_defaults(&p);
+    set_mode(&p, mode, steering);
+    static control_t c;
+    control_init(&c, &p);
+    control_apply_params(&c, &p);
+    control_in_t in;
+    memset(&in, 0, sizeof in);
+    control_out_t o;
+    memset(&o, 0, sizeof o);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        in.pot_counts[k] = (uint16_t)POT_CENTER_COUNTS;
+    }
+    in.pots_fresh = true;
+    out->total = 0u;
+    out->max = 0u;
+    uint64_t now_us = 0u;
+    for (uint32_t i = 0; i < BENCH_STEPS + 16u; i++) {
+        const uint32_t j = (i / 8u) % SWEEP; /* hold each stick for 8 steps */
+        in.js.x = g_js[j][0];
+        in.js.y = g_js[j][1];
+        in.js.r = g_js[j][2];
+        const uint64_t t0 = clock_cycles();
+        control_step(&c, &p, &in, now_us, &o);
+        const uint64_t t1 = clock_cycles();
+        now_us += 5000u;
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            /* the pivots reach the last setpoint in one step: worst case for arcs */
+            in.pot_counts[k] = counts_of(o.setpoint_rad[k]);
+        }
+        g_sink += o.flags;
+        if (i >= 16u) { /* after warm-up */
+            const uint64_t d = (t1 - t0 > g_empty_counts) ? t1 - t0 - g_empty_counts : 0u;
+            out->total += d;
+            if (d > out->max) {
+                out->max = d;
+            }
+        }
+    }
+    out->total = (uint64_t)((float)out->total * instr_per_count / (float)BENCH_STEPS + 0.5f);
+    out->max = (uint64_t)((float)out->max * instr_per_count + 0.5f);
+}
+
+static uint64_t bench_app(uint8_t mode, uint8_t steering, float instr_per_count)
+{
+    app_init(&g_app, 200u);
+    set_mode(&g_app.params, mode, steering);
+    control_apply_params(&g_app.ctl, &g_app.params);
+    g_app.status_interval_us = -1; /* no PIVOT_STATUS */
+    uint64_t total = 0u;
+    uint64_t now_us = 0u;
+    for (uint32_t i = 0; i < BENCH_STEPS + 16u; i++) {
+        const uint32_t j = (i / 8u) % SWEEP;
+        g_app.in.js.x = g_js[j][0];
+        g_app.in.js.y = g_js[j][1];
+        g_app.in.js.r = g_js[j][2];
+        g_app.in.pots_fresh = true;
+        g_app.manual_seen = g_app.pot_seen = g_app.gcs_seen = true;
+        g_app.last_manual_us = g_app.last_pot_us = g_app.last_gcs_hb_us = now_us;
+        const uint64_t t0 = clock_cycles();
+        app_step(&g_app, now_us);
+        const uint64_t t1 = clock_cycles();
+        now_us += 5000u;
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            g_app.in.pot_counts[k] = counts_of(g_app.out.setpoint_rad[k]);
+        }
+        if (i >= 16u) {
+            total += (t1 - t0 > g_empty_counts) ? t1 - t0 - g_empty_counts : 0u;
+        }
+    }
+    return (uint64_t)((float)total * instr_per_count / (float)BENCH_STEPS + 0.5f);
+}
+
+static void put_u64(fmt_t *f, uint64_t v)
+{
+    fmt_int(f, v > 0x7FFFFFFFu ? 0x7FFFFFFF : (int32_t)v);
+}
+
+int main(void)
+{
+    clock_start();
+    sweep_init();
+    g_empty_counts = measure_empty();
+
+    const uint64_t c0 = clock_cycles();
+    known_loop(CALIB_LOOPS);
+    const uint64_t c1 = clock_cycles();
+    const uint64_t calib = c1 - c0 - g_empty_counts;
+    const float instr_per_count =
+        (float)(CALIB_LOOPS * CALIB_INSTR_PER_LOOP) / (float)(calib > 0u ? calib : 1u);
+
+    char line[120];
+    fmt_t f;
+    fmt_init(&f, line, sizeof line);
+    fmt_str(&f, "calibration: ");
+    put_u64(&f, CALIB_LOOPS * CALIB_INSTR_PER_LOOP);
+    fmt_str(&f, " instructions = ");
+    put_u64(&f, calib);
+    fmt_str(&f, " SysTick counts, instr_per_count=");
+    fmt_float(&f, instr_per_count, 4);
+    print_line(line);
+
+    int ran = 0;
+    for (uint8_t mode = 1u; mode <= 5u; mode++) {
+        if (!drive_mode_valid(mode)) {
+            fmt_init(&f, line, sizeof line);
+            fmt_str(&f, "mode=");
+            fmt_str(&f, k_mode_names[mode]);
+            fmt_str(&f, " skipped: not in this build");
+            print_line(line);
+            continue;
+        }
+        for (uint8_t s = 0u; s < 2u; s++) {
+            cost_t c;
+            bench_control(mode, s, instr_per_count, &c);
+            const uint64_t app = bench_app(mode, s, instr_per_count);
+            fmt_init(&f, line, sizeof line);
+            fmt_str(&f, "mode=");
+            fmt_str(&f, k_mode_names[mode]);
+            fmt_str(&f, " steering=");
+            fmt_str(&f, k_steering_names[s]);
+            fmt_str(&f, " m4_instr_per_step=");
+            put_u64(&f, c.total);
+            fmt_str(&f, " m4_instr_max=");
+            put_u64(&f, c.max);
+            fmt_str(&f, " app_instr_per_step=");
+            put_u64(&f, app);
+            print_line(line);
+            ran++;
+        }
+    }
+    print_line(g_sink == 0xFFFFFFFFu ? "bench: done." : "bench: done");
+    semihost_exit(ran > 0 ? 0u : 1u);
+}

@@ -1,0 +1,134 @@
+"""The rig's own pivot estimate: filterpy's KalmanFilter over the raw pot telemetry.
+
+Same model as the firmware (firmware/core/filter.h): x = [angle_rad, rate_rads],
+F = [[1, dt], [0, 1]], B = [[dt], [0]] with the control input u = the mean pivot rate the
+steering command is expected to give (first-order motor lag KF_U_TAU toward
+KF_U_RATE * cmd, 0 inside KF_U_DB), H = [[1, 0]], R = KF_R,
+Q = [[KF_Q_ANG dt + KF_Q_RATE dt^3/3, KF_Q_RATE dt^2/2], [KF_Q_RATE dt^2/2, KF_Q_RATE dt]];
+innovation gate KF_GATE sigmas, re-initialised on the reading after more than REJECT_RUN
+rejects in a row; readings outside POT_MIN..POT_MAX are pot faults: skipped, and the filter
+re-initialises on the next valid one. It runs at the telemetry rate on PIVOT_STATUS's
+pot_counts and steer_cmd, so it is an independent check of the firmware's estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from .plant import K_C, POT_CENTRE
+
+REJECT_RUN = 10  # FILTER_REJECT_RUN in filter.h
+RATE_VAR0 = 1.0  # FILTER_RATE_VAR0 in filter.h
+
+
+@dataclass(frozen=True)
+class KfConfig:
+    """Filter and pot params; defaults are params.h's."""
+
+    q_angle: float = 1e-6
+    q_rate: float = 0.02
+    r: float = 1.9e-4
+    gate: float = 5.0
+    u_rate: float = 12.0
+    u_tau: float = 0.03
+    u_db: float = 0.02
+    pot_min: float = 4.0
+    pot_max: float = 1019.0
+    pot_ofs: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, float]) -> KfConfig:
+        """Defaults overridden by firmware params (KF_*, POT_MIN, POT_MAX, POTk_OFS)."""
+        d = cls()
+        names = {"KF_Q_ANG": "q_angle", "KF_Q_RATE": "q_rate", "KF_R": "r", "KF_GATE": "gate",
+                 "KF_U_RATE": "u_rate", "KF_U_TAU": "u_tau", "KF_U_DB": "u_db",
+                 "POT_MIN": "pot_min", "POT_MAX": "pot_max"}
+        kw = {field: float(params[name]) for name, field in names.items() if name in params}
+        ofs = tuple(float(params.get(f"POT{k + 1}_OFS", d.pot_ofs[k])) for k in range(4))
+        if kw.get("r", d.r) <= 0.0:
+            raise ValueError(f"KF_R must be > 0 rad^2, got {kw['r']!r}")
+        return cls(**kw, pot_ofs=ofs)  # type: ignore[arg-type]
+
+
+def pot_to_rad(counts: np.ndarray, pot_ofs: tuple[float, ...]) -> np.ndarray:
+    """Raw pot counts (N, 4) to angles (rad) as the firmware converts them."""
+    return (POT_CENTRE + np.asarray(pot_ofs, dtype=float) - np.asarray(counts, float)) / K_C
+
+
+def _command_rate(cfg: KfConfig, w0: float, cmd: float, dt: float) -> tuple[float, float]:
+    """(mean rate over dt, rate at its end) of the modelled steering motor."""
+    if not (cfg.u_rate > 0.0 and dt > 0.0 and math.isfinite(cmd)):
+        return 0.0, 0.0
+    target = 0.0 if abs(cmd) < cfg.u_db else cfg.u_rate * cmd
+    if cfg.u_tau <= 0.0:
+        return target, target
+    a = math.exp(-dt / cfg.u_tau)
+    return target + (w0 - target) * cfg.u_tau * (1.0 - a) / dt, target + (w0 - target) * a
+
+
+def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
+             cfg: KfConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Run one filter per wheel: (angle_rad (N, 4), rejects (4,)).
+
+    t_s (N,) increasing sample times, pot_counts (N, 4), steer (N, 4) the steering command
+    sent at each sample (applied until the next), or None for no control input. Samples of
+    a faulted pot hold the last estimate (NaN before the first valid reading).
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    counts = np.asarray(pot_counts)
+    n = len(t_s)
+    if counts.shape != (n, 4):
+        raise ValueError(f"pot_counts must be (N, 4) with N = len(t_s) = {n}, "
+                         f"got shape {counts.shape}")
+    if steer is not None and np.shape(steer) != (n, 4):
+        raise ValueError(f"steer must be (N, 4) like pot_counts, got shape {np.shape(steer)}")
+    meas = pot_to_rad(counts, cfg.pot_ofs)
+    valid = (counts >= cfg.pot_min) & (counts <= cfg.pot_max)
+    out = np.full((n, 4), math.nan)
+    rejects = np.zeros(4, dtype=np.int64)
+    H = np.array([[1.0, 0.0]])
+    for k in range(4):
+        kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+        kf.H = H
+        kf.R = np.array([[cfg.r]])
+        primed, run, u, w = False, 0, 0.0, 0.0
+        last = math.nan
+        for i in range(n):
+            z = float(meas[i, k])
+            if not valid[i, k]:
+                primed = False
+            elif not primed:
+                kf.x = np.array([[z], [0.0]])
+                kf.P = np.diag([cfg.r, RATE_VAR0])
+                primed, run = True, 0
+            else:
+                dt = max(0.0, float(t_s[i] - t_s[i - 1]))
+                kf.predict(u=np.array([[u]]), B=np.array([[dt], [0.0]]),
+                           F=np.array([[1.0, dt], [0.0, 1.0]]),
+                           Q=np.array([[cfg.q_angle * dt + cfg.q_rate * dt ** 3 / 3.0,
+                                        cfg.q_rate * dt ** 2 / 2.0],
+                                       [cfg.q_rate * dt ** 2 / 2.0, cfg.q_rate * dt]]))
+                y = z - float(kf.x[0, 0])
+                s = float(kf.P[0, 0]) + cfg.r
+                if cfg.gate > 0.0 and y * y > cfg.gate * cfg.gate * s:
+                    if run >= REJECT_RUN:
+                        kf.x = np.array([[z], [0.0]])
+                        kf.P = np.diag([cfg.r, RATE_VAR0])
+                        run = 0
+                    else:
+                        run += 1
+                        rejects[k] += 1
+                else:
+                    kf.update(np.array([[z]]))
+                    run = 0
+            if primed:
+                last = float(kf.x[0, 0])
+            out[i, k] = last
+            if steer is not None and i + 1 < n:
+                u, w = _command_rate(cfg, w, float(steer[i, k]), float(t_s[i + 1] - t_s[i]))
+    return out, rejects

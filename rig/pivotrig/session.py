@@ -1,0 +1,571 @@
+"""Recorded driver sessions as a joystick source (and mode events) for the lockstep runner.
+
+A session is what a driver did: joystick samples and mode changes, with their own
+timing. Readers (``load_session``):
+
+- rosbag2 (sqlite3 or mcap) and ROS 1 bags with ``sensor_msgs/Joy`` on a topic
+  (default ``/joy``). Axes are read through a :class:`JoyMap`: by default the rig's
+  own convention (axes [x, y, r], note convention, architecture.md); gamepad layouts
+  are presets (``xbox``, ``ps4``, ``sdl``) or an explicit mapping
+  ``x=0,y=1,r=3,invert=x`` (see :func:`parse_joy_map`). Buttons map to drive modes:
+  a press (rising edge) is a mode change.
+- MAVLink ``.tlog`` (8-byte big-endian microsecond stamp before each frame, as
+  MAVProxy and QGroundControl write them) with MANUAL_CONTROL (note-x = y/1000,
+  note-y = x/1000, r = r/1000, INT16_MAX = absent = 0; drive-logic.md) and
+  COMMAND_LONG DO_SET_MODE (param2 mode, param3 orientation, 0 = keep).
+- the rig's own output bags (a run folder or its ``bag/``): ``/joy`` in the rig's
+  convention at the bag's own stamps, and, when the bag's metadata carries it
+  (``pivotrig.run``, written by the runner), the firmware and plant configuration
+  and every event of the original run, so that a replay is the same run bit for bit.
+
+Timing: the session's own; time zero is the first joystick message (the bag's own
+stamps for rig bags). A mode change at or before time zero is the initial mode.
+Every bad input raises BagError (bags) or RigError naming the file and the topic.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from bisect import bisect_right
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import BagError, RigError
+from .scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
+
+JOY_TYPE = "sensor_msgs/msg/Joy"
+RUN_KEY = "pivotrig.run"  # custom_data key of rig bags: JSON of the run's configuration
+MODE_KEY = "pivotrig.mode"  # custom_data key: the mode of the first PIVOT_STATUS
+INT16_MAX = 32767
+KEEPALIVE_HZ = 10  # MANUAL_CONTROL keep-alive between a session's own messages
+MODE_NAMES = {v: k for k, v in MODES.items()}
+
+
+# --------------------------------------------------------------------------- joystick maps
+
+
+@dataclass(frozen=True)
+class JoyMap:
+    """Which sensor_msgs/Joy axis is x (right +), y (forward +), r (CCW +), which are
+    inverted, and which button selects which drive mode. r = None: no rotate axis."""
+
+    name: str = "rig"
+    x: int = 0
+    y: int = 1
+    r: int | None = 2
+    invert: frozenset[str] = frozenset()
+    buttons: tuple[tuple[int, str], ...] = ()
+
+    def describe(self) -> str:
+        inv = "+".join(sorted(self.invert))
+        parts = [f"x={self.x}", f"y={self.y}", f"r={'none' if self.r is None else self.r}"]
+        if inv:
+            parts.append(f"invert={inv}")
+        parts += [f"btn{b}={m}" for b, m in self.buttons]
+        return f"{self.name} ({','.join(parts)})"
+
+
+_GENERIC_BUTTONS = ((0, "crab"), (1, "snake"), (2, "auto"), (3, "tank"), (4, "swerve"))
+
+PRESETS: dict[str, JoyMap] = {
+    # the rig's own /joy: axes [x, y, r] in the note's convention
+    "rig": JoyMap("rig", 0, 1, 2, frozenset(), _GENERIC_BUTTONS),
+    # ROS joy_node (Linux joystick API) with an Xbox pad (xpad): axes 0 left-X (left +),
+    # 1 left-Y (up +), 2 LT, 3 right-X (left +), 4 right-Y, 5 RT; buttons A B X Y LB RB
+    "xbox": JoyMap("xbox", 0, 1, 3, frozenset({"x"}),
+                   ((0, "crab"), (1, "snake"), (2, "tank"), (3, "swerve"), (4, "auto"))),
+    # ROS joy_node with a DualShock 4 (hid-sony): axes as the Xbox pad (0 LX, 1 LY, 2 L2,
+    # 3 RX, 4 RY, 5 R2); buttons cross, circle, triangle, square, L1
+    "ps4": JoyMap("ps4", 0, 1, 3, frozenset({"x"}),
+                  ((0, "crab"), (1, "snake"), (2, "swerve"), (3, "tank"), (4, "auto"))),
+    # ROS 2 joy game_controller_node (SDL game controller layout): axes 0 LX, 1 LY,
+    # 2 RX, 3 RY, 4 LT, 5 RT (left/up +); buttons A B X Y
+    "sdl": JoyMap("sdl", 0, 1, 2, frozenset({"x"}),
+                  ((0, "crab"), (1, "snake"), (2, "tank"), (3, "swerve"), (9, "auto"))),
+}
+
+
+def parse_joy_map(text: str | JoyMap | None) -> JoyMap:
+    """A preset name, or ``[PRESET,]key=value,...`` with keys x, y, r (axis index; r=none
+    for no rotate axis), invert (axes joined by + or :), btnN (a mode name, or none).
+
+    Examples: ``xbox``, ``x=0,y=1,r=3,invert=x``, ``xbox,r=4``, ``rig,btn5=swerve``.
+    """
+    if text is None:
+        return PRESETS["rig"]
+    if isinstance(text, JoyMap):
+        return text
+    items = [p.strip() for p in str(text).split(",") if p.strip()]
+    if not items:
+        raise RigError(f"--joy-map: empty mapping; expected a preset ({', '.join(PRESETS)}) "
+                       "or x=N,y=N,r=N[,invert=x+y]")
+    base = PRESETS["rig"]
+    if "=" not in items[0]:
+        name = items.pop(0)
+        if name not in PRESETS:
+            raise RigError(f"--joy-map: unknown preset {name!r}; expected one of "
+                           f"{', '.join(PRESETS)} or x=N,y=N,r=N[,invert=x+y]")
+        base = PRESETS[name]
+    elif items:
+        base = replace(base, name="custom")
+    kw: dict[str, Any] = {}
+    buttons = dict(base.buttons)
+    for item in items:
+        key, _, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if key in ("x", "y", "r"):
+            if key == "r" and value.lower() == "none":
+                kw["r"] = None
+                continue
+            try:
+                idx = int(value)
+            except ValueError:
+                idx = -1
+            if idx < 0:
+                raise RigError(f"--joy-map: {key}: expected an axis index >= 0, got {value!r}")
+            kw[key] = idx
+        elif key == "invert":
+            axes = {a for a in value.replace(":", "+").split("+") if a}
+            bad = axes - {"x", "y", "r"}
+            if bad:
+                raise RigError(f"--joy-map: invert: expected axes x, y, r joined by +, got "
+                               f"{value!r}")
+            kw["invert"] = frozenset(axes)
+        elif key.startswith("btn") and key[3:].isdigit():
+            if value.lower() == "none":
+                buttons.pop(int(key[3:]), None)
+            elif value in MODES:
+                buttons[int(key[3:])] = value
+            else:
+                raise RigError(f"--joy-map: {key}: expected a mode ({', '.join(MODES)}) or "
+                               f"none, got {value!r}")
+        else:
+            raise RigError(f"--joy-map: unknown key {key!r}; expected x, y, r, invert or btnN")
+    if base.name != "custom" and kw:
+        kw["name"] = f"{base.name}+custom"
+    return replace(base, buttons=tuple(sorted(buttons.items())), **kw)
+
+
+# --------------------------------------------------------------------------- the session
+
+
+class SampleHold:
+    """Joystick samples held until the next one (what a receiver of them would see).
+
+    ``at(t_s)`` looks the time up in integer microseconds, so the sample sent at a
+    tick is exactly the one recorded at or before it."""
+
+    __slots__ = ("_t", "_v")
+
+    def __init__(self, t_us: Sequence[int], values: Sequence[tuple[float, float, float]]):
+        self._t = list(t_us)
+        self._v = list(values)
+
+    def at(self, t_s: float) -> tuple[float, float, float]:
+        i = bisect_right(self._t, round(t_s * 1e6)) - 1
+        return self._v[i] if i >= 0 else (0.0, 0.0, 0.0)
+
+
+@dataclass
+class Session:
+    """One recorded session, ready to drive a lockstep run."""
+
+    path: Path
+    kind: str  # rosbag2 | ros1 | tlog | rig
+    topic: str
+    t_us: list[int]
+    axes: list[tuple[float, float, float]]
+    events: list[Event] = field(default_factory=list)
+    mode: str | None = None  # the mode the session records at time zero
+    orientation: int | None = None
+    duration_s: float = 0.0
+    joy_map: str = "rig"
+    # rig bags with pivotrig.run metadata: the original run's configuration
+    firmware: FirmwareConfig | None = None
+    plant: PlantConfig | None = None
+    joy_hz: int | None = None
+    expect: dict[str, Any] | None = None
+    name: str = ""
+
+    def joystick(self) -> SampleHold:
+        return SampleHold(self.t_us, self.axes)
+
+    def drive_input(self, keepalive_hz: int | None = None) -> Any:
+        """A runner.DriveInput: one MANUAL_CONTROL at each of the session's messages and a
+        keep-alive at keepalive_hz (rig bags: the original joy_hz, which sends exactly the
+        messages the original run sent)."""
+        from .runner import DriveInput
+
+        hz = keepalive_hz or self.joy_hz or KEEPALIVE_HZ
+        return DriveInput(self.joystick().at, self.duration_s,
+                          [t * 1e-6 for t in self.t_us], list(self.events), int(hz))
+
+    def firmware_config(self, mode: str | None = None) -> FirmwareConfig:
+        """The firmware set-up: the recorded one (rig bags), in the recorded mode, else
+        ``mode`` (default crab)."""
+        fw = self.firmware or FirmwareConfig()
+        start = self.mode or mode or fw.mode or "crab"
+        kw: dict[str, Any] = {"mode": start}
+        if self.orientation is not None:
+            kw["orientation"] = self.orientation
+        return replace(fw, **kw)
+
+
+def _finish(s: Session) -> Session:
+    if not s.t_us:
+        raise BagError(f"{s.path}: topic {s.topic}: empty session (no joystick messages)")
+    for t, (x, y, r) in zip(s.t_us, s.axes):
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
+            raise BagError(f"{s.path}: topic {s.topic}: non-finite axis at t={t / 1e6:.6f} s: "
+                           f"({x}, {y}, {r})")
+    if not s.duration_s:
+        s.duration_s = max(s.t_us[-1] * 1e-6, 1e-3)
+    s.name = s.name or _stem(s.path)
+    return s
+
+
+def _stem(path: Path) -> str:
+    name = path.name
+    if path.is_dir() and name == "bag":
+        name = path.parent.name
+    for suffix in (".tlog", ".bag", ".mcap", ".db3"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return name
+
+
+def _clamp(v: float) -> float:
+    return -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
+
+
+def _mode_event(t_s: float, mode: str) -> Event:
+    return Event(t_s, "mode", {"mode": mode, "value": MODES[mode]})
+
+
+# --------------------------------------------------------------------------- dispatch
+
+
+def session_kind(path: str | Path) -> str:
+    """rig | rosbag2 | ros1 | tlog, from what is at path (RigError when none fits)."""
+    p = Path(path)
+    if not p.exists():
+        raise RigError(f"{p}: no such session file or folder")
+    if p.is_dir():
+        bag = p / "bag" if (p / "bag" / "metadata.yaml").exists() else p
+        if not (bag / "metadata.yaml").exists():
+            raise BagError(f"{p}: not a rosbag2 bag (no metadata.yaml) nor a run folder "
+                           "(no bag/metadata.yaml)")
+        return "rig" if _is_rig_bag(bag) else "rosbag2"
+    if p.suffix == ".tlog":
+        return "tlog"
+    if p.suffix == ".bag":
+        return "ros1"
+    if p.suffix in (".mcap", ".db3") and (p.parent / "metadata.yaml").exists():
+        return session_kind(p.parent)
+    raise RigError(f"{p}: unknown session format; expected a rosbag2 folder, a run folder, "
+                   "a ROS 1 .bag or a MAVLink .tlog")
+
+
+def _bag_dir(path: Path) -> Path:
+    if path.is_dir() and (path / "bag" / "metadata.yaml").exists():
+        return path / "bag"
+    if path.is_file() and path.suffix in (".mcap", ".db3"):
+        return path.parent
+    return path
+
+
+def bag_custom_data(bag_dir: Path) -> dict[str, str]:
+    """custom_data of a rosbag2 metadata.yaml ({} when absent or unreadable)."""
+    try:
+        meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
+        data = meta["rosbag2_bagfile_information"].get("custom_data") or {}
+        return {str(k): str(v) for k, v in data.items()}
+    except Exception:
+        return {}
+
+
+def _is_rig_bag(bag_dir: Path) -> bool:
+    if RUN_KEY in bag_custom_data(bag_dir):
+        return True
+    try:
+        meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
+        topics = {t["topic_metadata"]["name"]
+                  for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    except Exception:
+        return False
+    return "/pivot/setpoint" in topics and "/joy" in topics
+
+
+def load_session(path: str | Path, joy_map: str | JoyMap | None = None, topic: str = "/joy",
+                 kind: str | None = None) -> Session:
+    """Read a recorded session (see the module docstring)."""
+    p = Path(path)
+    kind = kind or session_kind(p)
+    if kind == "tlog":
+        return read_tlog(p)
+    if kind == "rig":
+        return read_rig_bag(p, joy_map, topic)
+    if kind in ("rosbag2", "ros1"):
+        return read_joy_bag(p, joy_map, topic, kind)
+    raise RigError(f"{p}: unknown session kind {kind!r}")
+
+
+# --------------------------------------------------------------------------- ROS bags
+
+
+def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any]]:
+    """(t_ns, Joy message) of topic, with every failure named by file and topic."""
+    from rosbags.highlevel import AnyReader
+
+    from .bag import TYPESTORE
+
+    src = _bag_dir(path)
+    try:
+        reader = AnyReader([src], default_typestore=TYPESTORE)
+        reader.open()
+    except Exception as e:
+        raise BagError(f"{path}: cannot open bag: {e}") from e
+    try:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            joys = sorted({c.topic for c in reader.connections if c.msgtype == JOY_TYPE})
+            hint = f"; sensor_msgs/Joy topics: {', '.join(joys)}" if joys else \
+                "; the bag has no sensor_msgs/Joy topic"
+            raise BagError(f"{path}: topic {topic} missing (bag has: "
+                           f"{', '.join(sorted({c.topic for c in reader.connections})) or 'no topics'})"
+                           f"{hint}")
+        for c in conns:
+            if c.msgtype != JOY_TYPE:
+                raise BagError(f"{path}: topic {topic}: expected type {JOY_TYPE}, found "
+                               f"{c.msgtype}")
+        out: list[tuple[int, Any]] = []
+        try:
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                out.append((t_ns, reader.deserialize(raw, conn.msgtype)))
+        except Exception as e:
+            raise BagError(f"{path}: topic {topic}: cannot read messages (corrupt or "
+                           f"truncated bag?): {e}") from e
+        listed = sum(c.msgcount for c in conns)
+        if listed and len(out) < listed:
+            raise BagError(f"{path}: topic {topic}: metadata lists {listed} messages, read "
+                           f"{len(out)} (truncated bag?)")
+        out.sort(key=lambda m: m[0])
+        return out
+    finally:
+        reader.close()
+
+
+def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any]], jm: JoyMap, t0_ns: int
+             ) -> tuple[list[int], list[tuple[float, float, float]], list[tuple[int, str]]]:
+    t_us: list[int] = []
+    axes: list[tuple[float, float, float]] = []
+    presses: list[tuple[int, str]] = []
+    prev: Sequence[int] = ()
+    need = max(jm.x, jm.y, -1 if jm.r is None else jm.r)
+    sx = -1.0 if "x" in jm.invert else 1.0
+    sy = -1.0 if "y" in jm.invert else 1.0
+    sr = -1.0 if "r" in jm.invert else 1.0
+    for i, (t_ns, m) in enumerate(msgs):
+        a = m.axes
+        if len(a) <= need:
+            raise BagError(f"{path}: topic {topic}: message {i} (t={(t_ns - t0_ns) / 1e9:.6f} s)"
+                           f" has {len(a)} axes, joystick map {jm.describe()} needs axis {need}")
+        r = sr * float(a[jm.r]) if jm.r is not None else 0.0
+        t = (t_ns - t0_ns) // 1000
+        t_us.append(t)
+        axes.append((_clamp(sx * float(a[jm.x])), _clamp(sy * float(a[jm.y])), _clamp(r)))
+        b = list(m.buttons)
+        for idx, mode in jm.buttons:
+            if idx < len(b) and b[idx] and not (idx < len(prev) and prev[idx]):
+                presses.append((t, mode))
+        prev = b
+    return t_us, axes, presses
+
+
+def read_joy_bag(path: str | Path, joy_map: str | JoyMap | None = None, topic: str = "/joy",
+                 kind: str = "rosbag2") -> Session:
+    """A rosbag2 or ROS 1 bag with sensor_msgs/Joy on topic."""
+    p = Path(path)
+    jm = parse_joy_map(joy_map)
+    msgs = _joy_messages(p, topic)
+    if not msgs:
+        raise BagError(f"{p}: topic {topic}: empty session (no joystick messages)")
+    t_us, axes, presses = _map_joy(p, topic, msgs, jm, msgs[0][0])
+    s = Session(p, kind, topic, t_us, axes, joy_map=jm.describe())
+    for t, mode in presses:
+        if t <= 0:
+            s.mode = mode
+        else:
+            s.events.append(_mode_event(t * 1e-6, mode))
+    return _finish(s)
+
+
+def _firmware_from(d: dict[str, Any]) -> FirmwareConfig:
+    names = {f.name for f in fields(FirmwareConfig)}
+    kw = {k: v for k, v in d.items() if k in names}
+    kw["params"] = dict(kw.get("params") or {})
+    return FirmwareConfig(**kw)
+
+
+def _plant_from(d: dict[str, Any]) -> PlantConfig:
+    names = {f.name for f in fields(PlantConfig)}
+    kw: dict[str, Any] = {}
+    for k, v in d.items():
+        if k not in names:
+            continue
+        if k == "pot_dropouts":
+            v = tuple(PotDropout(**x) for x in v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[k] = v
+    return PlantConfig(**kw)
+
+
+def run_metadata(record: Any) -> dict[str, str]:
+    """custom_data for a rig bag: the run's configuration (RunRecord.metadata as JSON) and
+    the mode of the first PIVOT_STATUS."""
+    out = {RUN_KEY: json.dumps(record.metadata, default=_jsonable, sort_keys=True)}
+    if record.telemetry:
+        out[MODE_KEY] = MODE_NAMES.get(int(record.telemetry[0][7]), str(record.telemetry[0][7]))
+    return out
+
+
+def run_config(firmware_cfg: Any, plant_cfg: Any, drive: Any) -> dict[str, Any]:
+    """What RunRecord.metadata keeps of a run so a rig bag replays it exactly."""
+    return {"firmware": asdict(firmware_cfg), "plant": asdict(plant_cfg),
+            "duration_s": drive.duration_s, "joy_hz": drive.joy_hz,
+            "events": [{"t_s": e.t_s, "kind": e.kind, "data": e.data} for e in drive.events]}
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, (set, frozenset, tuple)):
+        return list(o)
+    if hasattr(o, "item"):
+        return o.item()
+    return str(o)
+
+
+def read_rig_bag(path: str | Path, joy_map: str | JoyMap | None = None,
+                 topic: str = "/joy") -> Session:
+    """The rig's own output bag (or run folder): /joy at its own stamps plus the run's
+    configuration and events from the bag metadata when present."""
+    p = Path(path)
+    bag_dir = _bag_dir(p)
+    jm = parse_joy_map(joy_map)
+    msgs = _joy_messages(p, topic)
+    if not msgs:
+        raise BagError(f"{p}: topic {topic}: empty session (no joystick messages)")
+    t_us, axes, _ = _map_joy(p, topic, msgs, jm, 0)
+    s = Session(p, "rig", topic, t_us, axes, joy_map=jm.describe())
+    custom = bag_custom_data(bag_dir)
+    if RUN_KEY in custom:
+        try:
+            run = json.loads(custom[RUN_KEY])
+            if "firmware" in run:
+                s.firmware = _firmware_from(run["firmware"])
+                s.mode = s.firmware.mode
+                s.orientation = s.firmware.orientation
+            if "plant" in run:
+                s.plant = _plant_from(run["plant"])
+            s.events = [Event(float(e["t_s"]), str(e["kind"]), dict(e["data"]))
+                        for e in run.get("events", [])]
+            s.duration_s = float(run.get("duration_s") or 0.0)
+            s.joy_hz = int(run["joy_hz"]) if run.get("joy_hz") else None
+            scn = run.get("scenario") or {}
+            s.expect = scn.get("expect")
+            s.name = scn.get("name") or ""
+        except (ValueError, KeyError, TypeError) as e:
+            raise BagError(f"{bag_dir / 'metadata.yaml'}: custom_data {RUN_KEY}: not a rig run "
+                           f"configuration: {e}") from e
+    elif custom.get(MODE_KEY) in MODES:
+        s.mode = custom[MODE_KEY]
+    return _finish(s)
+
+
+# --------------------------------------------------------------------------- tlog
+
+
+def read_tlog(path: str | Path) -> Session:
+    """A MAVLink telemetry log: MANUAL_CONTROL and COMMAND_LONG DO_SET_MODE."""
+    from pymavlink import mavutil
+
+    from .protocol import mav
+
+    p = Path(path)
+    if not p.is_file():
+        raise RigError(f"{p}: no such tlog")
+    try:
+        conn = mavutil.mavlink_connection(str(p), notimestamps=False, robust_parsing=True)
+    except Exception as e:
+        raise RigError(f"{p}: cannot open tlog: {e}") from e
+    conn.mav = mav.MAVLink(conn, srcSystem=255, srcComponent=0)  # the pivot dialect
+    conn.mav.robust_parsing = True
+    raw: list[tuple[int, str, Any]] = []
+    seen = bad = 0
+    try:
+        while True:
+            m = conn.recv_msg()
+            if m is None:
+                break
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                bad += 1
+                continue
+            seen += 1
+            if kind in ("MANUAL_CONTROL", "COMMAND_LONG"):
+                raw.append((round(m._timestamp * 1e6), kind, m))
+    except Exception as e:
+        raise RigError(f"{p}: MANUAL_CONTROL: cannot read the tlog (corrupt?): {e}") from e
+    finally:
+        conn.close()
+    joys = [r for r in raw if r[1] == "MANUAL_CONTROL"]
+    if not joys:
+        raise RigError(f"{p}: MANUAL_CONTROL: empty session (no MANUAL_CONTROL messages; "
+                       f"{seen} other MAVLink messages, {bad} bad bytes/frames)")
+    t0 = joys[0][0]
+    s = Session(p, "tlog", "MANUAL_CONTROL", [], [])
+
+    def axis(v: int) -> float:
+        return 0.0 if v == INT16_MAX else _clamp(v / 1000.0)
+
+    last_t = -1
+    for t_abs, kind, m in raw:
+        t = t_abs - t0
+        if kind == "MANUAL_CONTROL":
+            t = max(t, last_t)  # a stamp going back (clock step): keep the order
+            last_t = t
+            s.t_us.append(t)
+            s.axes.append((axis(m.y), axis(m.x), axis(m.r)))
+        elif m.command == mav.MAV_CMD_DO_SET_MODE:
+            mode = MODE_NAMES.get(int(round(m.param2))) if math.isfinite(m.param2) else None
+            orient = int(round(m.param3)) if math.isfinite(m.param3) else 0
+            if mode is None:
+                continue  # the firmware denies it too
+            if t <= 0:
+                s.mode = mode
+                if 1 <= orient <= 4:
+                    s.orientation = orient
+            else:
+                if 1 <= orient <= 4:
+                    s.events.append(Event(t * 1e-6, "orientation", {"value": orient}))
+                s.events.append(_mode_event(t * 1e-6, mode))
+    return _finish(s)
+
+
+def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
+               sysid: int = 255, compid: int = 190) -> None:
+    """Write (unix_time_us, MAVLink message) pairs as a tlog (tests, the driver model)."""
+    from .protocol import mav
+
+    enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    with open(path, "wb") as f:
+        for t_us, msg in messages:
+            buf = msg.pack(enc)
+            enc.seq = (enc.seq + 1) % 256
+            f.write(struct.pack(">Q", int(t_us)) + buf)
