@@ -16,6 +16,7 @@ then lets go, so the polarity move turns them for real.
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pivotrig.calibrate import read_param
+from pivotrig.calibrate import read_param, set_param
 from pivotrig.canbus import PivotTcpBus
 from pivotrig.cli import main as cli_main
 from pivotrig.link import MavLink
@@ -40,7 +41,11 @@ pytestmark = pytest.mark.sitl
 
 SEEDS = range(10)
 NOISE = 3.0
-CAL_TIME_MS = 1000  # 200 samples at 200 Hz: sigma/sqrt(n) = 0.21 counts, +-1 count = 4.7 sigma
+CAL_TIME_MS = 1500  # 300 samples at 200 Hz: sigma/sqrt(n) = 0.17 counts, +-1 count = 5.8 sigma
+# The Python real-time plant shares 2 loaded cores: it was measured stalling up to ~46 ms,
+# near the firmware's 50 ms CAN failsafe (which aborts a calibration, as it should). The
+# rig runs with FS_CAN_MS = 250 so a scheduler hiccup is not taken for a CAN fault.
+FS_CAN_MS = 250
 CRAB_DEG = 30.0
 
 
@@ -90,6 +95,11 @@ def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool,
         th = threading.Thread(target=rt.run, daemon=True)
         th.start()
         try:
+            link = MavLink(proc.mavlink_url)
+            try:
+                assert set_param(link, "FS_CAN_MS", FS_CAN_MS) == FS_CAN_MS
+            finally:
+                link.close()
             yield proc, rt
         finally:
             rt.stop()
@@ -159,12 +169,22 @@ def test_offsets_within_one_count_over_ten_seeds(sitl_binary, tmp_path, capsys):
             assert not rt.plant.jig, f"seed {seed}: the firmware never went limp"
             got = read_offsets(proc.mavlink_url)
             lat = rt.lateness.summary()
+        table = {int(m[1]): (float(m[2]), float(m[3]))
+                 for m in re.finditer(r"^\s+(\d)\s+([+-]\d+\.\d+) ± (\d+\.\d+)", out, re.M)}
+        assert sorted(table) == [1, 2, 3, 4], f"no per-wheel results printed:\n{out}"
         for k in range(4):
             err = got[k] - truth[k]
             worst = max(worst, abs(err))
             assert abs(err) <= 1.0, (
                 f"seed {seed} wheel {k + 1}: POT{k + 1}_OFS {got[k]:.2f}, true offset "
                 f"{truth[k]:.2f} counts (error {err:+.2f}, limit +-1)\n{out}")
+            ofs, sigma = table[k + 1]
+            assert ofs == pytest.approx(got[k], abs=0.006), "printed offset != stored"
+            # the stated uncertainty is the real one: sigma/sqrt(n) of sigma 3 counts
+            assert 0.12 < sigma < 0.3, f"seed {seed} wheel {k + 1}: stated sigma {sigma}"
+            assert abs(err) < 5.0 * sigma, (
+                f"seed {seed} wheel {k + 1}: error {err:+.2f} is beyond 5x the stated "
+                f"uncertainty {sigma}")
         rows.append((seed, [round(g - t, 2) for g, t in zip(got, truth)],
                      f"plant late max {lat['max_us'] / 1000:.1f} ms"))
         if seed == SEEDS[0]:

@@ -73,7 +73,7 @@ def _set(lib, name: str, value: float) -> None:
 
 
 def _counts(angle: float) -> int:
-    return max(0, min(1023, int(round(512.0 - K_C * angle))))
+    return max(0, min(1023, round(512.0 - K_C * angle)))
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -5,12 +5,13 @@ direction, arc limit), plus DO_SET_MODE with a bad mode or orientation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-
+from pivotrig import report
 from pivotrig.errors import ScenarioError
 from pivotrig.link import MavLink
 from pivotrig.protocol import mav
@@ -37,6 +38,12 @@ def test_mode_scenario_passes(name, tmp_path, sitl_binary):
     assert np.abs(sp).max() <= SOFT_LIMIT_DEG + 1e-3, (
         f"{name}: setpoint {np.abs(sp).max():.3f} deg beyond the soft limit")
     assert np.isin(tel["mode"], [scn.firmware.mode_id]).all(), f"{name}: mode changed"
+    if "turn_radius" in scn.expect:
+        # the radius check can fail: the same run judged for a robot 15% longer
+        fw = dataclasses.replace(scn.firmware, params={"GEO_BASE_IN": 16.1, "GEO_TRACK_IN": 11.5})
+        wrong = report.evaluate(dataclasses.replace(scn, firmware=fw), result.record.arrays())
+        verdict = next(e for e in wrong["expectations"] if e["name"] == "turn_radius")
+        assert not verdict["passed"], f"{name}: turn_radius passed for the wrong geometry"
     if name == "auto_y":
         # the hard turn is limited: outside-front pivot (relative front-left of a right
         # turn; orientation 4: wheel 2) held at the soft limit, flagged while it limits

@@ -92,6 +92,9 @@ def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
     out = np.full((n, 4), math.nan)
     rejects = np.zeros(4, dtype=np.int64)
     H = np.array([[1.0, 0.0]])
+    cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    u_arr = np.zeros((1, 1))
+    z_arr = np.zeros((1, 1))
     for k in range(4):
         kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
         kf.H = H
@@ -108,11 +111,15 @@ def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
                 primed, run = True, 0
             else:
                 dt = max(0.0, float(t_s[i] - t_s[i - 1]))
-                kf.predict(u=np.array([[u]]), B=np.array([[dt], [0.0]]),
-                           F=np.array([[1.0, dt], [0.0, 1.0]]),
-                           Q=np.array([[cfg.q_angle * dt + cfg.q_rate * dt ** 3 / 3.0,
-                                        cfg.q_rate * dt ** 2 / 2.0],
-                                       [cfg.q_rate * dt ** 2 / 2.0, cfg.q_rate * dt]]))
+                mats = cache.get(dt)
+                if mats is None:  # telemetry has one period: build F, B, Q once
+                    mats = cache[dt] = (
+                        np.array([[dt], [0.0]]), np.array([[1.0, dt], [0.0, 1.0]]),
+                        np.array([[cfg.q_angle * dt + cfg.q_rate * dt ** 3 / 3.0,
+                                   cfg.q_rate * dt ** 2 / 2.0],
+                                  [cfg.q_rate * dt ** 2 / 2.0, cfg.q_rate * dt]]))
+                u_arr[0, 0] = u
+                kf.predict(u=u_arr, B=mats[0], F=mats[1], Q=mats[2])
                 y = z - float(kf.x[0, 0])
                 s = float(kf.P[0, 0]) + cfg.r
                 if cfg.gate > 0.0 and y * y > cfg.gate * cfg.gate * s:
@@ -124,7 +131,8 @@ def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
                         run += 1
                         rejects[k] += 1
                 else:
-                    kf.update(np.array([[z]]))
+                    z_arr[0, 0] = z
+                    kf.update(z_arr)
                     run = 0
             if primed:
                 last = float(kf.x[0, 0])

@@ -119,7 +119,7 @@ def decode_odometry(raw: bytes) -> tuple[int, tuple[float, float, float]]:
 def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
     """{topic: (t_s array, values (N, k) array)} of the compared topics of a run's bag,
     plus "/diagnostics": [(t_s, name, message)]. BagError names the bag and topic."""
-    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
 
     from .bag import TOPICS, TYPESTORE
 
@@ -128,7 +128,7 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
     if not (bag_dir / "metadata.yaml").exists():
         raise BagError(f"{run_dir}: not a run folder (no bag/metadata.yaml)")
     try:
-        reader = AnyReader([bag_dir], default_typestore=TYPESTORE)
+        reader = Reader(bag_dir)  # raw CDR: the rig's own topics, decoded below
         reader.open()
     except Exception as e:
         raise BagError(f"{bag_dir}: cannot open bag: {e}") from e
@@ -151,7 +151,7 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
                 elif topic == "/robot/odom":
                     rows[topic].append(decode_odometry(raw))
                 elif topic == "/diagnostics":
-                    m = reader.deserialize(raw, conn.msgtype)
+                    m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
                     t = m.header.stamp.sec * 1_000_000 + m.header.stamp.nanosec // 1000
                     for st in m.status:
                         rows[topic].append((t * 1e-6, st.name, st.message))
@@ -197,9 +197,13 @@ def _tolerances(overrides: dict[str, float] | None) -> dict[str, float]:
 def compare_runs(baseline_dir: str | Path, run_dir: str | Path,
                  tolerances: dict[str, float] | None = None) -> dict[str, Any]:
     """Compare a run with a baseline run, topic by topic (see the module docstring)."""
+    return _compare(read_run_topics(baseline_dir), read_run_topics(run_dir), tolerances,
+                    baseline_dir, run_dir)
+
+
+def _compare(base: dict[str, Any], new: dict[str, Any], tolerances: dict[str, float] | None,
+             baseline_dir: str | Path, run_dir: str | Path) -> dict[str, Any]:
     tol = _tolerances(tolerances)
-    base = read_run_topics(baseline_dir)
-    new = read_run_topics(run_dir)
     topics: list[dict[str, Any]] = []
     failures: list[dict[str, Any]] = []
     for topic, (fld, unit, scale, _default, labels) in COMPARED.items():
@@ -293,8 +297,8 @@ def _diff_diagnostics(base: list[tuple[float, str, str]], new: list[tuple[float,
 # --------------------------------------------------------------------------- plot and html
 
 
-def plot_comparison(baseline_dir: str | Path, run_dir: str | Path, cmp: dict[str, Any],
-                    path_png: str | Path) -> bool:
+def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Path | dict[str, Any],
+                    cmp: dict[str, Any], path_png: str | Path) -> bool:
     """Both runs overlaid for each wheel that differs (setpoint, truth, drive), around the
     first divergence; False (no file) when nothing differs."""
     wheels: dict[str, float] = {}
@@ -307,7 +311,8 @@ def plot_comparison(baseline_dir: str | Path, run_dir: str | Path, cmp: dict[str
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    base, new = read_run_topics(baseline_dir), read_run_topics(run_dir)
+    base = baseline_dir if isinstance(baseline_dir, dict) else read_run_topics(baseline_dir)
+    new = run_dir if isinstance(run_dir, dict) else read_run_topics(run_dir)
     rows = sorted(wheels) or []
     n_rows = len(rows) + (1 if other or not rows else 0)
     fig = Figure(figsize=(12, 2.8 * n_rows + 0.6), dpi=80)
@@ -476,9 +481,10 @@ def replay(session_path: str | Path, out_dir: str | Path, baseline: str | Path |
         cmp = None
         has_png = False
         if baseline is not None:
-            cmp = compare_runs(baseline, stage, tolerances)
+            base_t, new_t = read_run_topics(baseline), read_run_topics(stage)
+            cmp = _compare(base_t, new_t, tolerances, baseline, out)
             (stage / "compare.json").write_text(json.dumps(cmp, indent=2) + "\n")
-            has_png = plot_comparison(baseline, stage, cmp, stage / "compare.png")
+            has_png = plot_comparison(base_t, new_t, cmp, stage / "compare.png")
             rep["baseline"] = {"dir": str(baseline), "verdict": cmp["verdict"],
                                "failures": [f["detail"] for f in cmp["failures"]]}
         (stage / "report.json").write_text(json.dumps(rep, indent=2, default=_json) + "\n")

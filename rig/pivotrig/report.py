@@ -75,7 +75,7 @@ class _Run:
         self.mode = tel["mode"]
         self.orientation = tel["orientation"]
         self.tel_lft = tel["lft"]
-        self.tel_steering = tel["steering"] if "steering" in tel else None
+        self.tel_steering = tel.get("steering")
         self.t = truth["t_s"]
         self.truth = np.degrees(truth["angle"])
         self.odom = arrays["odom"]

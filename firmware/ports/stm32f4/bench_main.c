@@ -16,6 +16,9 @@
  * step; app_instr_per_step: app_step() with PIVOT_STATUS telemetry off
  * (failsafes, control step, STEER_CMD/DRIVE_CMD packed and queued, the 1 Hz
  * HEARTBEAT and PIVOT_COUNTERS amortised).
+ * Then the parts a step is made of ("part=cosf m4_instr=N": libm calls, one
+ * wheel's filter_update, filter_command, pid_update; mean over the sweep,
+ * call overhead included).
  * Output ends with "bench: done"; exit status 0, or 1 when no mode ran.
  */
 #include <math.h>
@@ -28,7 +31,9 @@
 #include "control.h"
 #include "drive.h"
 #include "fmt.h"
+#include "filter.h"
 #include "hal.h"
+#include "pid.h"
 #include "semihost.h"
 
 #define BENCH_STEPS 1024u
@@ -195,6 +200,53 @@ static void put_u64(fmt_t *f, uint64_t v)
     fmt_int(f, v > 0x7FFFFFFFu ? 0x7FFFFFFF : (int32_t)v);
 }
 
+/* ---- the parts of a step: libm calls and one wheel's filter and PID ------ */
+
+static volatile float g_vsink;
+
+typedef enum { PART_SINF, PART_COSF, PART_ATAN2F, PART_SQRTF, PART_EXPF, PART_FILTER_UPDATE,
+               PART_FILTER_COMMAND, PART_PID_UPDATE, PART_COUNT } part_t;
+static const char *const k_part_names[PART_COUNT] = {
+    "sinf", "cosf", "atan2f", "sqrtf", "expf", "filter_update", "filter_command", "pid_update"};
+
+static uint64_t bench_part(part_t part, float instr_per_count)
+{
+    params_t p;
+    params_defaults(&p);
+    const filter_cfg_t fcfg = {p.kf_q_angle, p.kf_q_rate, p.kf_r, p.kf_gate,
+                               p.kf_u_rate, p.kf_u_tau, p.kf_u_db};
+    const pid_gains_t g = {p.steer_kp, p.steer_ki, p.steer_kd, p.steer_imax,
+                           p.arc_lim_deg * PIVOT_DEG2RAD};
+    pivot_filter_t f;
+    filter_reset(&f);
+    (void)filter_update(&f, &fcfg, 0.0f, 0.005f);
+    pid_state_t pid;
+    pid_reset(&pid);
+    uint64_t total = 0u;
+    for (uint32_t i = 0; i < BENCH_STEPS; i++) {
+        const float a = g_js[i % SWEEP][0] * 2.5f; /* angles in [-2.5, 2.5] rad */
+        const float b = g_js[i % SWEEP][1];
+        float v = 0.0f;
+        bool lim = false;
+        const uint64_t t0 = clock_cycles();
+        switch (part) {
+        case PART_SINF: v = sinf(a); break;
+        case PART_COSF: v = cosf(a); break;
+        case PART_ATAN2F: v = atan2f(a, b); break;
+        case PART_SQRTF: v = sqrtf(a * a + b * b); break;
+        case PART_EXPF: v = expf(-0.005f / (0.03f + 0.01f * b)); break;
+        case PART_FILTER_UPDATE: v = (float)filter_update(&f, &fcfg, 0.1f * a, 0.005f); break;
+        case PART_FILTER_COMMAND: filter_command(&f, &fcfg, 0.3f * b, 0.005f); break;
+        case PART_PID_UPDATE: v = pid_update(&pid, &g, 0.2f * a, 0.1f * b, 0.005f, &lim); break;
+        case PART_COUNT: break;
+        }
+        const uint64_t t1 = clock_cycles();
+        g_vsink = v;
+        total += (t1 - t0 > g_empty_counts) ? t1 - t0 - g_empty_counts : 0u;
+    }
+    return (uint64_t)((float)total * instr_per_count / (float)BENCH_STEPS + 0.5f);
+}
+
 int main(void)
 {
     clock_start();
@@ -218,6 +270,15 @@ int main(void)
     fmt_str(&f, " SysTick counts, instr_per_count=");
     fmt_float(&f, instr_per_count, 4);
     print_line(line);
+
+    for (int part = 0; part < (int)PART_COUNT; part++) {
+        fmt_init(&f, line, sizeof line);
+        fmt_str(&f, "part=");
+        fmt_str(&f, k_part_names[part]);
+        fmt_str(&f, " m4_instr=");
+        put_u64(&f, bench_part((part_t)part, instr_per_count));
+        print_line(line);
+    }
 
     int ran = 0;
     for (uint8_t mode = 1u; mode <= 5u; mode++) {
