@@ -25,3 +25,61 @@ def host_lib() -> Path:
     if not path.exists():
         pytest.fail(f"{path} is missing: build the firmware with `make` first")
     return path
+
+
+# --- firmware targets (issue 8): pytest --target sitl|qemu --------------------------
+
+M4_IMAGE = Path(os.environ.get("PIVOT_M4_ELF", REPO / "build-m4" / "pivot-m4.elf"))
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--target", choices=("sitl", "qemu"), default="sitl",
+                     help="where integration tests run the firmware: sitl (pivot-sitl, "
+                     "default) or qemu (build-m4/pivot-m4.elf under qemu-system-arm)")
+
+
+def qemu_missing() -> str | None:
+    """Why the QEMU target cannot run here, or None."""
+    import shutil
+
+    qemu = os.environ.get("PIVOT_QEMU", "qemu-system-arm")
+    if shutil.which(qemu) is None:
+        return f"{qemu} is not installed (apt-get install qemu-system-arm, or `make deps`)"
+    if not M4_IMAGE.exists():
+        return f"{M4_IMAGE} is missing: build it with `make firmware-m4`"
+    return None
+
+
+class Target:
+    """The firmware target of a test: ``run_scenario(scn, out, **target.run_kwargs())``."""
+
+    def __init__(self, name: str, binary: Path) -> None:
+        self.name = name
+        self.binary = binary
+
+    def run_kwargs(self) -> dict[str, str]:
+        return {"target": self.name, "binary": str(self.binary)}
+
+    def __repr__(self) -> str:
+        return f"Target({self.name!r}, {str(self.binary)!r})"
+
+
+@pytest.fixture(scope="session")
+def target(request: pytest.FixtureRequest) -> Target:
+    """The target chosen with --target; a QEMU target that cannot run here skips."""
+    name = request.config.getoption("--target")
+    if name == "qemu":
+        why = qemu_missing()
+        if why is not None:
+            pytest.skip(f"--target qemu: {why}")
+        return Target("qemu", M4_IMAGE)
+    return Target("sitl", request.getfixturevalue("sitl_binary"))
+
+
+@pytest.fixture(scope="session")
+def qemu_target() -> Target:
+    """The QEMU target whatever --target says (tests/test_qemu.py); skips when absent."""
+    why = qemu_missing()
+    if why is not None:
+        pytest.skip(why)
+    return Target("qemu", M4_IMAGE)

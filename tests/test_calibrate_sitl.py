@@ -81,12 +81,12 @@ class JigPlant(Plant):
 
 
 @contextmanager
-def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool,
+def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool, seed: int = 0,
                  reversed_wheel: int | None = None) -> Iterator[tuple[SitlProcess, RealtimePlant]]:
     gain = [0.0] * 4
     if reversed_wheel is not None:
         gain[reversed_wheel - 1] = -2.0  # K_C * (1 + g): a pot mounted the other way round
-    cfg = PlantConfig(seed=7, pot_noise_counts=NOISE, pot_offset_counts=tuple(offsets),
+    cfg = PlantConfig(seed=seed, pot_noise_counts=NOISE, pot_offset_counts=tuple(offsets),
                       pot_gain_error=tuple(gain))
     proc = SitlProcess(binary=binary, lockstep=False, params_file=params_file)
     with proc:
@@ -159,7 +159,7 @@ def test_offsets_within_one_count_over_ten_seeds(sitl_binary, tmp_path, capsys):
     for seed in SEEDS:
         truth = true_offsets(seed)
         params = tmp_path / f"params_{seed}.bin"
-        with realtime_rig(sitl_binary, params, truth, jig=True) as (proc, rt):
+        with realtime_rig(sitl_binary, params, truth, jig=True, seed=seed) as (proc, rt):
             rc = cli_main(["calibrate", "--yes", "--url", proc.mavlink_url,
                            "--cal-time-ms", str(CAL_TIME_MS), "--no-progress"])
             cap = capsys.readouterr()
@@ -204,10 +204,11 @@ def _crab_seeds(n: int = 2) -> list[int]:
 @pytest.mark.parametrize("seed", _crab_seeds())
 def test_crab_tracks_true_angle_after_calibration(sitl_binary, tmp_path, seed, capsys):
     truth = true_offsets(seed)
-    with realtime_rig(sitl_binary, tmp_path / "before.bin", truth, jig=False) as (proc, rt):
+    with realtime_rig(sitl_binary, tmp_path / "before.bin", truth, jig=False, seed=seed) as (
+            proc, rt):
         before_mean, before_rms = crab_error_deg(proc.mavlink_url, rt)
     params = tmp_path / "after.bin"
-    with realtime_rig(sitl_binary, params, truth, jig=True) as (proc, rt):
+    with realtime_rig(sitl_binary, params, truth, jig=True, seed=seed) as (proc, rt):
         rc, out = run_cli_calibrate(proc.mavlink_url)
         assert rc == 0 and "stored: yes" in out, f"pivotrig calibrate exit {rc}:\n{out}"
         after_mean, after_rms = crab_error_deg(proc.mavlink_url, rt)

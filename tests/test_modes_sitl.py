@@ -21,7 +21,7 @@ from pivotrig.sitl import SitlProcess
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 MODE_SCENARIOS = ["snake_x", "snake_y", "auto_x", "auto_y", "tank_x", "tank_y", "swerve",
-                  "crab_orient2"]
+                  "crab_orient2", "mode_switch"]
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default
 
 pytestmark = pytest.mark.sitl
@@ -37,7 +37,17 @@ def test_mode_scenario_passes(name, tmp_path, sitl_binary):
     sp = np.degrees(tel["setpoint"])
     assert np.abs(sp).max() <= SOFT_LIMIT_DEG + 1e-3, (
         f"{name}: setpoint {np.abs(sp).max():.3f} deg beyond the soft limit")
-    assert np.isin(tel["mode"], [scn.firmware.mode_id]).all(), f"{name}: mode changed"
+    if not scn.events:
+        assert np.isin(tel["mode"], [scn.firmware.mode_id]).all(), f"{name}: mode changed"
+    if name == "mode_switch":
+        # drive held while the pivots travel 90 deg to the outboard centres, then resumed
+        t = tel["time_us"] * 1e-6
+        held = (t >= 1.0) & (t < 1.1)
+        assert (tel["flags"][held] & FLAGS["drive_interlock"]).all()
+        assert np.all(tel["drive"][held] == 0.0)
+        later = t >= 2.0
+        assert np.abs(tel["drive"][later]).min() > 0.25
+        assert (tel["mode"][later] == 2).all() and (tel["orientation"][later] == 2).all()
     if "turn_radius" in scn.expect:
         # the radius check can fail: the same run judged for a robot 15% longer
         fw = dataclasses.replace(scn.firmware, params={"GEO_BASE_IN": 16.1, "GEO_TRACK_IN": 11.5})
@@ -66,6 +76,12 @@ def test_bad_mode_in_a_scenario_names_file_and_key(tmp_path):
     text = str(e.value)
     assert str(path) in text
     assert "firmware.orientation" in text and "events[0].mode" in text
+    path.write_text("name: bad\nduration_s: 1\nexpect:\n  turn_radius: {tol_frac: 0.03}\n")
+    with pytest.raises(ScenarioError, match=r"expect\.turn_radius\.x: missing"):
+        load_scenario(path)
+    path.write_text("name: bad\nduration_s: 1\nexpect:\n  turn_radius: {x: 2}\n")
+    with pytest.raises(ScenarioError, match=r"expect\.turn_radius\.x"):
+        load_scenario(path)
 
 
 def _status(link: MavLink):

@@ -141,28 +141,28 @@ static const char *param_error_text(int rc)
     }
 }
 
-static void reject_param(app_t *a, const char *name, size_t name_len, const char *why, float v,
-                         int index)
+/* STATUSTEXT holds 50 characters: the verdict first, the range in a second line. */
+static void reject_param(app_t *a, const char *name, size_t name_len, const char *why, int index)
 {
     char t[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
     fmt_t f;
     fmt_init(&f, t, sizeof t);
-    fmt_str(&f, "PARAM_SET ");
     fmt_strn(&f, name, name_len);
-    fmt_str(&f, " rejected: ");
+    fmt_str(&f, index >= 0 ? " rejected: " : ": ");
     fmt_str(&f, why);
-    if (index >= 0) {
-        const param_def_t *d = params_def((uint16_t)index);
-        fmt_str(&f, " (");
-        fmt_float(&f, v, 3);
-        fmt_str(&f, " not in ");
-        fmt_float(&f, d->min, 2);
-        fmt_str(&f, "..");
-        fmt_float(&f, d->max, 2);
-        fmt_str(&f, ")");
-    }
     a->counters.mav_rejected++;
     app_statustext(a, MAV_SEVERITY_WARNING, t);
+    if (index >= 0) {
+        const param_def_t *d = params_def((uint16_t)index);
+        const int dec = d->kind == PARAM_INT ? 0 : 3;
+        fmt_init(&f, t, sizeof t);
+        fmt_strn(&f, name, name_len);
+        fmt_str(&f, " range ");
+        fmt_float(&f, d->min, dec);
+        fmt_str(&f, "..");
+        fmt_float(&f, d->max, dec);
+        app_statustext(a, MAV_SEVERITY_INFO, t);
+    }
 }
 
 /* Set a param after the checks bounds alone cannot make. Returns params_set's
@@ -650,7 +650,7 @@ static void on_param_request_read(app_t *a, const mavlink_message_t *msg)
         i = params_find(r.param_id, sizeof r.param_id);
     }
     if (i < 0 || i >= (int)PARAM_COUNT) {
-        reject_param(a, r.param_id, sizeof r.param_id, "unknown parameter", 0.0f, -1);
+        reject_param(a, r.param_id, sizeof r.param_id, "unknown parameter", -1);
         return;
     }
     send_param(a, (uint16_t)i);
@@ -665,13 +665,13 @@ static void on_param_set(app_t *a, const mavlink_message_t *msg)
     }
     const int i = params_find(s.param_id, sizeof s.param_id);
     if (i < 0) {
-        reject_param(a, s.param_id, sizeof s.param_id, "unknown parameter", 0.0f, -1);
+        reject_param(a, s.param_id, sizeof s.param_id, "unknown parameter", -1);
         return;
     }
     const float before = params_get(&a->params, (uint16_t)i);
     const int rc = set_param(a, (uint16_t)i, s.param_value);
     if (rc != 0) {
-        reject_param(a, s.param_id, sizeof s.param_id, param_error_text(rc), s.param_value, i);
+        reject_param(a, s.param_id, sizeof s.param_id, param_error_text(rc), i);
     } else {
         const float after = params_get(&a->params, (uint16_t)i);
         if (memcmp(&before, &after, sizeof before) != 0 || a->param_fault || !a->storage.valid) {
@@ -724,7 +724,21 @@ void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte)
     }
     mavlink_message_t msg;
     mavlink_status_t status;
-    const uint8_t r = mavlink_parse_char(chan, byte, &msg, &status);
+    /* mavlink_frame_char, not mavlink_parse_char: the latter hides bad CRCs and
+     * signatures (returns 0) and we count them. The reset below is parse_char's. */
+    const uint8_t r = mavlink_frame_char(chan, byte, &msg, &status);
+    if (r == MAVLINK_FRAMING_BAD_CRC || r == MAVLINK_FRAMING_BAD_SIGNATURE) {
+        mavlink_message_t *rx = mavlink_get_channel_buffer(chan);
+        mavlink_status_t *st = mavlink_get_channel_status(chan);
+        _mav_parse_error(st);
+        st->msg_received = MAVLINK_FRAMING_INCOMPLETE;
+        st->parse_state = MAVLINK_PARSE_STATE_IDLE;
+        if (byte == MAVLINK_STX) {
+            st->parse_state = MAVLINK_PARSE_STATE_GOT_STX;
+            rx->len = 0;
+            mavlink_start_checksum(rx);
+        }
+    }
     if (r == MAVLINK_FRAMING_OK) {
         handle_message(a, chan, &msg);
     } else if (r == MAVLINK_FRAMING_BAD_CRC) {

@@ -112,7 +112,7 @@ static void test_note_arrays(void)
         }
     }
     printf("note arrays: worst |D_gen - D_printed| %.5f V (%.3f counts, tol %.3f), "
-           "worst |V_gen - V_printed| %.5f (tol 0.005), 84 cells + mirrors\n",
+           "worst |V_gen - V_printed| %.5f (tol 0.005): 42 D cells (each on 2 wheels), 22 V cells\n",
            g_worst_d_v, g_worst_counts, D_TOL_V * K_C / K_V, g_worst_v);
 
     /* The same through drive_compute, physical wheels: orientation 1 (pot #1 is
@@ -557,6 +557,30 @@ static void test_bad_input(void)
     }
 }
 
+/* Geometry and soft-limit params rebuild the tables through control_apply_params. */
+static void test_reconfigure(void)
+{
+    params_t p;
+    params_defaults(&p);
+    control_t ctl;
+    control_init(&ctl, &p);
+    const float d14 = drive_table(DRIVE_MODE_SNAKE, DRIVE_BIAS_X, 0)->psi_rad[DRIVE_REL_RR];
+    CHECK_NEAR(-atan(7.0 / 5.0), d14, 1e-6); /* |x| = 1: R = 0, b = 7, a = 5 */
+    p.wheel_base_in = 20.0f;
+    control_apply_params(&ctl, &p);
+    CHECK_NEAR(-atan(10.0 / 5.0), drive_table(DRIVE_MODE_SNAKE, DRIVE_BIAS_X, 0)->psi_rad[DRIVE_REL_RR],
+               1e-6);
+    p.wheel_base_in = 14.0f;
+    control_apply_params(&ctl, &p);
+    const float t130 = drive_theta_max_rad(DRIVE_MODE_AUTO, DRIVE_BIAS_Y);
+    p.arc_lim_deg = 120.0f;
+    control_apply_params(&ctl, &p);
+    CHECK(drive_theta_max_rad(DRIVE_MODE_AUTO, DRIVE_BIAS_Y) < t130 - 0.05f);
+    p.arc_lim_deg = 130.0f;
+    control_apply_params(&ctl, &p);
+    CHECK_NEAR(t130, drive_theta_max_rad(DRIVE_MODE_AUTO, DRIVE_BIAS_Y), 0.0);
+}
+
 int main(void)
 {
     test_note_arrays();
@@ -567,5 +591,6 @@ int main(void)
     test_auto_arc_limit();
     test_continuous();
     test_bad_input();
+    test_reconfigure();
     return unit_report("test_drive");
 }

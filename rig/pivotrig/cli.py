@@ -153,6 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, help="stop after this many seconds")
     s.set_defaults(func=cmd_sitl)
 
+    from .replay import add_subcommands  # replay, record
+
+    add_subcommands(sub)
+
     c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
     c.add_argument("--url", default="tcp:127.0.0.1:5760",
                    help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")

@@ -90,6 +90,8 @@ class MavLink:
         self.mav.signing.link_id = link_id
         self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
         self.mav.signing.sign_outgoing = True
+        # telemetry from the firmware may come unsigned; commands to it may not
+        self.mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: True
 
     # -- sending ------------------------------------------------------------
     @property

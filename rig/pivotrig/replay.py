@@ -503,3 +503,149 @@ def _json(o: Any) -> Any:
     if isinstance(o, float) and not math.isfinite(o):
         return None
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _tolerance_args(items: list[str] | None) -> dict[str, float] | None:
+    out: dict[str, float] = {}
+    for item in items or []:
+        topic, _, value = item.partition("=")
+        try:
+            out[topic] = float(value)
+        except ValueError:
+            raise RigError(f"--tol: expected TOPIC=VALUE (e.g. /pivot/truth=1.0), got "
+                           f"{item!r}") from None
+    return out or None
+
+
+def cmd_replay(args: Any) -> int:
+    res = replay(args.session, args.out, baseline=args.baseline, mode=args.mode,
+                 joy_map=args.joy_map, topic=args.topic, binary=args.firmware,
+                 progress=not args.no_progress, tolerances=_tolerance_args(args.tol))
+    rep, out = res.report, res.out_dir
+    info = rep["replay"]
+    print(f"{rep.get('scenario')}: replay of {info['session']} ({info['kind']}, "
+          f"{info['joystick_messages']} joystick messages, {info['mode_events']} mode changes, "
+          f"start mode {info['start_mode']}): expectations "
+          f"{'PASS' if rep.get('passed') else 'FAIL'}")
+    for e in rep.get("expectations", []):
+        print(f"  {'ok  ' if e.get('passed') else 'FAIL'} {e.get('name')}: {e.get('detail', '')}")
+    if res.comparison is not None:
+        cmp = res.comparison
+        print(f"  baseline {cmp['baseline']}: {cmp['verdict']}")
+        for f in cmp["failures"][:12]:
+            print(f"    {f['detail']}")
+        if len(cmp["failures"]) > 12:
+            print(f"    ... {len(cmp['failures']) - 12} more in compare.json")
+    print(f"  bag:    {out / 'bag'}")
+    print(f"  report: {out / 'report.html'}")
+    if (out / "compare.png").exists():
+        print(f"  plot:   {out / 'compare.png'}")
+    else:
+        print(f"  plot:   {out / 'report.png'}")
+    print(f"  wall {res.wall_s:.2f} s")
+    return 1 if res.regression else 0
+
+
+def cmd_record(args: Any) -> int:
+    """Real-time SITL + plant, with a recording proxy where the ground station connects."""
+    import signal
+    import sys
+    import threading
+
+    from .canbus import PivotTcpBus
+    from .plant import Plant
+    from .realtime import RealtimePlant
+    from .scenario import FirmwareConfig, load_scenario
+    from .session import TlogRecorder, load_session
+    from .sitl import SitlProcess
+
+    fw, plant_cfg = FirmwareConfig(), PlantConfig()
+    if args.scenario:
+        scn = load_scenario(args.scenario)
+        fw, plant_cfg = scn.firmware, scn.plant
+    lft = plant_cfg.lft if plant_cfg.lft is not None else fw.lft
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.record-", dir=out.parent))
+    try:
+        tlog = staging / "session.tlog"
+        with SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
+                         params_file=args.params) as proc, \
+                TlogRecorder(proc.mavlink_url, tlog, args.mavlink_port) as rec:
+            bus = PivotTcpBus(channel=proc.can_channel)
+            rt = RealtimePlant(Plant(plant_cfg, lft), bus)
+            print(f"pivotrig record: ground station on tcp:127.0.0.1:{rec.port} "
+                  f"(firmware {proc.mavlink_url}, real time, {fw.rate_hz} Hz)")
+            print(f"  connect a ground station: mavproxy.py --master tcp:127.0.0.1:{rec.port}")
+            print(f"  recording to {out / 'session.tlog'}; Ctrl-C stops")
+            sys.stdout.flush()
+            stop = threading.Event()
+
+            def _stop(*_: object) -> None:
+                stop.set()
+                rt.stop()
+
+            old = [signal.signal(signal.SIGINT, _stop), signal.signal(signal.SIGTERM, _stop)]
+            try:
+                rt.run(duration_s=args.duration)
+            finally:
+                signal.signal(signal.SIGINT, old[0])
+                signal.signal(signal.SIGTERM, old[1])
+                bus.shutdown()
+        session = load_session(tlog)  # an empty or unreadable recording is an error
+        (staging / "session.json").write_text(json.dumps({
+            "frames": rec.frames, "manual_control": rec.manual_control,
+            "duration_s": session.duration_s, "start_mode": session.mode,
+            "mode_events": len(session.events), "firmware": fw.__dict__ | {"params": fw.params},
+        }, indent=2, default=str) + "\n")
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    print(f"recorded {rec.manual_control} MANUAL_CONTROL over {session.duration_s:.1f} s "
+          f"({rec.frames['gcs']} frames from the ground station, {rec.frames['firmware']} "
+          f"from the firmware)")
+    print(f"  session: {out / 'session.tlog'}")
+    print(f"  replay:  pivotrig replay {out / 'session.tlog'} --out DIR")
+    return 0
+
+
+def add_subcommands(sub: Any) -> None:
+    """`pivotrig replay` and `pivotrig record` (cli.build_parser calls this)."""
+    from .session import PRESETS
+
+    p = sub.add_parser("replay", help="replay a recorded session in lockstep, optionally "
+                       "against a baseline run")
+    p.add_argument("session", help="rosbag2 folder (mcap/sqlite3), ROS 1 .bag, MAVLink .tlog, "
+                   "or a rig run folder / its bag/")
+    p.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png, "
+                   "report.html; with --baseline compare.json, compare.png)")
+    p.add_argument("--baseline", help="baseline run folder to compare with (exit 1 on a "
+                   "regression)")
+    p.add_argument("--mode", choices=list(MODES), help="start mode when the session records "
+                   "none (default crab)")
+    p.add_argument("--joy-map", help=f"sensor_msgs/Joy layout: a preset ({', '.join(PRESETS)}; "
+                   "default rig = axes [x, y, r]) or x=N,y=N,r=N[,invert=x+r][,btnN=MODE]")
+    p.add_argument("--topic", default="/joy", help="sensor_msgs/Joy topic (default /joy)")
+    p.add_argument("--tol", action="append", metavar="TOPIC=VALUE",
+                   help="comparison tolerance of a topic (deg for pivots, m for odom), "
+                   "repeatable; defaults: " + ", ".join(f"{t}={v[3]:g}" for t, v in
+                                                         COMPARED.items()))
+    p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+    r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
+                       "it sends as a session (DIR/session.tlog)")
+    r.add_argument("--out", required=True, help="output folder (session.tlog, session.json)")
+    r.add_argument("--mavlink-port", type=int, default=5760,
+                   help="port the ground station connects to (default 5760; 0 = any free)")
+    r.add_argument("--scenario", help="take firmware and plant settings from this scenario")
+    r.add_argument("--params", help="parameter storage file")
+    r.add_argument("--firmware", help="pivot-sitl binary")
+    r.add_argument("--duration", type=float, help="stop after this many seconds")
+    r.set_defaults(func=cmd_record)

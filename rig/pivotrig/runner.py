@@ -227,6 +227,7 @@ class LockstepRun:
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
         self._last_fw_tick = -1
+        self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
 
     # -- messages from the firmware --------------------------------------------
@@ -274,7 +275,9 @@ class LockstepRun:
         assert link is not None
         k, d = ev.kind, ev.data
         if k == "mode":
-            link.set_mode(MODES[d["mode"]] if "mode" in d else int(d["value"]), 0)
+            value = MODES[d["mode"]] if "mode" in d else int(d["value"])
+            self._mode_sent = (self._t_us, value)
+            link.set_mode(value, 0)
         elif k == "orientation":
             link.set_mode(self._current_mode(), int(d["value"]))
         elif k == "lft":
@@ -292,7 +295,11 @@ class LockstepRun:
             raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
 
     def _current_mode(self) -> int:
+        """The firmware's mode: telemetry's, unless the rig commanded one since the last
+        telemetry sample (a mode and an orientation event at the same time)."""
         tel = self.record.telemetry
+        if self._mode_sent is not None and (not tel or tel[-1][0] < self._mode_sent[0]):
+            return self._mode_sent[1]
         return int(tel[-1][7]) if tel else MODES[self.fw.mode]
 
     def _apply_fault(self, ev: Event) -> None:

@@ -42,6 +42,7 @@ from .scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
 JOY_TYPE = "sensor_msgs/msg/Joy"
 RUN_KEY = "pivotrig.run"  # custom_data key of rig bags: JSON of the run's configuration
 MODE_KEY = "pivotrig.mode"  # custom_data key: the mode of the first PIVOT_STATUS
+JOY_MAP_KEY = "pivotrig.joy_map"  # custom_data key of a session bag: its Joy layout
 INT16_MAX = 32767
 KEEPALIVE_HZ = 10  # MANUAL_CONTROL keep-alive between a session's own messages
 MODE_NAMES = {v: k for k, v in MODES.items()}
@@ -392,6 +393,8 @@ def read_joy_bag(path: str | Path, joy_map: str | JoyMap | None = None, topic: s
                  kind: str = "rosbag2") -> Session:
     """A rosbag2 or ROS 1 bag with sensor_msgs/Joy on topic."""
     p = Path(path)
+    if joy_map is None and kind == "rosbag2":
+        joy_map = bag_custom_data(_bag_dir(p)).get(JOY_MAP_KEY)  # the layout the bag names
     jm = parse_joy_map(joy_map)
     msgs = _joy_messages(p, topic)
     if not msgs:
@@ -569,3 +572,134 @@ def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
             buf = msg.pack(enc)
             enc.seq = (enc.seq + 1) % 256
             f.write(struct.pack(">Q", int(t_us)) + buf)
+
+
+# --------------------------------------------------------------------------- recording
+
+
+class TlogRecorder:
+    """A loopback TCP proxy between a ground station and the firmware's MAVLink port that
+    logs every complete MAVLink frame, both ways, as a tlog (wall-clock stamps): what a
+    driver sent (MANUAL_CONTROL, DO_SET_MODE) replays later with ``pivotrig replay``.
+
+    The ground station connects to ``tcp:127.0.0.1:<port>`` (port 0: OS-assigned, see
+    ``port`` after start()); one client at a time, bytes forwarded unchanged."""
+
+    def __init__(self, upstream_url: str, tlog_path: str | Path, listen_port: int = 0) -> None:
+        kind, _, rest = upstream_url.partition(":")
+        host, _, port = rest.rpartition(":")
+        if kind != "tcp" or host not in ("127.0.0.1", "localhost"):
+            raise RigError(f"{upstream_url}: the recorder proxies loopback tcp:127.0.0.1:PORT only")
+        self.upstream = (host, int(port))
+        self.path = Path(tlog_path)
+        self.listen_port = listen_port
+        self.port = 0
+        self.frames = {"gcs": 0, "firmware": 0}
+        self.manual_control = 0
+        self._stop = False
+        self._threads: list[Any] = []
+        self._srv: Any = None
+        self._file: Any = None
+        import threading
+
+        self._lock = threading.Lock()
+
+    def start(self) -> "TlogRecorder":
+        import socket
+        import threading
+
+        self._file = open(self.path, "wb")
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            srv.bind(("127.0.0.1", self.listen_port))
+        except OSError as e:
+            srv.close()
+            raise RigError(f"tcp:127.0.0.1:{self.listen_port}: cannot listen for the ground "
+                           f"station: {e.strerror or e}") from e
+        srv.listen(1)
+        srv.settimeout(0.2)
+        self._srv = srv
+        self.port = srv.getsockname()[1]
+        t = threading.Thread(target=self._serve, daemon=True)
+        t.start()
+        self._threads.append(t)
+        return self
+
+    def _log(self, who: str, parser: Any, data: bytes) -> None:
+        import time as _time
+
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            return
+        now_us = int(_time.time() * 1e6)
+        with self._lock:
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                self._file.write(struct.pack(">Q", now_us) + bytes(m.get_msgbuf()))
+                self.frames[who] += 1
+                if who == "gcs" and m.get_type() == "MANUAL_CONTROL":
+                    self.manual_control += 1
+
+    def _serve(self) -> None:
+        import select
+        import socket
+
+        from .protocol import mav
+
+        while not self._stop:
+            try:
+                cli, _ = self._srv.accept()
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                return
+            try:
+                up = socket.create_connection(self.upstream, timeout=5.0)
+            except OSError:
+                cli.close()
+                continue
+            for s in (cli, up):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            parsers = {"gcs": mav.MAVLink(None), "firmware": mav.MAVLink(None)}
+            for p in parsers.values():
+                p.robust_parsing = True
+            peer = {cli: (up, "gcs"), up: (cli, "firmware")}
+            try:
+                while not self._stop:
+                    ready, _, _ = select.select([cli, up], [], [], 0.2)
+                    done = False
+                    for s in ready:
+                        data = s.recv(65536)
+                        if not data:
+                            done = True
+                            break
+                        other, who = peer[s]
+                        other.sendall(data)
+                        self._log(who, parsers[who], data)
+                    if done:
+                        break
+            except OSError:
+                pass
+            finally:
+                cli.close()
+                up.close()
+
+    def stop(self) -> None:
+        self._stop = True
+        if self._srv is not None:
+            self._srv.close()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        if self._file is not None:
+            with self._lock:
+                self._file.close()
+            self._file = None
+
+    def __enter__(self) -> "TlogRecorder":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

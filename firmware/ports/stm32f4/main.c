@@ -125,6 +125,7 @@ int main(void)
     const int can_rc = canlink_init();
     clock_start();
     app_init(&g_app, g_boot.rate_hz);
+    (void)app_load_params(&g_app); /* flash sectors 10/11; RAM under QEMU (storage.c) */
     const bool lockstep = g_boot.lockstep;
     /* The first bytes out: the rig waits for them before it sends anything,
      * so nothing it sends can reach a UART that is not enabled yet. */

@@ -5,18 +5,21 @@
  *
  * Erase and program go through the flash interface with bounded waits, and
  * every erase and write is read back: a result that does not match returns
- * HAL_EIO, never a silent success.
+ * HAL_EIO, never a silent success. Erasing a 128 KiB sector stalls the CPU
+ * for up to ~2 s on a real chip (code runs from the same bank): the core
+ * saves on PARAM_SET, so set parameters while the robot is idle.
  *
- * Under QEMU 7.2 the netduinoplus2 flash is ROM and its flash interface is
- * not modelled: erase and program do nothing, so the read-back fails and
- * hal_storage_erase/write return HAL_EIO (the core keeps running on its
- * defaults; a saved parameter is reported as not saved). Reads work and
- * return the image's untouched 0x00 fill, which no valid record matches.
- * Erasing a 128 KiB sector stalls the CPU for up to ~2 s on a real chip
- * (code runs from the same bank): save parameters while the robot is idle.
+ * Under QEMU 7.2 (g_boot.emulated: its RCC reads all-zero) the netduinoplus2
+ * flash is ROM and the flash interface is not modelled: erase and program
+ * would do nothing (and be reported as HAL_EIO by the read-back). There the
+ * two slots live in RAM instead, with flash semantics (erase sets 0xFF,
+ * programming can only clear bits): parameters persist for the life of the
+ * QEMU process, as pivot-sitl's in-memory storage does, and a restarted QEMU
+ * boots with empty storage (defaults, reported as a param fault).
  */
 #include <stdbool.h>
 
+#include "boot.h"
 #include "hal.h"
 #include "stm32f4.h"
 
@@ -37,8 +40,28 @@ static int check(uint32_t slot, uint32_t offset, size_t len)
     return HAL_OK;
 }
 
+/* QEMU: the slots in RAM, erased at boot (see above). */
+static uint8_t g_emulated[HAL_STORAGE_SLOTS][HAL_STORAGE_SLOT_SIZE];
+static bool g_emulated_ready;
+
+static uint8_t *emulated(uint32_t slot)
+{
+    if (!g_emulated_ready) {
+        for (uint32_t s = 0; s < HAL_STORAGE_SLOTS; s++) {
+            for (uint32_t i = 0; i < HAL_STORAGE_SLOT_SIZE; i++) {
+                g_emulated[s][i] = 0xFFu;
+            }
+        }
+        g_emulated_ready = true;
+    }
+    return g_emulated[slot];
+}
+
 static const volatile uint8_t *slot_ptr(uint32_t slot, uint32_t offset)
 {
+    if (g_boot.emulated) {
+        return emulated(slot) + offset;
+    }
     return (const volatile uint8_t *)(uintptr_t)(SECTOR_BASE(slot) + offset);
 }
 
@@ -89,6 +112,13 @@ int hal_storage_erase(uint32_t slot)
     if (slot >= HAL_STORAGE_SLOTS) {
         return HAL_ERANGE;
     }
+    if (g_boot.emulated) {
+        uint8_t *p = emulated(slot);
+        for (uint32_t i = 0; i < HAL_STORAGE_SLOT_SIZE; i++) {
+            p[i] = 0xFFu;
+        }
+        return HAL_OK;
+    }
     int rc = HAL_OK;
     unlock();
     if (!wait_idle(PROGRAM_WAIT_LOOPS)) {
@@ -117,6 +147,17 @@ int hal_storage_write(uint32_t slot, uint32_t offset, const void *buf, size_t le
         return HAL_ERANGE;
     }
     const uint8_t *src = buf;
+    if (g_boot.emulated) {
+        uint8_t *e = emulated(slot) + offset;
+        int erc = HAL_OK;
+        for (size_t i = 0; i < len; i++) {
+            e[i] &= src[i]; /* programming clears bits only, as flash does */
+            if (e[i] != src[i]) {
+                erc = HAL_EIO; /* written over without an erase */
+            }
+        }
+        return erc;
+    }
     volatile uint8_t *dst = (volatile uint8_t *)(uintptr_t)(SECTOR_BASE(slot) + offset);
     int rc = HAL_OK;
     unlock();

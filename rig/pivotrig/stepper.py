@@ -1,0 +1,119 @@
+"""Step a lockstep firmware by hand: no plant, pots and ticks as the caller says.
+
+For tests and tools that need exact control over what reaches the firmware
+between two ticks (hostile input, signing, protocol checks)::
+
+    with Stepper() as st:
+        st.link.manual_control(0.0, 1.0, 0.0)
+        st.tick()                       # one control step at the next sim time
+        status = st.status()            # the last PIVOT_STATUS
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .canbus import PivotTcpBus, encode_frame
+from .errors import FirmwareError
+from .link import MavLink
+from .protocol import codec, mav
+from .sitl import SitlProcess
+
+POT_ID, TICK_ID, STEER_ID, DRIVE_ID = 0x110, 0x100, 0x120, 0x121
+
+
+class Stepper:
+    def __init__(self, binary: str | None = None, rate_hz: int = 200,
+                 signing_key: bytes | None = None, extra_args: list[str] | None = None) -> None:
+        extra = list(extra_args or [])
+        if signing_key is not None:
+            extra += ["--signing-key", signing_key.hex()]
+        self.proc = SitlProcess(binary=binary, rate_hz=rate_hz, lockstep=True, extra_args=extra)
+        self.signing_key = signing_key
+        self.period_us = 1_000_000 // rate_hz
+        self.n = 0
+        self.pots = [512, 512, 512, 512]
+        self.msgs: list[Any] = []
+        self.steer: list[float] = [0.0] * 4
+        self.drive: list[float] = [0.0] * 4
+
+    def __enter__(self) -> "Stepper":
+        self.proc.start()
+        try:
+            self.link = MavLink(self.proc.mavlink_url, signing_key=self.signing_key)
+            self.bus = PivotTcpBus(channel=self.proc.can_channel)
+            self.link.heartbeat()
+        except BaseException:
+            self.proc.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.bus.shutdown()
+            self.link.close()
+        finally:
+            self.proc.stop()
+
+    def tick(self, count: int = 1, pots: list[int] | None = None, send_pots: bool = True) -> None:
+        """Run count control steps; MAVLink sent before is handled before the first."""
+        pc, tc = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        for _ in range(count):
+            t_us = self.n * self.period_us
+            wire = encode_frame(TICK_ID, tc.encode_raw((self.n & 0xFFFFFF, self.link.last_seq,
+                                                        t_us & 0xFFFFFFFF)))
+            if send_pots:
+                wire = encode_frame(POT_ID, pc.encode_raw(pots or self.pots)) + wire
+            self.bus.send_many(wire)
+            got = {}
+            while len(got) < 2:
+                fr = self.bus.recv_raw(5.0)
+                if fr is None:
+                    raise FirmwareError(f"no answer to tick {self.n} "
+                                        f"({self.proc.describe_exit()})")
+                if fr[0] in (STEER_ID, DRIVE_ID):
+                    got[fr[0]] = fr[1]
+            inv = 1.0 / 32767.0
+            self.steer = [v * inv for v in codec("STEER_CMD").decode_raw(got[STEER_ID])]
+            self.drive = [v * inv for v in codec("DRIVE_CMD").decode_raw(got[DRIVE_ID])]
+            self.n += 1
+            self.msgs += self.link.poll(0.0)
+
+    def collect(self, timeout: float = 0.2) -> list[Any]:
+        """Read what the firmware has sent (after the last tick)."""
+        end_msgs = self.link.poll(timeout)
+        while end_msgs:
+            self.msgs += end_msgs
+            end_msgs = self.link.poll(0.02)
+        return self.msgs
+
+    def last(self, type_: str) -> Any:
+        self.collect(0.05)
+        for m in reversed(self.msgs):
+            if m.get_type() == type_:
+                return m
+        return None
+
+    def status(self) -> Any:
+        """The firmware's PIVOT_STATUS now (requested, so it is current)."""
+        self.link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55000.0)
+        self.tick()
+        return self.last("PIVOT_STATUS")
+
+    def counters(self) -> Any:
+        self.link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55001.0)
+        self.tick()
+        return self.last("PIVOT_COUNTERS")
+
+    def param(self, name: str) -> float | None:
+        self.link.send(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+        self.tick()
+        self.collect(0.1)
+        for m in reversed(self.msgs):
+            if m.get_type() == "PARAM_VALUE" and m.param_id.rstrip("\x00") == name:
+                return float(m.param_value)
+        return None
+
+    def texts(self) -> list[str]:
+        self.collect(0.05)
+        return [m.text for m in self.msgs if m.get_type() == "STATUSTEXT"]
