@@ -66,6 +66,23 @@ test-c: firmware
 test-py: all
 	$(VPY) -m pytest -n $(JOBS) -q
 
+# libFuzzer (clang, ASan + UBSan) on the MAVLink input path and the CAN handler,
+# FUZZ_SECONDS each, from the committed corpus; any finding fails.
+FUZZ_SECONDS ?= 30
+FUZZ_BUILD := build-fuzz
+fuzz: $(BUILD)/.deps $(VENV)/.stamp
+	@test -f $(FUZZ_BUILD)/CMakeCache.txt || CC=clang cmake -S firmware -B $(FUZZ_BUILD) -DPIVOT_FUZZ=ON -DPIVOT_PYTHON=$(abspath $(VPY)) > /dev/null
+	cmake --build $(FUZZ_BUILD) -j$(JOBS) --target fuzz_mavlink fuzz_can
+	@for t in mavlink can; do \
+	  work=$$(mktemp -d); \
+	  echo "fuzz_$$t: $(FUZZ_SECONDS) s"; \
+	  $(FUZZ_BUILD)/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 -artifact_prefix=$(FUZZ_BUILD)/ \
+	    $$work firmware/tests/fuzz/corpus_$$t > $(FUZZ_BUILD)/fuzz_$$t.log 2>&1 \
+	    || { tail -40 $(FUZZ_BUILD)/fuzz_$$t.log; rm -rf $$work; exit 1; }; \
+	  grep -E "stat::number_of_executed_units|Done" $(FUZZ_BUILD)/fuzz_$$t.log | tail -2; \
+	  rm -rf $$work; \
+	done
+
 benchmarks: all
 	@for b in bench/*; do [ -x "$$b" ] && echo "== $$b" && "$$b"; done
 

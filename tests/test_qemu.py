@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pivotrig.errors import RigError
 from pivotrig.link import MavLink
 from pivotrig.protocol import mav
@@ -63,7 +62,7 @@ def crab_qemu(tmp_path_factory, qemu_target):
 
 
 def test_crab_steps_pass_on_qemu(crab_qemu):
-    scn, result, rep, out = crab_qemu
+    _, result, rep, out = crab_qemu
     assert rep["passed"], f"crab_steps on QEMU: {_failed(rep)} (outputs in {out})"
     assert result.record.metadata["target"] == "qemu"
     texts = [s[2] for s in result.record.statustext]
@@ -136,6 +135,13 @@ def test_lockstep_on_qemu_repeats_bit_for_bit(tmp_path, qemu_target):
                 f"{table}.{col} differs between two identical QEMU runs")
 
 
+def _request_status(link: MavLink):
+    link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55000.0)
+    st = link.recv_match("PIVOT_STATUS", 3.0)
+    assert st is not None, "no PIVOT_STATUS after MAV_CMD_REQUEST_MESSAGE"
+    return st
+
+
 def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
     """Without the rig's boot configuration the image runs as on a board: it steps on
     SysTick at 200 Hz on its own. A PARAM_SET is saved (QEMU: RAM-backed slots) and a
@@ -151,16 +157,20 @@ def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
                 assert any(m.get_type() == "STATUSTEXT" and "realtime 200 Hz" in m.text
                            for m in boot), "no real-time boot banner"
                 link.heartbeat()
-                link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55000.0)
-                st0 = link.recv_match("PIVOT_STATUS", 3.0)
-                assert st0 is not None, "no PIVOT_STATUS in real time"
+                link.set_message_interval(mav.MAVLINK_MSG_ID_PIVOT_STATUS, -1)  # stream off
+                ack = link.recv_match("COMMAND_ACK", 3.0, cond=lambda m: m.command ==
+                                      mav.MAV_CMD_SET_MESSAGE_INTERVAL)
+                assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+                end = time.monotonic() + 0.3
+                while time.monotonic() < end:
+                    link.poll(0.05)  # what was already on its way
+                st0 = _request_status(link)
                 w0 = time.monotonic()
                 time.sleep(1.0)
                 link.heartbeat()
-                link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55000.0)
-                st1 = link.recv_match("PIVOT_STATUS", 3.0, cond=lambda m: m.tick > st0.tick)
+                st1 = _request_status(link)
                 wall = time.monotonic() - w0
-                assert st1 is not None
+                assert st1.tick > st0.tick
                 dt_us = st1.time_usec - st0.time_usec
                 # QEMU's virtual clock follows the host clock without -icount
                 assert 0.5 * wall * 1e6 <= dt_us <= 1.5 * wall * 1e6 + 1e5, (
@@ -182,9 +192,8 @@ def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
                 pv = link.recv_match("PARAM_VALUE", 3.0,
                                      cond=lambda m: m.param_id.rstrip("\x00") == "STEER_KP")
                 assert pv is not None and pv.param_value == pytest.approx(2.5)
-                link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 55000.0)
-                st2 = link.recv_match("PIVOT_STATUS", 3.0, cond=lambda m: m.tick > st1.tick)
-                assert st2 is not None and not st2.flags & FLAGS["param_fault"]
+                st2 = _request_status(link)
+                assert not st2.flags & FLAGS["param_fault"], "param_fault after a good save"
             finally:
                 bus.shutdown()
         finally:

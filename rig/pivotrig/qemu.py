@@ -23,7 +23,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
@@ -34,6 +34,7 @@ BOOT_CFG_ADDR = 0x20000000
 BOOT_MAGIC_LOCKSTEP = 0x4B434F4C  # "LOCK", firmware/ports/stm32f4/boot.h
 BOOT_BANNER = "pivot-fw"
 MACHINE = "netduinoplus2"
+_Q = TypeVar("_Q", bound="QemuProcess")
 
 
 def find_qemu(explicit: str | None = None) -> str:
@@ -111,7 +112,7 @@ class QemuProcess:
                 self._listening.set()
         stream.close()
 
-    def start(self, timeout: float = 10.0) -> "QemuProcess":
+    def start(self: _Q, timeout: float = 10.0) -> _Q:
         for attempt in range(self.START_TRIES):
             p_mav, p_can = free_port(), free_port()
             while p_can == p_mav:
@@ -209,7 +210,7 @@ class QemuProcess:
         for t in self._threads:
             t.join(timeout=1.0)
 
-    def __enter__(self) -> "QemuProcess":
+    def __enter__(self: _Q) -> _Q:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

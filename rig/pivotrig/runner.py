@@ -127,13 +127,17 @@ class FirmwareTarget:
 class QemuTarget:
     """Where the firmware runs: the Cortex-M4 image under QEMU netduinoplus2 (lockstep).
 
-    Same interface as FirmwareTarget. QEMU's UARTs move ~10-16 kB/s, so the
-    telemetry rate is capped (telemetry_hz_max) and a run is slower than SITL.
-    Its flash is ROM: parameters do not survive a restart (ports/stm32f4/storage.c).
+    Same interface as FirmwareTarget. QEMU's UARTs take ~10 kB/s towards the
+    firmware (one byte per main-loop pass): a 200 Hz tick (24 CAN bytes) costs
+    ~2.5 ms, so lockstep runs at ~2x real time. Bytes from the firmware are not
+    held back (one write per byte): telemetry at 10 or 50 Hz makes no measurable
+    difference, and a rate below 50 Hz puts setpoint steps between telemetry samples
+    (report artifacts), so the cap is the default rate. Parameters live in RAM
+    under QEMU (ports/stm32f4/storage.c): they do not survive a restart.
     """
 
     name = "qemu"
-    telemetry_hz_max = 25  # TX is not the bottleneck (crab_steps: 11.3 s wall at 10 Hz, 9.6 s at 50)
+    telemetry_hz_max = 50
 
     def __init__(self, rate_hz: int, image: str | None = None) -> None:
         self.rate_hz = rate_hz

@@ -320,15 +320,34 @@ def load_session(path: str | Path, joy_map: str | JoyMap | None = None, topic: s
 # --------------------------------------------------------------------------- ROS bags
 
 
-def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any]]:
-    """(t_ns, Joy message) of topic, with every failure named by file and topic."""
+def _decode_joy(raw: bytes) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """(axes, buttons) of a little-endian CDR sensor_msgs/msg/Joy (struct, no typestore)."""
+    if raw[1] != 1:
+        raise ValueError("not little-endian CDR")
+    n = struct.unpack_from("<I", raw, 12)[0]
+    o = 16 + n
+    o = 4 + ((o - 4 + 3) // 4) * 4
+    na = struct.unpack_from("<I", raw, o)[0]
+    axes = struct.unpack_from(f"<{na}f", raw, o + 4)
+    o += 4 + 4 * na
+    nb = struct.unpack_from("<I", raw, o)[0]
+    return axes, struct.unpack_from(f"<{nb}i", raw, o + 4)
+
+
+def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
+    """(t_ns, axes, buttons) of topic, with every failure named by file and topic."""
     from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
 
     from .bag import TYPESTORE
 
     src = _bag_dir(path)
+    rosbag2 = src.is_dir()
     try:
-        reader = AnyReader([src], default_typestore=TYPESTORE)
+        if rosbag2:
+            reader: Any = Reader(src)  # raw CDR, decoded with struct below
+        else:
+            reader = AnyReader([src], default_typestore=TYPESTORE)
         reader.open()
     except Exception as e:
         raise BagError(f"{path}: cannot open bag: {e}") from e
@@ -345,10 +364,19 @@ def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any]]:
             if c.msgtype != JOY_TYPE:
                 raise BagError(f"{path}: topic {topic}: expected type {JOY_TYPE}, found "
                                f"{c.msgtype}")
-        out: list[tuple[int, Any]] = []
+        out: list[tuple[int, Any, Any]] = []
         try:
             for conn, t_ns, raw in reader.messages(connections=conns):
-                out.append((t_ns, reader.deserialize(raw, conn.msgtype)))
+                if rosbag2:
+                    try:
+                        axes, buttons = _decode_joy(raw)
+                    except (ValueError, struct.error):
+                        m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+                        axes, buttons = m.axes, m.buttons
+                else:
+                    m = reader.deserialize(raw, conn.msgtype)
+                    axes, buttons = m.axes, m.buttons
+                out.append((t_ns, axes, buttons))
         except Exception as e:
             raise BagError(f"{path}: topic {topic}: cannot read messages (corrupt or "
                            f"truncated bag?): {e}") from e
@@ -362,7 +390,7 @@ def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any]]:
         reader.close()
 
 
-def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any]], jm: JoyMap, t0_ns: int
+def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any, Any]], jm: JoyMap, t0_ns: int
              ) -> tuple[list[int], list[tuple[float, float, float]], list[tuple[int, str]]]:
     t_us: list[int] = []
     axes: list[tuple[float, float, float]] = []
@@ -372,8 +400,7 @@ def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any]], jm: JoyMap, t0
     sx = -1.0 if "x" in jm.invert else 1.0
     sy = -1.0 if "y" in jm.invert else 1.0
     sr = -1.0 if "r" in jm.invert else 1.0
-    for i, (t_ns, m) in enumerate(msgs):
-        a = m.axes
+    for i, (t_ns, a, b) in enumerate(msgs):
         if len(a) <= need:
             raise BagError(f"{path}: topic {topic}: message {i} (t={(t_ns - t0_ns) / 1e9:.6f} s)"
                            f" has {len(a)} axes, joystick map {jm.describe()} needs axis {need}")
@@ -381,7 +408,6 @@ def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any]], jm: JoyMap, t0
         t = (t_ns - t0_ns) // 1000
         t_us.append(t)
         axes.append((_clamp(sx * float(a[jm.x])), _clamp(sy * float(a[jm.y])), _clamp(r)))
-        b = list(m.buttons)
         for idx, mode in jm.buttons:
             if idx < len(b) and b[idx] and not (idx < len(prev) and prev[idx]):
                 presses.append((t, mode))
