@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pivotrig.calibrate import read_param, set_param
 from pivotrig.canbus import PivotTcpBus
 from pivotrig.cli import main as cli_main
@@ -66,14 +65,14 @@ class JigPlant(Plant):
         self.jig = jig
         self._zeros = 0
 
-    def set_commands(self, steer, drive, t_s=None) -> None:  # noqa: ANN001
+    def set_commands(self, steer, drive, t_s=None) -> None:
         super().set_commands(steer, drive, t_s)
         if steer is not None and self.jig:
             self._zeros = self._zeros + 1 if all(u == 0.0 for u in steer) else 0
             if self._zeros >= 20:
                 self.jig = False
 
-    def step(self, steer_cmd, drive_cmd, dt_s: float) -> None:  # noqa: ANN001
+    def step(self, steer_cmd, drive_cmd, dt_s: float) -> None:
         super().step(steer_cmd, drive_cmd, dt_s)
         if self.jig:
             self.angle_rad[:] = [0.0] * 4
@@ -149,7 +148,7 @@ def run_cli_calibrate(url: str) -> tuple[int, str]:
     """`pivotrig calibrate --yes` as a separate process (the real entry point)."""
     r = subprocess.run([sys.executable, "-m", "pivotrig.cli", "calibrate", "--yes", "--url", url,
                         "--cal-time-ms", str(CAL_TIME_MS), "--no-progress"],
-                       capture_output=True, text=True, timeout=60)
+                       check=False, capture_output=True, text=True, timeout=60)
     return r.returncode, r.stdout + r.stderr
 
 
@@ -170,7 +169,7 @@ def test_offsets_within_one_count_over_ten_seeds(sitl_binary, tmp_path, capsys):
             got = read_offsets(proc.mavlink_url)
             lat = rt.lateness.summary()
         table = {int(m[1]): (float(m[2]), float(m[3]))
-                 for m in re.finditer(r"^\s+(\d)\s+([+-]\d+\.\d+) ± (\d+\.\d+)", out, re.M)}
+                 for m in re.finditer(r"^\s+(\d)\s+([+-]\d+\.\d+) ± (\d+\.\d+)", out, re.MULTILINE)}
         assert sorted(table) == [1, 2, 3, 4], f"no per-wheel results printed:\n{out}"
         for k in range(4):
             err = got[k] - truth[k]
@@ -206,7 +205,7 @@ def test_crab_tracks_true_angle_after_calibration(sitl_binary, tmp_path, seed, c
     truth = true_offsets(seed)
     with realtime_rig(sitl_binary, tmp_path / "before.bin", truth, jig=False, seed=seed) as (
             proc, rt):
-        before_mean, before_rms = crab_error_deg(proc.mavlink_url, rt)
+        before_mean, _ = crab_error_deg(proc.mavlink_url, rt)
     params = tmp_path / "after.bin"
     with realtime_rig(sitl_binary, params, truth, jig=True, seed=seed) as (proc, rt):
         rc, out = run_cli_calibrate(proc.mavlink_url)
@@ -232,7 +231,7 @@ def test_crab_tracks_true_angle_after_calibration(sitl_binary, tmp_path, seed, c
 def test_reversed_pot_is_rejected_by_name(sitl_binary, tmp_path):
     truth = (10.0, -5.0, 20.0, 0.0)
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True, reversed_wheel=3) as (
-            proc, rt):
+            proc, _):
         rc, out = run_cli_calibrate(proc.mavlink_url)
         assert rc == 1, f"a failed calibration must exit 1, got {rc}:\n{out}"
         lines = [ln for ln in out.splitlines() if ln.strip().startswith("3 ")]

@@ -117,15 +117,16 @@ def test_pivot_stall_turns_that_motor_off_until_cleared(sitl_binary, tmp_path):
     assert np.all(np.abs(np.degrees(tr["angle"][end][:, 2]) - 90.0) < 2.0), "pivot 3 resumes"
 
 
-def test_firmware_kill_aborts_by_default(sitl_binary, tmp_path):
+def test_firmware_kill_aborts_when_asked(sitl_binary, tmp_path):
     scn = load_scenario(FAULTS / "firmware_kill.yaml")
     with pytest.raises(FirmwareError, match=r"lost .*t=3\.000 s .*killed by signal 9"):
-        run_scenario(scn, tmp_path / "o", progress=False, binary=str(sitl_binary))
+        run_scenario(scn, tmp_path / "o", progress=False, binary=str(sitl_binary),
+                     on_firmware_loss="abort")
     assert not (tmp_path / "o").exists()
 
 
 def test_firmware_kill_restart_goes_on_and_params_survive(sitl_binary, tmp_path):
-    result, rep, a = _run("firmware_kill", sitl_binary, tmp_path, on_firmware_loss="restart")
+    result, rep, a = _run("firmware_kill", sitl_binary, tmp_path)  # the scenario says restart
     texts = list(a["statustext"]["text"])
     assert any("firmware lost at t=3.000 s" in s for s in texts), texts
     assert any("firmware rebooted" in s for s in texts), "step counter reset not detected"

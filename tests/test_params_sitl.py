@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import math
-import os
 import queue
 import random
 import re
@@ -34,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from pivotrig.errors import LinkError
 from pivotrig.link import MavLink
 from pivotrig.protocol import mav
@@ -81,7 +79,7 @@ class Gcs:
     def pump(self, timeout: float = 0.05) -> None:
         self.inbox.extend(self.link.poll(timeout))
 
-    def take(self, type_: str, timeout: float, cond=None) -> Any:  # noqa: ANN001
+    def take(self, type_: str, timeout: float, cond=None) -> Any:
         end = time.monotonic() + timeout
         while True:
             for i, m in enumerate(self.inbox):
@@ -364,6 +362,7 @@ def test_sigkill_during_writes_leaves_old_or_new_set(sitl_binary, tmp_path):
     outcomes = {"last answered": 0, "unanswered but committed": 0}
     torn_after_kill = 0
     answered_total = 0
+    rtts: list[float] = []
     for it in range(50):
         proc = SitlProcess(binary=sitl_binary, lockstep=True, params_file=path).start()
         try:
@@ -388,15 +387,21 @@ def test_sigkill_during_writes_leaves_old_or_new_set(sitl_binary, tmp_path):
                     v = f32(rng.uniform(p["min"], p["max"]))
                 states.append({**states[-1], name: v})
                 sets.append((name, v))
-            # paced like a ground station (a save takes ~12 ms here), killed at a random time
-            kill_at = time.monotonic() + rng.uniform(0.0, 0.16)
-            for name, v in sets:
+            # the first n sets one by one as a ground station does (each answered, so each
+            # must survive), then one more, killed at a random point of its save: the delay
+            # is drawn over the measured round trip of a set (a save is most of it)
+            n = rng.randrange(len(sets))
+            answers: list[Any] = []
+            for name, v in sets[:n]:
+                t0 = time.monotonic()
                 gcs.link.param_set(name, v)
-                time.sleep(0.012)
-                if time.monotonic() >= kill_at:
-                    break
-            while time.monotonic() < kill_at:
-                time.sleep(0.001)
+                m = gcs.take("PARAM_VALUE", 2.0, cond=lambda m, name=name: m.param_id == name)
+                assert m is not None and m.param_value == v, f"{name} = {v}: answer {m}"
+                rtts.append(time.monotonic() - t0)
+                answers.append(m)
+            gcs.link.param_set(*sets[n])
+            rtt = sorted(rtts)[len(rtts) // 2] if rtts else 0.01
+            time.sleep(rng.uniform(0.0, 1.2 * rtt))
             proc.kill()  # SIGKILL: no handler, no flush
             # answers the firmware sent before it died are still in our socket
             answered = 0
@@ -406,7 +411,7 @@ def test_sigkill_during_writes_leaves_old_or_new_set(sitl_binary, tmp_path):
                     gcs.pump(0.05)
             except LinkError:  # connection closed by the dead process: all read
                 pass
-            for m in gcs.inbox:
+            for m in answers + gcs.inbox:
                 if m.get_type() == "PARAM_VALUE" and answered < len(sets) and \
                         m.param_id == sets[answered][0] and m.param_value == sets[answered][1]:
                     answered += 1
@@ -423,7 +428,8 @@ def test_sigkill_during_writes_leaves_old_or_new_set(sitl_binary, tmp_path):
         loaded = {n: m.param_value for n, m in gcs.fetch_all().items()}
         assert any(s == loaded for s in states[min_state:]), "last restart: a mix or a loss"
     print(f"\n50 SIGKILLs: restarts found {outcomes}; {answered_total} sets answered in all; "
-          f"{torn_after_kill} kills left a slot erased or half-written")
+          f"{torn_after_kill} kills left a slot erased or half-written; set round trip median "
+          f"{1000 * sorted(rtts)[len(rtts) // 2]:.1f} ms")
     assert torn_after_kill >= 5, (
         f"only {torn_after_kill} of 50 kills landed inside a save: the test did not exercise "
         "interrupted writes")

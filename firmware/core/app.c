@@ -848,7 +848,7 @@ static void send_commands(const control_out_t *o)
 static void watch_stalls(app_t *a)
 {
     const params_t *p = &a->params;
-    const uint64_t stall_us = (uint64_t)p->stall_ms * 1000u;
+    const uint64_t stall_us = (uint64_t)(uint32_t)p->stall_ms * 1000u; /* via u32: no soft-float f2ulz on the M4 */
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* the raw pot, not the estimate: did the pivot physically move? */
         const float est = control_pot_to_rad(p, k, a->in.pot_counts[k]);
@@ -899,7 +899,7 @@ static uint32_t failsafes(app_t *a)
             inhibit |= FLAG_STALL(k);
         }
     }
-    const uint64_t link_ms = (uint64_t)p->fs_link_ms * 1000u;
+    const uint64_t link_ms = (uint64_t)(uint32_t)p->fs_link_ms * 1000u;
     const bool stale = !a->manual_seen || (a->now_us - a->last_manual_us) > link_ms;
     if (stale) {
         if (a->manual_seen && !a->link_lost) {
@@ -919,11 +919,11 @@ static uint32_t failsafes(app_t *a)
             inhibit |= FLAG_THROTTLE_WAIT;
         }
     }
-    const uint64_t can_ms = (uint64_t)p->fs_can_ms * 1000u;
+    const uint64_t can_ms = (uint64_t)(uint32_t)p->fs_can_ms * 1000u;
     if (!a->pot_seen || (a->now_us - a->last_pot_us) > can_ms) {
         inhibit |= FLAG_CAN_LOSS;
     }
-    const uint64_t gcs_ms = (uint64_t)p->fs_gcs_ms * 1000u;
+    const uint64_t gcs_ms = (uint64_t)(uint32_t)p->fs_gcs_ms * 1000u;
     if (!a->gcs_seen || (a->now_us - a->last_gcs_hb_us) > gcs_ms) {
         inhibit |= FLAG_GCS_LOST;
         if (a->gcs_seen && !a->gcs_lost) {

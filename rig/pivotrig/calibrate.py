@@ -141,10 +141,9 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
             if t == "STATUSTEXT":
                 txt = _text(m)
                 messages.append(txt)
-                if txt.startswith("calibration aborted") or txt.startswith(
-                        "calibration cancelled"):
+                if txt.startswith(("calibration aborted", "calibration cancelled")):
                     raise CalibrationError(f"firmware: {txt}")
-                if txt.startswith("calibration done") or txt.startswith("calibration failed"):
+                if txt.startswith(("calibration done", "calibration failed")):
                     final = txt
             elif t == "PIVOT_CAL_RESULT":
                 results[m.wheel] = WheelResult(m.wheel, m.offset_counts, m.sigma_counts,

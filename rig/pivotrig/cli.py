@@ -139,8 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl), or "
                    "with --target qemu the M4 ELF (default: build-m4/pivot-m4.elf)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--on-firmware-loss", choices=("abort", "restart"), default="abort",
-                   help="when the firmware dies mid-run: abort (default) or restart it and go on")
+    r.add_argument("--on-firmware-loss", choices=("abort", "restart"),
+                   help="when the firmware dies mid-run: abort or restart it and go on "
+                   "(default: the scenario's on_firmware_loss, else abort)")
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE); "
                    "the firmware is started with it and the rig signs")
     r.set_defaults(func=cmd_run)

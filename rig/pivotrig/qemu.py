@@ -23,7 +23,9 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
+
+from typing_extensions import Self
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
@@ -34,7 +36,6 @@ BOOT_CFG_ADDR = 0x20000000
 BOOT_MAGIC_LOCKSTEP = 0x4B434F4C  # "LOCK", firmware/ports/stm32f4/boot.h
 BOOT_BANNER = "pivot-fw"
 MACHINE = "netduinoplus2"
-_Q = TypeVar("_Q", bound="QemuProcess")
 
 
 def find_qemu(explicit: str | None = None) -> str:
@@ -112,7 +113,7 @@ class QemuProcess:
                 self._listening.set()
         stream.close()
 
-    def start(self: _Q, timeout: float = 10.0) -> _Q:
+    def start(self, timeout: float = 10.0) -> Self:
         for attempt in range(self.START_TRIES):
             p_mav, p_can = free_port(), free_port()
             while p_can == p_mav:
@@ -210,7 +211,7 @@ class QemuProcess:
         for t in self._threads:
             t.join(timeout=1.0)
 
-    def __enter__(self: _Q) -> _Q:
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -597,7 +597,7 @@ def _json_default(o: Any) -> Any:
 
 
 def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress: bool = True,
-                 binary: str | None = None, on_firmware_loss: str = "abort",
+                 binary: str | None = None, on_firmware_loss: str | None = None,
                  signing_key: bytes | None = None, params_file: str | None = None,
                  target: FirmwareTarget | QemuTarget | str | None = None
                  ) -> tuple[RunResult, dict[str, Any] | None]:
@@ -609,7 +609,8 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
         target = make_target(target or "sitl", scn.firmware.rate_hz, binary=binary,
                              params_file=params_file, signing_key=signing_key)
     run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
-                      progress=progress, label=scn.name, on_firmware_loss=on_firmware_loss,
+                      progress=progress, label=scn.name,
+                      on_firmware_loss=on_firmware_loss or scn.on_firmware_loss,
                       signing_key=signing_key)
     result = run.run()
     result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),

@@ -152,6 +152,7 @@ class Scenario:
     events: tuple[Event, ...]
     expect: dict[str, Any]
     joy_hz: int = 50
+    on_firmware_loss: str = "abort"  # or "restart": what the rig does when the firmware dies
 
 
 class Joystick:
@@ -457,6 +458,7 @@ _TOP: Spec = {
     "events": (_raw, None),
     "expect": (_raw, None),
     "joy_hz": (_number(1, None, integer=True), 50),
+    "on_firmware_loss": (_choice(["abort", "restart"]), "abort"),
 }
 
 
@@ -585,6 +587,7 @@ def parse_scenario(data: Any, source: str) -> Scenario:
         name=top["name"], duration_s=top["duration_s"], path=source,
         firmware=FirmwareConfig(**fw), plant=PlantConfig(**pl), joystick=joystick,
         events=tuple(events), expect=expect, joy_hz=top["joy_hz"],
+        on_firmware_loss=top["on_firmware_loss"],
     )
 
 

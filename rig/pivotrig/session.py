@@ -532,7 +532,7 @@ def read_tlog(path: str | Path) -> Session:
     try:
         conn = mavutil.mavlink_connection(str(p), notimestamps=False, robust_parsing=True)
     except Exception as e:
-        raise RigError(f"{p}: cannot open tlog: {e}") from e
+        raise RigError(f"{p}: MANUAL_CONTROL: cannot open the tlog (corrupt?): {e}") from e
     conn.mav = mav.MAVLink(conn, srcSystem=255, srcComponent=0)  # the pivot dialect
     conn.mav.robust_parsing = True
     raw: list[tuple[int, str, Any]] = []

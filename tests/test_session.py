@@ -1,0 +1,215 @@
+"""Session readers: rosbag2 (mcap, sqlite3), ROS 1, tlog, rig bags; joystick maps; bad input."""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+
+from pivotrig.bag import BagWriter, TYPESTORE
+from pivotrig.driver_model import Sample, drive_session, write_joy_bag, write_session_tlog
+from pivotrig.errors import BagError, RigError
+from pivotrig.session import PRESETS, load_session, parse_joy_map, session_kind, write_tlog
+
+T0_NS = 1_700_000_000 * 10**9
+
+SAMPLES = [
+    Sample(0, 0.0, 0.5, 0.0, "swerve"),  # a press at time zero = the start mode
+    Sample(20_000, 0.25, 0.5, -0.5),
+    Sample(40_000, -0.75, 0.0, 0.125),
+    Sample(1_000_000, -0.75, 0.0, 0.125, "crab"),
+    Sample(1_500_000, 0.0, -1.0, 0.0),
+]
+
+
+def _check(s, *, rig_axes: bool = True) -> None:
+    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert s.axes[1] == pytest.approx((0.25, 0.5, -0.5))
+    assert s.axes[2] == pytest.approx((-0.75, 0.0, 0.125))
+    assert s.axes[4] == pytest.approx((0.0, -1.0, 0.0))
+    assert s.duration_s == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_rosbag2_xbox_layout_named_in_the_bag(tmp_path: Path, storage: str) -> None:
+    write_joy_bag(tmp_path / "s", SAMPLES, layout="xbox", storage=storage, compress=False)
+    s = load_session(tmp_path / "s")
+    assert s.kind == "rosbag2" and s.joy_map.startswith("xbox")
+    _check(s)
+    assert s.mode == "swerve"  # A/Y button at time zero
+    assert [(e.t_s, e.data["mode"]) for e in s.events] == [(1.0, "crab")]
+    js = s.joystick()
+    assert js.at(0.03) == s.axes[1]  # held until the next sample
+    assert js.at(0.04) == s.axes[2]
+    assert js.at(10.0) == s.axes[4]
+
+
+def test_rosbag2_explicit_map_overrides_and_compressed(tmp_path: Path) -> None:
+    write_joy_bag(tmp_path / "s", SAMPLES, layout="xbox", compress=True)
+    # same layout spelled out: x = -axis 0, y = axis 1, r = axis 3
+    s = load_session(tmp_path / "s", joy_map="x=0,y=1,r=3,invert=x,btn0=crab,btn3=swerve")
+    _check(s)
+    # read as the rig's own convention instead: x is then +axis 0 and r the LT trigger
+    s = load_session(tmp_path / "s", joy_map="rig")
+    assert s.axes[1] == pytest.approx((-0.25, 0.5, 1.0))
+
+
+def test_rosbag2_rig_layout_default(tmp_path: Path) -> None:
+    write_joy_bag(tmp_path / "s", SAMPLES, layout="rig", compress=False)
+    s = load_session(tmp_path / "s")
+    _check(s)
+    assert s.mode is None and s.events == []  # the rig layout has no buttons here
+    assert s.firmware_config("tank").mode == "tank"  # --mode when the session records none
+    assert s.firmware_config(None).mode == "crab"
+
+
+def test_ros1_bag(tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    Joy, Header, Time = (ts.types[n] for n in ("sensor_msgs/msg/Joy", "std_msgs/msg/Header",
+                                                "builtin_interfaces/msg/Time"))
+    import numpy as np
+
+    path = tmp_path / "s.bag"
+    with Writer(path) as w:
+        conn = w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=ts)
+        for s in SAMPLES:
+            buttons = [0] * 11
+            if s.press:
+                buttons[{"crab": 0, "swerve": 3}[s.press]] = 1
+            msg = Joy(header=Header(seq=0, stamp=Time(sec=0, nanosec=0), frame_id=""),
+                      axes=np.array([-s.x, s.y, 1.0, s.r, 0, 0, 0, 0], dtype=np.float32),
+                      buttons=np.array(buttons, dtype=np.int32))
+            w.write(conn, T0_NS + s.t_us * 1000, ts.serialize_ros1(msg, conn.msgtype))
+    assert session_kind(path) == "ros1"
+    s = load_session(path, joy_map="xbox")
+    _check(s)
+    assert s.mode == "swerve" and [e.data["mode"] for e in s.events] == ["crab"]
+
+
+def test_tlog_manual_control_and_set_mode(tmp_path: Path) -> None:
+    path = tmp_path / "s.tlog"
+    write_session_tlog(path, SAMPLES)
+    s = load_session(path)
+    assert s.kind == "tlog"
+    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert s.axes[1] == (0.25, 0.5, -0.5)  # note-x = y/1000, note-y = x/1000, r = r/1000
+    assert s.mode == "swerve" and [(e.t_s, e.data["mode"]) for e in s.events] == [
+        (pytest.approx(1.0, abs=1e-3), "crab")]
+
+
+def test_tlog_int16_max_is_absent_and_orientation(tmp_path: Path) -> None:
+    from pivotrig.protocol import mav
+
+    t = 1_700_000_000 * 10**6
+    msgs = [(t, mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1.0, 5.0,
+                                                 3.0, 0, 0, 0, 0)),
+            (t + 10, mav.MAVLink_manual_control_message(1, 32767, 400, 0, 32767, 0)),
+            (t + 50_010, mav.MAVLink_manual_control_message(1, 700, 32767, 0, -200, 0)),
+            (t + 60_000, mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_DO_SET_MODE, 0,
+                                                          1.0, 1.0, 2.0, 0, 0, 0, 0))]
+    write_tlog(tmp_path / "o.tlog", msgs)
+    s = load_session(tmp_path / "o.tlog")
+    assert s.axes == [(0.4, 0.0, 0.0), (0.0, 0.7, -0.2)]
+    assert s.t_us == [0, 50_000]
+    assert (s.mode, s.orientation) == ("swerve", 3)
+    assert [(e.kind, e.data.get("value")) for e in s.events] == [("orientation", 2),
+                                                                  ("mode", 1)]
+    assert s.firmware_config().orientation == 3
+
+
+def test_rig_bag_own_stamps_and_mode(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / "bag", topics=["/joy", "/pivot/setpoint"]) as b:
+        b.set_custom_data("pivotrig.mode", "swerve")
+        for t, x in ((0, 0.1), (20_000, 0.2), (40_000, 0.3)):
+            b.write_joy(t + 100_000, (x, 0.5, 0.0))
+            b.write_joint_state("/pivot/setpoint", t, ["pivot_1"], [0.0])
+    assert session_kind(tmp_path) == "rig"  # the run folder
+    s = load_session(tmp_path)
+    assert s.t_us == [100_000, 120_000, 140_000]  # the bag's own stamps, not shifted
+    assert s.axes[2] == pytest.approx((0.3, 0.5, 0.0))
+    assert s.mode == "swerve"
+
+
+def test_joy_map_parsing() -> None:
+    assert parse_joy_map(None) == PRESETS["rig"]
+    m = parse_joy_map("x=0,y=1,r=3,invert=x")
+    assert (m.x, m.y, m.r, m.invert) == (0, 1, 3, frozenset({"x"}))
+    m = parse_joy_map("xbox,r=4,invert=x+r,btn7=tank")
+    assert (m.r, m.invert, dict(m.buttons)[7]) == (4, frozenset({"x", "r"}), "tank")
+    assert parse_joy_map("rig,r=none").r is None
+    for bad, word in (("gamecube", "unknown preset"), ("x=a", "axis index"),
+                      ("invert=z", "invert"), ("btn1=fly", "btn1"), ("q=1", "unknown key")):
+        with pytest.raises(RigError, match=word):
+            parse_joy_map(bad)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_missing_topic_names_file_and_topic(tmp_path: Path) -> None:
+    write_joy_bag(tmp_path / "s", SAMPLES, layout="rig", compress=False)
+    with pytest.raises(BagError, match=r"s: topic /teleop/joy missing .*/joy"):
+        load_session(tmp_path / "s", topic="/teleop/joy")
+
+
+def test_wrong_message_type(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from pivotrig.bag import encode_joint_state
+
+    w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    c = w.add_connection("/joy", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+    w.write(c, 0, encode_joint_state(0, ["a"], [0.0]))
+    w.close()
+    with pytest.raises(BagError, match=r"topic /joy: expected type sensor_msgs/msg/Joy, found "
+                                       r"sensor_msgs/msg/JointState"):
+        load_session(tmp_path / "s")
+
+
+def test_empty_session(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=TYPESTORE)
+    w.close()
+    with pytest.raises(BagError, match=r"s: topic /joy: empty session"):
+        load_session(tmp_path / "s")
+    (tmp_path / "e.tlog").write_bytes(b"")
+    with pytest.raises(RigError, match=r"e.tlog: MANUAL_CONTROL: empty session"):
+        load_session(tmp_path / "e.tlog")
+
+
+def test_truncated_and_corrupt_bags(tmp_path: Path) -> None:
+    write_joy_bag(tmp_path / "s", drive_session(5.0), layout="rig", compress=False)
+    mcap = next((tmp_path / "s").glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagError, match=str(tmp_path / "s")):
+        load_session(tmp_path / "s")
+    rnd = random.Random(1)
+    mcap.write_bytes(data[:64] + bytes(rnd.randrange(256) for _ in range(len(data) - 64)))
+    with pytest.raises(BagError, match=str(tmp_path / "s")):
+        load_session(tmp_path / "s")
+    (tmp_path / "junk.tlog").write_bytes(bytes(rnd.randrange(256) for _ in range(5000)))
+    with pytest.raises(RigError, match="junk.tlog: MANUAL_CONTROL"):
+        load_session(tmp_path / "junk.tlog")
+    (tmp_path / "x.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
+    with pytest.raises(BagError, match="x.bag: cannot open bag"):
+        load_session(tmp_path / "x.bag")
+
+
+def test_too_few_axes_and_unknown_files(tmp_path: Path) -> None:
+    write_joy_bag(tmp_path / "s", SAMPLES, layout="rig", compress=False)
+    with pytest.raises(BagError, match=r"topic /joy: message 0 .* has 3 axes.*needs axis 3"):
+        load_session(tmp_path / "s", joy_map="xbox")
+    with pytest.raises(RigError, match="no such session"):
+        load_session(tmp_path / "nope.tlog")
+    (tmp_path / "notes.txt").write_text("hi")
+    with pytest.raises(RigError, match="unknown session format"):
+        load_session(tmp_path / "notes.txt")
