@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.calibrate import read_param, set_param
+from pivotrig.calibrate import JigPlant, read_param, set_param
 from pivotrig.canbus import PivotTcpBus
 from pivotrig.cli import main as cli_main
 from pivotrig.link import MavLink
-from pivotrig.plant import K_C, Plant
+from pivotrig.plant import K_C
 from pivotrig.realtime import RealtimePlant
 from pivotrig.scenario import PlantConfig
 from pivotrig.sitl import SitlProcess
@@ -51,32 +51,6 @@ CRAB_DEG = 30.0
 def true_offsets(seed: int) -> tuple[float, ...]:
     rng = np.random.default_rng(1000 + seed)
     return tuple(float(v) for v in rng.uniform(-40.0, 40.0, 4))
-
-
-class JigPlant(Plant):
-    """A plant whose pivots a jig holds at 0 until the firmware's steering goes limp.
-
-    Limp = 20 consecutive steering frames of exactly 0 (100 ms at 200 Hz), which the
-    firmware sends only while a calibration settles: the operator then takes the jig off.
-    """
-
-    def __init__(self, cfg: PlantConfig, lft: int, jig: bool = True) -> None:
-        super().__init__(cfg, lft)
-        self.jig = jig
-        self._zeros = 0
-
-    def set_commands(self, steer, drive, t_s=None) -> None:
-        super().set_commands(steer, drive, t_s)
-        if steer is not None and self.jig:
-            self._zeros = self._zeros + 1 if all(u == 0.0 for u in steer) else 0
-            if self._zeros >= 20:
-                self.jig = False
-
-    def step(self, steer_cmd, drive_cmd, dt_s: float) -> None:
-        super().step(steer_cmd, drive_cmd, dt_s)
-        if self.jig:
-            self.angle_rad[:] = [0.0] * 4
-            self.rate_rads[:] = [0.0] * 4
 
 
 @contextmanager

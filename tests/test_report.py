@@ -194,7 +194,7 @@ def test_drive_crab_direct_and_reversed() -> None:
         v = one(evaluate(scenario(spec), data), "drive_crab")
         assert v["passed"], v
         # one step (t = 0; the setpoint never moves): settled from 0.5 s to 4.0 s
-        assert v["detail"].startswith("176 settled crab samples")
+        assert v["detail"].startswith("175 settled crab samples")
     data = synth(lambda t: (0.0,) * 4, joy=stick, drive=crab_drive(stick, 1, flip_wheel=3))
     v = one(evaluate(scenario(spec), data), "drive_crab")
     assert not v["passed"]

@@ -15,7 +15,9 @@ from typing import Any
 
 from .errors import RigError
 from .link import MavLink
+from .plant import Plant
 from .protocol import mav
+from .scenario import PlantConfig
 
 CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION slot of the pot-offset calibration
 # Fixed phases of the firmware's run besides CAL_TIME_MS (calibrate.h): settle 0.5 s,
@@ -25,6 +27,36 @@ FLAG_CALIBRATING = 1 << 15
 VERDICTS = {0: "ok", 1: "too noisy", 2: "offset beyond POT_OFS_MAX", 3: "reversed pot",
             4: "pot fault", 5: "did not move"}
 POT_PARAMS = ("POT1_OFS", "POT2_OFS", "POT3_OFS", "POT4_OFS")
+
+
+class JigPlant(Plant):
+    """A plant with an alignment jig: the pivots are held at true 0 until the firmware's
+    steering goes limp for a calibration, then the jig comes off (the operator's "align
+    all four wheels straight"), so the polarity move turns them for real.
+
+    Limp = LIMP_FRAMES consecutive steering commands of exactly 0 (100 ms at 200 Hz):
+    the firmware sends that only while a calibration settles (calibrate.h, 500 ms).
+    """
+
+    LIMP_FRAMES = 20
+
+    def __init__(self, cfg: PlantConfig, lft: int, jig: bool = True) -> None:
+        super().__init__(cfg, lft)
+        self.jig = jig
+        self._zeros = 0
+
+    def set_commands(self, steer: Any, drive: Any, t_s: float | None = None) -> None:
+        super().set_commands(steer, drive, t_s)
+        if steer is not None and self.jig:
+            self._zeros = self._zeros + 1 if all(u == 0.0 for u in steer) else 0
+            if self._zeros >= self.LIMP_FRAMES:
+                self.jig = False
+
+    def step(self, steer_cmd: Any, drive_cmd: Any, dt_s: float) -> None:
+        super().step(steer_cmd, drive_cmd, dt_s)
+        if self.jig:
+            self.angle_rad[:] = [0.0] * 4
+            self.rate_rads[:] = [0.0] * 4
 
 
 class CalibrationError(RigError):

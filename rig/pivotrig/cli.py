@@ -79,7 +79,13 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                        mavlink_port=args.mavlink_port, params_file=args.params)
     with proc:
         bus = PivotTcpBus(channel=proc.can_channel)
-        rt = RealtimePlant(Plant(plant_cfg, lft), bus)
+        if args.jig:
+            from .calibrate import JigPlant
+
+            plant = JigPlant(plant_cfg, lft)  # pivots held at 0 until a calibration starts
+        else:
+            plant = Plant(plant_cfg, lft)
+        rt = RealtimePlant(plant, bus)
         print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
               f"plant on CAN {proc.can_channel}")
         print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
@@ -112,9 +118,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                            "the prompt") from None
     link = MavLink(args.url)
     try:
+        shown: list[tuple[int, str]] = []
+
         def _progress(frac: float, msg: str) -> None:
+            now = (int(frac * 100), msg)
+            if shown and shown[-1] == now:
+                return
+            shown[:] = [now]
             bar = "#" * int(frac * 30)
-            print(f"\r  [{bar:<30}] {frac * 100:3.0f}%  {msg[:50]:<50}", end="", flush=True)
+            print(f"\r  [{bar:<30}] {now[0]:3d}%  {msg[:50]:<50}", end="", flush=True)
 
         res = calibrate(link, cal_time_ms=args.cal_time_ms,
                         progress=None if args.no_progress else _progress)
@@ -152,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", help="parameter storage file")
     s.add_argument("--firmware", help="pivot-sitl binary")
     s.add_argument("--duration", type=float, help="stop after this many seconds")
+    s.add_argument("--jig", action="store_true",
+                   help="an alignment jig holds the pivots at true 0 until the firmware goes "
+                        "limp for a calibration (rehearse `pivotrig calibrate`)")
     s.set_defaults(func=cmd_sitl)
 
     from .replay import add_subcommands  # replay, record

@@ -11,11 +11,16 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from typing import Any
+
 import can
 
 from .canbus import PivotTcpBus
+from .errors import LinkError, RigError
+from .link import MavLink
 from .plant import Plant
 from .protocol import codec
+from .runner import LockstepRun, RunResult
 
 POT_ID = 0x110
 STEER_ID = 0x120
@@ -60,6 +65,15 @@ class RealtimePlant:
         else:
             self.bus.send(can.Message(arbitration_id=POT_ID, data=data, is_extended_id=False))
 
+    def drain(self) -> None:
+        """Read and drop what arrived (CAN 'lost' on the way to the plant)."""
+        while True:
+            if isinstance(self.bus, PivotTcpBus):
+                if self.bus.recv_raw(0.0) is None:
+                    return
+            elif self.bus.recv(0.0) is None:
+                return
+
     def _recv(self) -> None:
         inv = 1.0 / 32767.0
         while True:
@@ -98,3 +112,216 @@ class RealtimePlant:
             n += 1
             if duration_s is not None and n * self.period_s >= duration_s:
                 break
+
+
+# --------------------------------------------------------------------------- a real-time run
+
+TIMING_P99_BOUND_US = 1000.0  # at 1 kHz physics: a run later than this is "timing invalid"
+
+
+class BoardTarget:
+    """A real board: MAVLink on a serial port (or any link URL), CAN on a python-can
+    interface. Nothing to start or stop; the firmware keeps its own clock."""
+
+    name = "board"
+    telemetry_hz_max = 200
+
+    def __init__(self, mavlink_url: str, can_spec: str) -> None:
+        self.mavlink_url = mavlink_url
+        self.can_spec = can_spec
+
+    def start(self) -> tuple[str, str]:
+        return self.mavlink_url, self.can_spec
+
+    def open_bus(self, channel: str) -> can.BusABC:
+        return open_can(channel)
+
+    def alive(self) -> bool:
+        return True
+
+    def wait_exit(self, timeout: float) -> bool:
+        return False
+
+    def describe_exit(self) -> str:
+        return "board"
+
+    def kill(self) -> None:
+        raise RigError("firmware_kill needs a firmware process (sitl or qemu), not a board")
+
+    def stop(self) -> None:
+        pass
+
+
+def open_can(spec: str) -> can.BusABC:
+    """``INTERFACE:CHANNEL[@BITRATE]`` -> a python-can bus, e.g. ``socketcan:can0@500000``,
+    ``pcan:PCAN_USBBUS1``, ``slcan:/dev/ttyACM1@500000``, ``pivot_tcp:127.0.0.1:5761``."""
+    iface, sep, rest = spec.partition(":")
+    if not sep or not rest:
+        raise RigError(f"--can {spec!r}: expected INTERFACE:CHANNEL[@BITRATE]")
+    channel, _, bitrate_s = rest.partition("@")
+    kw: dict[str, Any] = {}
+    if bitrate_s:
+        try:
+            kw["bitrate"] = int(bitrate_s)
+        except ValueError:
+            raise RigError(f"--can {spec!r}: bad bitrate {bitrate_s!r}") from None
+    try:
+        return can.Bus(interface=iface, channel=channel, **kw)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+        raise RigError(f"--can {spec}: cannot open CAN: {e}") from e
+
+
+class RealtimeRun(LockstepRun):
+    """The same scenario against a firmware on its own clock: the plant in real
+    time at 1 kHz on CAN, the joystick over MAVLink, the deadlines monitored."""
+
+    def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
+                 **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.lateness_bound_us = lateness_bound_us
+        self.lateness = Lateness()
+        self.physics_hz = self.plant.cfg.physics_hz
+        self._stop = threading.Event()
+        self.interrupted = False
+
+    def stop(self) -> None:
+        """Ask the loop to end (Ctrl-C): the robot is left stopped."""
+        self._stop.set()
+
+    def _connect(self, mav_url: str, can_channel: str) -> None:
+        self.link = MavLink(mav_url, signing_key=self.signing_key)
+        opener = getattr(self.target, "open_bus", None)
+        self.bus = opener(can_channel) if opener else PivotTcpBus(channel=can_channel)
+
+    def _wait_first_status(self, timeout: float = 3.0) -> None:
+        """Firmware time at the scenario's t_s = 0: from the first PIVOT_STATUS."""
+        assert self.link is not None
+        m = self.link.recv_match("PIVOT_STATUS", timeout, keep=[])
+        if m is None:
+            raise RigError(f"{self.link.url}: no PIVOT_STATUS within {timeout:.0f} s: is the "
+                           "firmware running and is this its MAVLink link?")
+        self._status_at = (m.time_usec, time.monotonic())
+
+    def _loop(self) -> None:  # noqa: C901 - one real-time loop, kept in one place
+        link, plant, rec = self.link, self.plant, self.record
+        assert link is not None and self.bus is not None
+        self._check_configured()
+        self._wait_first_status()
+        rec.telemetry.clear()
+        rt = RealtimePlant(plant, self.bus, self.physics_hz)
+        period_s = 1.0 / self.physics_hz
+        joy_every = max(1, round(self.physics_hz / self.drive.joy_hz))
+        truth_every = max(1, round(self.physics_hz / self.fw.rate_hz))
+        odom_every = max(1, round(self.physics_hz / self.telemetry_hz))
+        hb_every = self.physics_hz
+        events = sorted(self.drive.events, key=lambda e: e.t_s)
+        jumps = list(self.drive.jump_times_s)
+        ei = ji = 0
+        n_ticks = int(round(self.drive.duration_s * self.physics_hz)) + 1
+        t0 = time.monotonic()
+        fw_us, seen_at = self._status_at
+        self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)
+        last = t0
+        for n in range(n_ticks):
+            if self._stop.is_set():
+                self.interrupted = True
+                break
+            due = t0 + n * period_s
+            now = time.monotonic()
+            if now < due:
+                time.sleep(due - now)
+                now = time.monotonic()
+            late_us = int((now - due) * 1e6)
+            self.lateness.samples_us.append(late_us)
+            if late_us > period_s * 1e6:
+                self.lateness.missed += 1
+            t_us = n * 1000000 // self.physics_hz
+            self._t_us = t_us
+            can_up = not self._can_down(t_us)
+            if can_up:
+                rt._recv()
+            else:
+                rt.drain()
+            plant.step(None, None, now - last)
+            last = now
+            while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
+                self._apply_event(events[ei])
+                ei += 1
+            jumped = False
+            while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
+                jumped, ji = True, ji + 1
+            mav_up = t_us >= self._mav_muted_until_us
+            if mav_up and (n % joy_every == 0 or jumped):
+                self._send_joy(t_us)
+            if mav_up and n % hb_every == 0:
+                link.heartbeat()
+            if can_up:
+                rt._send_pots()
+            if n % truth_every == 0:
+                rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
+            if n % odom_every == 0:
+                rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
+                             plant.vy_mps, plant.wz_rads)
+            self._poll()
+
+    def _drain(self) -> None:
+        self._handle(self.link.poll(0.05) if self.link else [])
+
+    def _safe_stop(self) -> None:
+        """Neutral sticks (pivots hold, drive zero) on the way out, where the link allows;
+        the firmware's link-loss failsafe covers the rest."""
+        if self.link is None:
+            return
+        for _ in range(3):
+            try:
+                self.link.manual_control(0.0, 0.0, 0.0)
+            except (LinkError, OSError):
+                return
+            time.sleep(0.01)
+
+    def _disconnect(self) -> None:
+        self._safe_stop()
+        super()._disconnect()
+
+    def timing(self) -> dict[str, Any]:
+        s = self.lateness.summary()
+        s["bound_p99_us"] = self.lateness_bound_us
+        s["valid"] = bool(s["p99_us"] <= self.lateness_bound_us)
+        return s
+
+
+def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = True,
+                          signing_key: bytes | None = None,
+                          stop_event: threading.Event | None = None) -> tuple[RunResult, dict]:
+    """A scenario in real time against target (SITL --realtime, QEMU, a board)."""
+    from . import report
+    from .runner import DriveInput, write_outputs
+
+    run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
+                      progress=progress, label=scn.name, signing_key=signing_key,
+                      on_firmware_loss="abort")
+    if stop_event is not None:
+        threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
+    result = run.run()
+
+    def evaluate(arrays: Any) -> dict:
+        timing = run.timing()
+        # widen time tolerances by what real time adds: the measured lateness, one
+        # firmware control period and the link's transport delay (~1 ms)
+        guard_s = timing["p99_us"] * 1e-6 + 1.0 / scn.firmware.rate_hz + 0.001
+        timing["guard_s"] = round(guard_s, 6)
+        rep = report.evaluate(scn, arrays, guard_s=guard_s)
+        rep["timing"] = timing
+        rep["interrupted"] = run.interrupted
+        if run.interrupted:
+            rep["verdict"] = "interrupted"
+            rep["passed"] = False
+        elif not timing["valid"]:
+            rep["verdict"] = "timing invalid"
+            rep["passed"] = False
+        else:
+            rep["verdict"] = "pass" if rep["passed"] else "fail"
+        return rep
+
+    rep = write_outputs(out_dir, result, evaluate, f"{scn.name} (real time, {target.name})")
+    return result, rep

@@ -61,7 +61,10 @@ class Step:
 class _Run:
     """Arrays of one run, prepared once for all checkers."""
 
-    def __init__(self, scenario: Scenario, arrays: Arrays) -> None:
+    def __init__(self, scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> None:
+        """guard_s: time before each setpoint change not judged as steady, beyond one
+        telemetry period (a change shows at the next PIVOT_STATUS, the truth moves at
+        once); real-time runs add their measured lateness and transport delay."""
         self.scenario = scenario
         settle = scenario.expect.get("settle") or SETTLE_DEFAULTS
         self.tol = float(settle["tol_deg"])
@@ -96,7 +99,8 @@ class _Run:
         self.flags_at = self.flags[idx]
         self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
         self.steps = [self._steps(k) for k in range(4)]
-        self.steady = [[(s.t_change + self.within, s.t_end) for s in steps]
+        guard = guard_s + (period if math.isfinite(period) else 0.0)
+        self.steady = [[(s.t_change + self.within, s.t_end - guard) for s in steps]
                        for steps in self.steps]
 
     def usable(self, k: int) -> np.ndarray:
@@ -486,9 +490,11 @@ CHECKS: dict[str, Checker] = {
 }
 
 
-def evaluate(scenario: Scenario, arrays: Arrays) -> dict[str, Any]:
-    """report.json content: {scenario, passed, metrics, expectations: [{name, passed, detail}]}."""
-    run = _Run(scenario, arrays)
+def evaluate(scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> dict[str, Any]:
+    """report.json content: {scenario, passed, metrics, expectations: [{name, passed, detail}]}.
+
+    guard_s widens the time tolerance around setpoint changes (real-time runs)."""
+    run = _Run(scenario, arrays, guard_s)
     expectations: list[Verdict] = []
     for key, checker in CHECKS.items():
         if key in scenario.expect:

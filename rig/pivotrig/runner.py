@@ -80,9 +80,10 @@ class FirmwareTarget:
 
     def __init__(self, rate_hz: int, binary: str | None = None,
                  params_file: str | os.PathLike[str] | None = None,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, lockstep: bool = True) -> None:
         self.rate_hz = rate_hz
         self.binary = binary
+        self.lockstep = lockstep
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         if params_file is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="pivot-params-")
@@ -92,7 +93,7 @@ class FirmwareTarget:
         self.proc = self._new_proc()
 
     def _new_proc(self) -> SitlProcess:
-        return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=True,
+        return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=self.lockstep,
                            params_file=self.params_file, extra_args=self.extra)
 
     def start(self) -> tuple[str, str]:
@@ -231,6 +232,7 @@ class LockstepRun:
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
         self._last_fw_tick = -1
+        self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
 
@@ -244,7 +246,8 @@ class LockstepRun:
                     rec.add_statustext(self._t_us, 4, f"rig: firmware rebooted (step counter "
                                        f"{self._last_fw_tick} -> {m.tick})")
                 self._last_fw_tick = m.tick
-                rec.add_telemetry(m.time_usec, tuple(m.setpoint_rad), tuple(m.estimate_rad),
+                rec.add_telemetry(m.time_usec - self._fw_offset_us, tuple(m.setpoint_rad),
+                                  tuple(m.estimate_rad),
                                   tuple(m.pot_counts), tuple(m.steer_cmd), tuple(m.drive_cmd),
                                   m.flags, m.mode, m.orientation, tuple(m.reject_count),
                                   m.lft, m.steering)

@@ -10,7 +10,8 @@ set(M4_DIR ${CMAKE_CURRENT_LIST_DIR})
 # The ABI flags again (the toolchain file has them too): a -DCMAKE_C_FLAGS=...
 # on the command line replaces CMAKE_C_FLAGS_INIT, never these.
 set(M4_CPU -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard)
-set(M4_OPT ${M4_CPU} -Os -ffunction-sections -fdata-sections -fno-common -fno-math-errno)
+set(PIVOT_M4_OPT "-Os" CACHE STRING "Optimisation level of the M4 images (the issue: -Os)")
+set(M4_OPT ${M4_CPU} ${PIVOT_M4_OPT} -ffunction-sections -fdata-sections -fno-common -fno-math-errno)
 set(M4_LINK ${M4_CPU} -nostartfiles --specs=nano.specs -T${M4_DIR}/stm32f405.ld -Wl,--gc-sections
             -Wl,--print-memory-usage)
 

@@ -9,7 +9,9 @@
  * RAM layout: .boot_cfg (8 bytes, never initialised: the rig's QEMU loader
  * writes it, see boot.h), .data, .bss, then a fixed-size .stack. Everything
  * the image uses is inside .data + .bss + .stack, so arm-none-eabi-size's
- * data + bss is the whole RAM footprint (bench/footprint).
+ * data + bss is the whole RAM footprint (bench/footprint). The stack is
+ * 3 KiB; -fstack-usage puts the deepest path (a PARAM_SET answered with a
+ * STATUSTEXT, plus an interrupt with FPU context) at ~1.9 KiB.
  */
 ENTRY(Reset_Handler)
 
