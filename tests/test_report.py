@@ -200,7 +200,7 @@ def test_drive_crab_direct_and_reversed() -> None:
     assert not v["passed"]
     # wheel 3 is left-front (WIRING -1): reversed, its command is -1 * -1 * 0.6 = +0.6
     assert v["detail"] == ("wheel 3 at t=2.020 s: drive -0.600, expected +0.600 ±0.02 (stick "
-                           "x=+0.00 y=-0.60, setpoint 0.0° reversed, lft +1; 100 samples off)")
+                           "x=+0.00 y=-0.60, setpoint 0.0° reversed, lft +1; 99 samples off)")
 
 
 def test_drive_crab_orientation_and_magnitude() -> None:

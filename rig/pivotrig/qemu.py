@@ -25,8 +25,6 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from typing_extensions import Self
-
 from .errors import FirmwareError
 from .protocol import REPO_DIR
 
@@ -113,7 +111,7 @@ class QemuProcess:
                 self._listening.set()
         stream.close()
 
-    def start(self, timeout: float = 10.0) -> Self:
+    def start(self, timeout: float = 10.0) -> QemuProcess:
         for attempt in range(self.START_TRIES):
             p_mav, p_can = free_port(), free_port()
             while p_can == p_mav:
@@ -211,7 +209,7 @@ class QemuProcess:
         for t in self._threads:
             t.join(timeout=1.0)
 
-    def __enter__(self) -> Self:
+    def __enter__(self) -> QemuProcess:  # noqa: PYI034 (no typing.Self on 3.10)
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -28,10 +28,10 @@ from .errors import FirmwareError, LinkError, RigError
 from .link import MavLink
 from .plant import Plant
 from .protocol import MODES, codec, mav
+from .qemu import QemuProcess
 from .record import RunRecord
 from .scenario import Event, Joystick, Scenario
 from .sitl import SitlProcess
-from .qemu import QemuProcess
 
 STEER_ID = 0x120
 DRIVE_ID = 0x121
