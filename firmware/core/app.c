@@ -84,6 +84,22 @@ static void send_counters(app_t *a)
     send_msg(&msg);
 }
 
+/* AUTOPILOT_VERSION: the version a bench profile checks before a board run. */
+static void send_version(void)
+{
+    mavlink_message_t msg;
+    const uint32_t sw = (FIRMWARE_VERSION_MAJOR << 24) | (FIRMWARE_VERSION_MINOR << 16) |
+                        (FIRMWARE_VERSION_PATCH << 8) | (uint32_t)FIRMWARE_VERSION_TYPE_OFFICIAL;
+    const uint8_t custom[8] = {'p', 'i', 'v', 'o', 't', 'f', 'w', 0};
+    const uint8_t zero[8] = {0};
+    const uint8_t uid2[18] = {0};
+    mavlink_msg_autopilot_version_pack_chan(
+        APP_SYSID, APP_COMPID, MAVLINK_COMM_0, &msg,
+        MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, sw, 0, 0, 0,
+        custom, zero, zero, 0, 0, 0, uid2);
+    send_msg(&msg);
+}
+
 static void send_param(app_t *a, uint16_t i)
 {
     const param_def_t *d = params_def(i);
@@ -629,6 +645,9 @@ static void on_command_long(app_t *a, const mavlink_message_t *msg)
             result = MAV_RESULT_ACCEPTED;
         } else if (c.param1 > -0.5f && c.param1 < 0.5f) {
             send_heartbeat(a);
+            result = MAV_RESULT_ACCEPTED;
+        } else if (c.param1 > 147.5f && c.param1 < 148.5f) {
+            send_version();
             result = MAV_RESULT_ACCEPTED;
         }
         break;

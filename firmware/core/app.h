@@ -28,6 +28,9 @@
 
 #define APP_STATUS_DEFAULT_US 20000 /* PIVOT_STATUS at 50 Hz */
 
+#define FIRMWARE_VERSION_MAJOR 0u
+#define FIRMWARE_VERSION_MINOR 1u
+#define FIRMWARE_VERSION_PATCH 0u
 #define FIRMWARE_VERSION_STR "pivot-fw 0.1.0"
 
 typedef struct {

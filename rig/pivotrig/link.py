@@ -62,6 +62,7 @@ class MavLink:
         self.mav.robust_parsing = True
         if signing_key is not None:
             self.setup_signing(signing_key)
+        self._pending: list[Any] = []  # parsed but not yet handed out (recv_match)
         self.rx_msgs = 0
         self.rx_bad = 0
         self.seq_gaps = 0
@@ -158,6 +159,9 @@ class MavLink:
 
     def poll(self, timeout: float = 0.0) -> list[Any]:
         """Messages that have arrived, waiting up to timeout for the first bytes."""
+        if self._pending:
+            out, self._pending = self._pending, []
+            return out
         data = self._read_bytes(timeout)
         if not data:
             return []
@@ -188,8 +192,10 @@ class MavLink:
             remaining = deadline - time.monotonic()
             if remaining < 0:
                 return None
-            for m in self.poll(min(remaining, 0.05)):
+            msgs = self.poll(min(remaining, 0.05))
+            for i, m in enumerate(msgs):
                 if m.get_type() in types and (cond is None or cond(m)):
+                    self._pending = msgs[i + 1:] + self._pending
                     return m
                 if keep is not None:
                     keep.append(m)

@@ -1,3 +1,0 @@
-def test_target_fixture(target):
-    assert target.name in ("sitl", "qemu")
-    print(target, target.run_kwargs())
