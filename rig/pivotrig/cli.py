@@ -13,6 +13,7 @@ from .errors import RigError
 
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
+EXIT_TIMING = 3  # real time: the run's timing was not good enough for a verdict
 
 
 def _print_report(rep: dict, out: Path) -> None:
@@ -45,6 +46,62 @@ def _signing_key(text: str | None) -> bytes | None:
     return key
 
 
+def _confirm(what: str, yes: bool) -> None:
+    print(what)
+    if yes:
+        return
+    if not sys.stdin.isatty():
+        raise RigError("a board run asks before it moves anything: answer at a terminal, or "
+                       "pass --yes")
+    if input("Go on? [y/N] ").strip().lower() not in ("y", "yes"):
+        raise RigError("cancelled by the operator; nothing was moved")
+
+
+def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None) -> int:
+    import threading
+
+    from .realtime import BoardTarget, load_profile, run_scenario_realtime
+    from .runner import FirmwareTarget
+
+    profile = load_profile(args.profile) if args.profile else {}
+    if args.target == "board":
+        mav_url = args.mavlink or profile.get("mavlink")
+        can_spec = args.can or profile.get("can")
+        if not mav_url or not can_spec:
+            raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
+                           "[@BITRATE] (or a --profile with mavlink and can)")
+        key = key or _signing_key(profile.get("signing_key"))
+        target: object = BoardTarget(mav_url, can_spec)
+        _confirm(f"About to drive the board on {mav_url} (CAN {can_spec}) in real time for "
+                 f"{scn.duration_s:g} s with scenario {scn.name}: pivots and wheels WILL move. "
+                 "Robot on blocks, area clear?", args.yes)
+    elif args.target == "sitl":
+        target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
+                                lockstep=False)
+    else:
+        raise RigError("--realtime with --target qemu is not supported yet: QEMU runs in "
+                       "lockstep here")
+    stop = threading.Event()
+    prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
+                                            signing_key=key, stop_event=stop, profile=profile)
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    _print_report(rep, out)
+    t = rep["timing"]
+    print(f"  timing: tick lateness p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, "
+          f"max {t['max_us']:.0f} us, missed {t['missed']} ({'valid' if t['valid'] else 'INVALID'})")
+    if rep.get("verdict") == "timing invalid":
+        print(f"{scn.name}: TIMING INVALID (p99 lateness above {t['bound_p99_us']:.0f} us): "
+              "no verdict")
+        return EXIT_TIMING
+    if rep.get("verdict") == "interrupted":
+        print(f"{scn.name}: interrupted; robot left with neutral sticks")
+        return 130
+    return 0 if rep.get("passed") else EXIT_FAIL
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
     from .scenario import load_scenario
@@ -52,6 +109,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = load_scenario(args.scenario)
     out = Path(args.out)
     key = _signing_key(args.signing_key)
+    if args.realtime or args.target == "board":
+        return cmd_run_realtime(args, scn, out, key)
     result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware,
                                on_firmware_loss=args.on_firmware_loss, signing_key=key,
                                target=args.target)
@@ -145,7 +204,16 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario against the firmware in lockstep")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png)")
-    r.add_argument("--target", choices=("sitl", "qemu"), default="sitl",
+    r.add_argument("--realtime", action="store_true",
+                   help="real time instead of lockstep (the firmware keeps its own clock)")
+    r.add_argument("--mavlink", help="--target board: the board's MAVLink URL, e.g. "
+                   "serial:/dev/ttyACM0:115200")
+    r.add_argument("--can", help="--target board: INTERFACE:CHANNEL[@BITRATE], e.g. "
+                   "socketcan:can0@500000, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM1")
+    r.add_argument("--profile", help="bench profile YAML (mavlink, can, geometry, "
+                   "firmware_version) standing in for the flags")
+    r.add_argument("--yes", action="store_true", help="do not ask before a board run")
+    r.add_argument("--target", choices=("sitl", "qemu", "board"), default="sitl",
                    help="where the firmware runs: sitl (pivot-sitl, default) or qemu "
                    "(the STM32F405 image build-m4/pivot-m4.elf under qemu-system-arm)")
     r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl), or "

@@ -176,8 +176,10 @@ class RealtimeRun(LockstepRun):
     time at 1 kHz on CAN, the joystick over MAVLink, the deadlines monitored."""
 
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
-                 **kw: Any) -> None:
+                 profile: dict[str, Any] | None = None, **kw: Any) -> None:
         super().__init__(*args, **kw)
+        self.profile = profile or {}
+        self.preflight_checked: list[str] = []
         self.lateness_bound_us = lateness_bound_us
         self.lateness = Lateness()
         self.physics_hz = self.plant.cfg.physics_hz
@@ -192,6 +194,13 @@ class RealtimeRun(LockstepRun):
         self.link = MavLink(mav_url, signing_key=self.signing_key)
         opener = getattr(self.target, "open_bus", None)
         self.bus = opener(can_channel) if opener else PivotTcpBus(channel=can_channel)
+
+    def _configure(self) -> None:
+        assert self.link is not None
+        self.link.heartbeat()
+        if self.profile:
+            self.preflight_checked = preflight(self.link, self.profile)
+        super()._configure()
 
     def _wait_first_status(self, timeout: float = 3.0) -> None:
         """Firmware time at the scenario's t_s = 0: from the first PIVOT_STATUS."""
@@ -292,14 +301,15 @@ class RealtimeRun(LockstepRun):
 
 def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = True,
                           signing_key: bytes | None = None,
-                          stop_event: threading.Event | None = None) -> tuple[RunResult, dict]:
+                          stop_event: threading.Event | None = None,
+                          profile: dict[str, Any] | None = None) -> tuple[RunResult, dict]:
     """A scenario in real time against target (SITL --realtime, QEMU, a board)."""
     from . import report
     from .runner import DriveInput, write_outputs
 
     run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name, signing_key=signing_key,
-                      on_firmware_loss="abort")
+                      on_firmware_loss="abort", profile=profile)
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
     result = run.run()
@@ -313,6 +323,7 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
         rep = report.evaluate(scn, arrays, guard_s=guard_s)
         rep["timing"] = timing
         rep["interrupted"] = run.interrupted
+        rep["preflight"] = run.preflight_checked
         if run.interrupted:
             rep["verdict"] = "interrupted"
             rep["passed"] = False
@@ -325,3 +336,77 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
 
     rep = write_outputs(out_dir, result, evaluate, f"{scn.name} (real time, {target.name})")
     return result, rep
+
+
+# --------------------------------------------------------------------------- bench profile
+
+PROFILE_KEYS = {"mavlink", "can", "firmware_version", "geometry", "signing_key"}
+GEOMETRY_PARAMS = {"wheel_base_in": "GEO_BASE_IN", "track_in": "GEO_TRACK_IN"}
+
+
+def load_profile(path: str) -> dict[str, Any]:
+    """A bench profile (YAML): links, bitrate (in `can`), geometry, firmware version."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as e:
+        raise RigError(f"{path}: cannot read the bench profile: {e}") from e
+    if not isinstance(data, dict):
+        raise RigError(f"{path}: a bench profile is a mapping of {', '.join(sorted(PROFILE_KEYS))}")
+    unknown = set(data) - PROFILE_KEYS
+    if unknown:
+        raise RigError(f"{path}: {', '.join(sorted(unknown))}: unknown key(s); "
+                       f"expected {', '.join(sorted(PROFILE_KEYS))}")
+    geo = data.get("geometry") or {}
+    if not isinstance(geo, dict) or set(geo) - set(GEOMETRY_PARAMS):
+        raise RigError(f"{path}: geometry: expected {{wheel_base_in, track_in}} in inches")
+    for k, v in geo.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
+            raise RigError(f"{path}: geometry.{k}: must be a positive number of inches, got {v!r}")
+    return data
+
+
+def firmware_version(link: MavLink, timeout: float = 2.0) -> str:
+    """major.minor.patch from AUTOPILOT_VERSION."""
+    from .protocol import mav
+
+    link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 148.0)
+    m = link.recv_match("AUTOPILOT_VERSION", timeout)
+    if m is None:
+        raise RigError(f"{link.url}: the firmware did not answer AUTOPILOT_VERSION")
+    v = m.flight_sw_version
+    return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
+
+
+def read_param(link: MavLink, name: str, timeout: float = 2.0) -> float:
+    from .protocol import mav
+
+    link.send(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+    m = link.recv_match("PARAM_VALUE", timeout, cond=lambda m: m.param_id.rstrip("\x00") == name)
+    if m is None:
+        raise RigError(f"{link.url}: the firmware did not answer PARAM_REQUEST_READ {name}")
+    return float(m.param_value)
+
+
+def preflight(link: MavLink, profile: dict[str, Any]) -> list[str]:
+    """Check what the board reports against the profile; RigError on a mismatch, before
+    any motor can move. Returns what was checked, for the operator."""
+    checked = []
+    want = profile.get("firmware_version")
+    if want is not None:
+        got = firmware_version(link)
+        if str(want) != got:
+            raise RigError(f"firmware version mismatch: the board reports {got}, the profile "
+                           f"expects {want}; nothing was moved")
+        checked.append(f"firmware {got}")
+    for key, pname in GEOMETRY_PARAMS.items():
+        if key in (profile.get("geometry") or {}):
+            got_v = read_param(link, pname)
+            want_v = float(profile["geometry"][key])
+            if abs(got_v - want_v) > 1e-3:
+                raise RigError(f"geometry mismatch: {pname} is {got_v:g} in on the board, the "
+                               f"profile says {key} {want_v:g} in; nothing was moved")
+            checked.append(f"{pname} {got_v:g} in")
+    return checked
