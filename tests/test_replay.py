@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-
 from pivotrig import cli
 from pivotrig.driver_model import Sample, write_session_tlog
 from pivotrig.errors import BagError, FirmwareError
@@ -191,7 +189,8 @@ def test_plugin_collects_and_explains_failures(tmp_path: Path, original: Path,
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                         "--rootdir", str(root), "--pivotrig-firmware", str(sitl_binary),
                         "--pivotrig-out", str(tmp_path / "o"), "scenarios"],
-                       cwd=root, capture_output=True, text=True, timeout=300)
+                       cwd=root, capture_output=True, text=True, timeout=300,
+                       check=False)
     text = r.stdout + r.stderr
     assert r.returncode == 1, text
     assert "2 failed" in text, text

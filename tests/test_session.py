@@ -6,8 +6,7 @@ import random
 from pathlib import Path
 
 import pytest
-
-from pivotrig.bag import BagWriter, TYPESTORE
+from pivotrig.bag import TYPESTORE, BagWriter
 from pivotrig.driver_model import Sample, drive_session, write_joy_bag, write_session_tlog
 from pivotrig.errors import BagError, RigError
 from pivotrig.session import PRESETS, load_session, parse_joy_map, session_kind, write_tlog
@@ -157,9 +156,8 @@ def test_missing_topic_names_file_and_topic(tmp_path: Path) -> None:
 
 
 def test_wrong_message_type(tmp_path: Path) -> None:
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
     from pivotrig.bag import encode_joint_state
+    from rosbags.rosbag2 import StoragePlugin, Writer
 
     w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
     w.open()

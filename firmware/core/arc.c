@@ -9,7 +9,9 @@ float arc_wrap(float a_rad)
     if (!isfinite(a_rad)) {
         return 0.0f;
     }
-    /* bounded: inputs here are within a few turns */
+    if (a_rad > -PIVOT_PI && a_rad <= PIVOT_PI) {
+        return a_rad; /* the common case (atan2 results): no fmodf */
+    }
     a_rad = fmodf(a_rad, 2.0f * PIVOT_PI);
     if (a_rad > PIVOT_PI) {
         a_rad -= 2.0f * PIVOT_PI;

@@ -2,6 +2,8 @@
 
 #include <math.h>
 
+#include "fastmath.h"
+
 #define DEFAULT_DT_S 0.005f
 
 static float clamp1(float v)
@@ -74,8 +76,17 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     }
     c->last_us = now_us;
 
+    /* the motor model's decay over this step, once for all four filters and
+     * only when the step or the time constant changed */
+    if (dt_s < c->decay_dt || dt_s > c->decay_dt || p->kf_u_tau < c->decay_tau ||
+        p->kf_u_tau > c->decay_tau) {
+        c->decay_dt = dt_s;
+        c->decay_tau = p->kf_u_tau;
+        c->decay = p->kf_u_tau > 0.0f ? expf(-dt_s / p->kf_u_tau) : 0.0f;
+    }
+    const float decay = c->decay;
     const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate,
-                               p->kf_u_rate, p->kf_u_tau, p->kf_u_db};
+                               p->kf_u_rate, p->kf_u_tau, p->kf_u_db, dt_s, decay};
     uint32_t flags = in->inhibit;
     float est[PIVOT_WHEELS];
     for (int k = 0; k < PIVOT_WHEELS; k++) {
@@ -149,7 +160,8 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
         }
         out->steer_cmd[k] = u;
         filter_command(&c->filter[k], &fcfg, u, dt_s); /* the filter's control input */
-        const float rolling = drive_off ? 0.0f : speed[k] * cosf(err[k]);
+        /* not far: |err| <= DRV_HOLD_DEG <= 90 deg, inside fm_cosf_small's range */
+        const float rolling = drive_off ? 0.0f : speed[k] * fm_cosf_small(err[k]);
         out->drive_cmd[k] = clamp1(rolling * k_motor_wiring[k] * (float)c->lft);
         out->setpoint_rad[k] = c->setpoint_rad[k];
     }

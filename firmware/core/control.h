@@ -49,6 +49,9 @@ typedef struct {
     pid_state_t pid[PIVOT_WHEELS];
     float setpoint_rad[PIVOT_WHEELS];
     uint64_t last_us;
+    float decay_dt; /* the filters' motor-model decay, cached for this dt and tau */
+    float decay_tau;
+    float decay;
     bool started;
     int8_t lft;
 } control_t;

@@ -2,6 +2,8 @@
 
 #include <math.h>
 
+#include "fastmath.h"
+
 #define IN_TO_M 0.0254f
 
 /* CP of each physical wheel per bias: x-bias along the long axis, y-bias
@@ -78,25 +80,53 @@ static void to_module_states(drive_state_t *s, const drive_cfg_t *cfg,
             out->m[k].speed_frac = 0.0f;
             continue;
         }
-        out->m[k] = arc_select(&s->choice[k], atan2f(vy[k], vx[k]), speed,
+        out->m[k] = arc_select(&s->choice[k], fm_atan2f(vy[k], vx[k]), speed,
                                estimate_rad[k], cfg->lim_rad);
         s->hold_rad[k] = out->m[k].angle_rad;
     }
 }
 
-/* Crab: every wheel moves in the stick's direction at max(|x|, |y|). */
+/* The stick's direction in the body frame as a unit vector: (y, -x) turned by
+ * the orientation, a multiple of 90 degrees, so no trigonometry. (x, y) != 0. */
+static void stick_direction(uint8_t orientation, float x, float y, float *ux, float *uy)
+{
+    const float n = sqrtf(x * x + y * y);
+    const float fx = y / n;
+    const float fy = -x / n;
+    switch (orientation) {
+    case 2: /* front E: turned by -90 deg */
+        *ux = fy;
+        *uy = -fx;
+        break;
+    case 3: /* front S */
+        *ux = -fx;
+        *uy = -fy;
+        break;
+    case 4: /* front W: +90 deg */
+        *ux = -fy;
+        *uy = fx;
+        break;
+    default:
+        *ux = fx;
+        *uy = fy;
+        break;
+    }
+}
+
+/* Crab: every wheel moves in the stick's direction at max(|x|, |y|): one
+ * direction for all four, through each wheel's arc rule. */
 static void crab(drive_state_t *s, const drive_cfg_t *cfg, float x, float y,
                  const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
     const float mag = fmaxf(fabsf(x), fabsf(y));
-    const float phi = atan2f(-x, y) + orientation_yaw_rad(cfg->orientation);
-    float vx[PIVOT_WHEELS];
-    float vy[PIVOT_WHEELS];
+    float ux;
+    float uy;
+    stick_direction(cfg->orientation, x, y, &ux, &uy);
+    const float phi = fm_atan2f(uy, ux);
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        vx[k] = mag * cosf(phi);
-        vy[k] = mag * sinf(phi);
+        out->m[k] = arc_select(&s->choice[k], phi, mag, estimate_rad[k], cfg->lim_rad);
+        s->hold_rad[k] = out->m[k].angle_rad;
     }
-    to_module_states(s, cfg, vx, vy, estimate_rad, out);
 }
 
 /* Swerve: v + omega x r per wheel, translation scaled as crab, |r| = 1 spins
@@ -106,9 +136,13 @@ static void swerve(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, f
                    const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
     const float mag = fmaxf(fabsf(x), fabsf(y));
-    const float phi = atan2f(-x, y) + orientation_yaw_rad(cfg->orientation);
-    const float tx = (mag > 0.0f) ? mag * cosf(phi) : 0.0f;
-    const float ty = (mag > 0.0f) ? mag * sinf(phi) : 0.0f;
+    float tx = 0.0f;
+    float ty = 0.0f;
+    if (mag > 0.0f) {
+        stick_direction(cfg->orientation, x, y, &tx, &ty);
+        tx *= mag;
+        ty *= mag;
+    }
     const float hx = 0.5f * cfg->wheel_base_in * IN_TO_M;
     const float hy = 0.5f * cfg->track_in * IN_TO_M;
     const float radius = sqrtf(hx * hx + hy * hy);

@@ -21,6 +21,8 @@
  * Right turns mirror (left and right wheels swap, deviations negate).
  */
 #include <math.h>
+
+#include "fastmath.h"
 #include <stddef.h>
 
 #include "drive.h"
@@ -65,10 +67,11 @@ static void left_turn(int mi, const bias_geom_t *g, float c, float s, drive_turn
     const float h = lb * s;
     const float p = lb * c + g->a * s;
     const float q = lb * c - g->a * s;
-    const float psi_out = atan2f(h, p);
-    const float psi_in = atan2f(h, q);
+    const float psi_out = fm_atan2f(h, p);
+    const float psi_in = fm_atan2f(h, q);
     const float d_out = sqrtf(p * p + h * h); /* >= min(lb, a) > 0 */
     const float d_in = sqrtf(q * q + h * h);
+    const float inner = fminf(d_in / d_out, 1.0f); /* <= 1: rounding at |x| = 1 */
     if (mi == 0) {
         t->psi_rad[DRIVE_REL_RR] = -psi_out;
         t->psi_rad[DRIVE_REL_FR] = psi_out;
@@ -76,17 +79,17 @@ static void left_turn(int mi, const bias_geom_t *g, float c, float s, drive_turn
         t->psi_rad[DRIVE_REL_FL] = psi_in;
         t->speed[DRIVE_REL_RR] = 1.0f;
         t->speed[DRIVE_REL_FR] = 1.0f;
-        t->speed[DRIVE_REL_RL] = d_in / d_out;
-        t->speed[DRIVE_REL_FL] = d_in / d_out;
+        t->speed[DRIVE_REL_RL] = inner;
+        t->speed[DRIVE_REL_FL] = inner;
     } else {
         t->psi_rad[DRIVE_REL_RR] = 0.0f;
         t->psi_rad[DRIVE_REL_RL] = 0.0f;
         t->psi_rad[DRIVE_REL_FR] = psi_out;
         t->psi_rad[DRIVE_REL_FL] = psi_in;
         t->speed[DRIVE_REL_FR] = 1.0f;
-        t->speed[DRIVE_REL_FL] = d_in / d_out;
-        t->speed[DRIVE_REL_RR] = p / d_out;
-        t->speed[DRIVE_REL_RL] = q / d_out;
+        t->speed[DRIVE_REL_FL] = inner;
+        t->speed[DRIVE_REL_RR] = fminf(p / d_out, 1.0f);
+        t->speed[DRIVE_REL_RL] = fmaxf(fminf(q / d_out, 1.0f), -1.0f);
     }
 }
 
@@ -141,7 +144,9 @@ int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
         theta = g_theta_max[mi][bias];
         limited = 1;
     }
-    left_turn(mi, &g_geom[bias], cosf(theta), sinf(theta), t);
+    /* theta in [0, pi/2]: both inside fm_cosf_small's range */
+    left_turn(mi, &g_geom[bias], fmaxf(fm_cosf_small(theta), 0.0f),
+              fmaxf(fm_cosf_small(0.5f * PIVOT_PI - theta), 0.0f), t);
     if (x > 0.0f) {
         mirror(t);
     }

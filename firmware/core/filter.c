@@ -103,7 +103,9 @@ void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd,
         f->cmd_rate_rads = target;
         return;
     }
-    const float a = expf(-dt_s / cfg->u_tau);
+    const bool given = cfg->u_decay_dt > 0.0f && !(dt_s < cfg->u_decay_dt) &&
+                       !(dt_s > cfg->u_decay_dt);
+    const float a = given ? cfg->u_decay : expf(-dt_s / cfg->u_tau);
     f->u_rads = target + (w0 - target) * cfg->u_tau * (1.0f - a) / dt_s;
     f->cmd_rate_rads = target + (w0 - target) * a;
 }

@@ -58,6 +58,8 @@ typedef struct {
     float u_rate;  /* pivot rate at full steering command (rad/s), 0 = no control input */
     float u_tau;   /* steering motor time constant (s) */
     float u_db;    /* steering motor deadband: |command| below it does not move (frac) */
+    float u_decay_dt; /* optional: the dt for which u_decay is given (0 = none) */
+    float u_decay;    /* exp(-u_decay_dt / u_tau), computed once per step by the caller */
 } filter_cfg_t;
 
 /* Results of filter_update. */

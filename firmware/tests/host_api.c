@@ -104,7 +104,7 @@ uint32_t host_filter_run(float q_angle, float q_rate, float r, float gate, uint3
                          const float *dt_s, const float *u_rads, const float *meas_rad,
                          float *angle_rad, float *rate_rads, float *var_rad2, int32_t *result)
 {
-    const filter_cfg_t cfg = {q_angle, q_rate, r, gate, 0.0f, 0.0f, 0.0f};
+    const filter_cfg_t cfg = {q_angle, q_rate, r, gate, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
     pivot_filter_t f;
     filter_reset(&f);
     for (uint32_t i = 0; i < n; i++) {

@@ -5,6 +5,7 @@
 #include "arc.h"
 #include "control.h"
 #include "drive.h"
+#include "fastmath.h"
 #include "geometry.h"
 #include "params.h"
 #include "pcf.h"
@@ -195,8 +196,35 @@ static void test_crab(void)
     CHECK_NEAR(1.0, out.m[0].speed_frac, 1e-6);
 }
 
+static void test_fastmath(void)
+{
+    double worst_atan = 0.0;
+    for (int i = -400; i <= 400; i++) {
+        for (int j = -400; j <= 400; j += 7) {
+            const float y = (float)i * 0.01f;
+            const float x = (float)j * 0.013f;
+            if (i == 0 && j == 0) {
+                continue;
+            }
+            const double e = fabs((double)fm_atan2f(y, x) - atan2((double)y, (double)x));
+            worst_atan = e > worst_atan ? e : worst_atan;
+        }
+    }
+    CHECK_NEAR(0.0, worst_atan, 2e-6);
+    CHECK_NEAR(0.0, fm_atan2f(0.0f, 0.0f), 0.0);
+    CHECK_NEAR(PIVOT_PI / 2, fm_atan2f(1.0f, 0.0f), 1e-6);
+    double worst_cos = 0.0;
+    for (int i = -1571; i <= 1571; i++) {
+        const float x = (float)i * 0.001f;
+        const double e = fabs((double)fm_cosf_small(x) - cos((double)x));
+        worst_cos = e > worst_cos ? e : worst_cos;
+    }
+    CHECK_NEAR(0.0, worst_cos, 2e-6);
+}
+
 int main(void)
 {
+    test_fastmath();
     test_arc_select();
     test_pid_limit();
     test_pot();

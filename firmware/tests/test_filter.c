@@ -4,7 +4,7 @@
 #include "filter.h"
 #include "unit.h"
 
-static const filter_cfg_t k_cfg = {1e-6f, 0.02f, 1.9e-4f, 5.0f, 12.0f, 0.03f, 0.02f};
+static const filter_cfg_t k_cfg = {1e-6f, 0.02f, 1.9e-4f, 5.0f, 12.0f, 0.03f, 0.02f, 0.0f, 0.0f};
 
 static void test_first_reading_primes(void)
 {

@@ -96,7 +96,7 @@ def drive_session(duration_s: float = 150.0, seed: int = 2024, rate_hz: float = 
             v = max(-1.0, min(1.0, v))
             return 0.0 if abs(v) < DEADZONE else round(v, 4)
 
-        out.append(Sample(int(round(t * 1e6)), pad(x + trem[0]), pad(y + trem[1]),
+        out.append(Sample(round(t * 1e6), pad(x + trem[0]), pad(y + trem[1]),
                           pad(r + trem[2]), press))
         t += dt
     return out
@@ -160,7 +160,7 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
                 1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1.0, float(MODES[s.press]), 0.0, 0, 0, 0,
                 0)))
         msgs.append((t0_us + s.t_us + 100, mav.MAVLink_manual_control_message(
-            1, int(round(s.y * 1000)), int(round(s.x * 1000)), 32767, int(round(s.r * 1000)),
+            1, round(s.y * 1000), round(s.x * 1000), 32767, round(s.r * 1000),
             0)))
     write_tlog(path, msgs)
 

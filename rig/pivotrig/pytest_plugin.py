@@ -162,8 +162,8 @@ class SessionItem(_Item):
         cmp = res.comparison
         assert cmp is not None
         if not cmp["passed"]:
-            lines = [f"session {self.name} ({self.target}) vs baseline {baseline}: "
-                     f"{cmp['verdict']}"]
+            lines = [(f"session {self.name} ({self.target}) vs baseline {baseline}: "
+                      f"{cmp['verdict']}")]
             lines += [f"  {f['detail']}" for f in cmp["failures"][:10]]
             if len(cmp["failures"]) > 10:
                 lines.append(f"  ... {len(cmp['failures']) - 10} more in {out / 'compare.json'}")

@@ -85,6 +85,27 @@ def _f64_seq(raw: bytes, o: int) -> tuple[tuple[float, ...], int]:
     return struct.unpack_from(f"<{n}d", raw, o), o + 8 * n
 
 
+def _joint_state_offsets(raw: bytes) -> tuple[tuple[int, int], tuple[int, int]]:
+    """((count, offset) of position, (count, offset) of velocity) in a CDR JointState."""
+    _t, o = _skip_header(raw)
+    o = _align(o, 4)
+    count = _U32.unpack_from(raw, o)[0]
+    o += 4
+    for _ in range(count):
+        o = _align(o, 4)
+        o += 4 + _U32.unpack_from(raw, o)[0]
+    out = []
+    for _ in range(2):
+        o = _align(o, 4)
+        n = _U32.unpack_from(raw, o)[0]
+        o += 4
+        if n:
+            o = _align(o, 8)
+        out.append((n, o))
+        o += 8 * n
+    return out[0], out[1]
+
+
 def decode_joint_state(raw: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
     """(t_us, position, velocity) of a CDR sensor_msgs/msg/JointState."""
     t, o = _skip_header(raw)
@@ -116,6 +137,138 @@ def decode_odometry(raw: bytes) -> tuple[int, tuple[float, float, float]]:
     return t, (x, y, math.degrees(yaw))
 
 
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_messages(bag_dir: Path) -> dict[str, list[tuple[int, bytes]]] | None:
+    """{topic: [(log time ns, CDR bytes)] in log-time order} of a one-file mcap bag (plain, or zstd file
+    compression as the rig's baselines are), read with struct alone; None for anything
+    else (rosbags reads it then). BagError for a truncated or corrupt file."""
+    files = [f for f in bag_dir.iterdir() if f.name != "metadata.yaml"]
+    if len(files) != 1 or not files[0].name.endswith((".mcap", ".mcap.zstd")):
+        return None
+    data = files[0].read_bytes()
+    try:
+        if files[0].name.endswith(".zstd"):
+            from backports import zstd  # rosbags' own dependency
+
+            data = zstd.decompress(data)
+    except Exception as e:
+        raise BagError(f"{files[0]}: cannot decompress: {e}") from e
+    if not data.startswith(_MCAP_MAGIC):
+        raise BagError(f"{files[0]}: not an MCAP file")
+    unpack = struct.unpack_from
+    topics: dict[int, str] = {}
+    msgs: dict[int, list[tuple[int, bytes]]] = {}
+    footer = False
+
+    def records(buf: bytes, o: int, end: int) -> None:
+        nonlocal footer
+        while o < end:
+            if o + 9 > end:
+                raise BagError(f"{files[0]}: truncated record at byte {o}")
+            op, n = buf[o], unpack("<Q", buf, o + 1)[0]
+            o += 9
+            if o + n > end:
+                raise BagError(f"{files[0]}: truncated (record at byte {o - 9} needs {n} "
+                               f"bytes, {end - o} left)")
+            if op == 0x05:
+                ch, = unpack("<H", buf, o)
+                t, = unpack("<Q", buf, o + 6)
+                msgs.setdefault(ch, []).append((t, buf[o + 22:o + n]))
+            elif op == 0x04:
+                ch, = unpack("<H", buf, o)
+                ln, = unpack("<I", buf, o + 4)
+                topics[ch] = buf[o + 8:o + 8 + ln].decode()
+            elif op == 0x06:
+                ln, = unpack("<I", buf, o + 28)
+                comp = buf[o + 32:o + 32 + ln].decode()
+                q = o + 32 + ln
+                rlen, = unpack("<Q", buf, q)
+                chunk = buf[q + 8:q + 8 + rlen]
+                if comp == "zstd":
+                    from backports import zstd
+
+                    chunk = zstd.decompress(chunk)
+                elif comp == "lz4":
+                    from lz4.frame import decompress
+
+                    chunk = decompress(chunk)
+                elif comp:
+                    raise BagError(f"{files[0]}: unsupported chunk compression {comp!r}")
+                records(chunk, 0, len(chunk))
+            elif op == 0x02:
+                footer = True
+                return
+            o += n
+
+    try:
+        records(data, len(_MCAP_MAGIC), len(data))
+    except (struct.error, UnicodeDecodeError, IndexError) as e:
+        raise BagError(f"{files[0]}: corrupt MCAP: {e}") from e
+    if not footer:
+        raise BagError(f"{files[0]}: truncated MCAP (no footer)")
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for ch, rows in msgs.items():
+        out.setdefault(topics.get(ch, f"?{ch}"), []).extend(rows)
+    for rows in out.values():
+        rows.sort(key=lambda r: r[0])
+    return out
+
+
+@dataclass
+class _Conn:
+    topic: str
+    msgtype: str
+    msgcount: int
+
+
+class _MetadataReader:
+    """The connections of a rosbag2 bag from its metadata.yaml alone (the fast path:
+    rosbags' Reader would decompress a zstd file to disk just to open it)."""
+
+    def __init__(self, bag_dir: Path) -> None:
+        self.bag_dir = bag_dir
+        self.connections: list[_Conn] = []
+
+    def open(self) -> None:
+        import yaml
+
+        try:
+            meta = yaml.load((self.bag_dir / "metadata.yaml").read_text(encoding="utf-8"),
+                             Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+            for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+                md = t["topic_metadata"]
+                self.connections.append(_Conn(md["name"], md["type"], int(t["message_count"])))
+        except Exception as e:
+            raise BagError(f"{self.bag_dir / 'metadata.yaml'}: not rosbag2 metadata: {e}") from e
+
+    def close(self) -> None:
+        pass
+
+
+_BULK = ("/pivot/setpoint", "/pivot/truth", "/pivot/estimate", "/drive/command")
+
+
+def _bulk_joint_state(raws: list[bytes], fld: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(t_s, values) of same-layout JointState messages in one numpy pass (the rig writes
+    every message of a topic with one layout); None when the layouts differ."""
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        return None
+    offsets = _joint_state_offsets(raws[0])
+    n, off = offsets[0] if fld == "position" else offsets[1]
+    if n != 4:
+        return None
+    buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
+    if not (buf[:, 12:16] == buf[0, 12:16]).all():  # same frame_id length everywhere
+        return None
+    sec = buf[:, 4:8].copy().view("<i4").astype(np.int64).ravel()
+    nsec = buf[:, 8:12].copy().view("<u4").astype(np.int64).ravel()
+    values = buf[:, off:off + 32].copy().view("<f8").reshape(len(raws), 4)
+    return (sec * 1_000_000 + nsec // 1000) * 1e-6, values
+
+
 def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
     """{topic: (t_s array, values (N, k) array)} of the compared topics of a run's bag,
     plus "/diagnostics": [(t_s, name, message)]. BagError names the bag and topic."""
@@ -127,9 +280,12 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
     bag_dir = run_dir / "bag" if (run_dir / "bag").is_dir() else run_dir
     if not (bag_dir / "metadata.yaml").exists():
         raise BagError(f"{run_dir}: not a run folder (no bag/metadata.yaml)")
+    fast = _mcap_messages(bag_dir)
     try:
-        reader = Reader(bag_dir)  # raw CDR: the rig's own topics, decoded below
+        reader: Any = _MetadataReader(bag_dir) if fast is not None else Reader(bag_dir)
         reader.open()
+    except BagError:
+        raise
     except Exception as e:
         raise BagError(f"{bag_dir}: cannot open bag: {e}") from e
     rows: dict[str, list[Any]] = {t: [] for t in (*COMPARED, "/diagnostics")}
@@ -141,11 +297,25 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
                     raise BagError(f"{bag_dir}: topic {c.topic}: expected type "
                                    f"{TOPICS[c.topic]}, found {c.msgtype}")
                 conns.append(c)
+        by_topic = {c.topic: c for c in conns}
+        if fast is not None:
+            for c in conns:  # what the metadata lists must all be there
+                got = len(fast.get(c.topic, ()))
+                if got < c.msgcount:
+                    raise BagError(f"{bag_dir}: topic {c.topic}: metadata lists {c.msgcount} "
+                                   f"messages, read {got} (truncated bag?)")
+            stream: Any = ((by_topic[t], t_ns, raw) for t, rs in fast.items()
+                           if t in by_topic for t_ns, raw in rs)
+        else:
+            stream = reader.messages(connections=conns)
         topic = "?"
+        raws: dict[str, list[bytes]] = {t: [] for t in rows}
         try:
-            for conn, _t_ns, raw in reader.messages(connections=conns):
+            for conn, _t_ns, raw in stream:
                 topic = conn.topic
-                if topic == "/joy":
+                if topic in _BULK:
+                    raws[topic].append(raw)
+                elif topic == "/joy":
                     t, axes = decode_joy(raw)
                     rows[topic].append((t, axes[:3]))
                 elif topic == "/robot/odom":
@@ -155,7 +325,13 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
                     t = m.header.stamp.sec * 1_000_000 + m.header.stamp.nanosec // 1000
                     for st in m.status:
                         rows[topic].append((t * 1e-6, st.name, st.message))
-                else:
+            for topic, rs in raws.items():
+                if rs:
+                    bulk = _bulk_joint_state(rs, COMPARED[topic][0])
+                    if bulk is not None:
+                        rows[topic] = bulk  # type: ignore[assignment]
+                        continue
+                for raw in rs:
                     t, pos, vel = decode_joint_state(raw)
                     rows[topic].append((t, pos if COMPARED[topic][0] == "position" else vel))
         except BagError:
@@ -167,6 +343,9 @@ def read_run_topics(run_dir: str | Path) -> dict[str, Any]:
         reader.close()
     out: dict[str, Any] = {"/diagnostics": rows.pop("/diagnostics")}
     for topic, r in rows.items():
+        if isinstance(r, tuple):
+            out[topic] = r
+            continue
         width = len(COMPARED[topic][4])
         if not r:
             out[topic] = (np.zeros(0), np.zeros((0, width)))
@@ -377,10 +556,12 @@ def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Pa
 def write_html(out: Path, rep: dict[str, Any], cmp: dict[str, Any] | None,
                has_compare_png: bool) -> None:
     e = html.escape
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{e(rep.get('scenario', ''))}"
-             "</title><style>body{font-family:sans-serif;margin:1.5em}table{border-collapse:"
-             "collapse}td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}"
-             ".bad{background:#fdd}.ok{background:#dfd}</style></head><body>"]
+    head = (f"<!doctype html><html><head><meta charset='utf-8'><title>"
+            f"{e(str(rep.get('scenario', '')))}</title><style>body{{font-family:sans-serif;"
+            "margin:1.5em}table{border-collapse:collapse}td,th{border:1px solid #bbb;"
+            "padding:2px 6px;text-align:right}.bad{background:#fdd}.ok{background:#dfd}"
+            "</style></head><body>")
+    parts = [head]
     replay = rep.get("replay", {})
     parts.append(f"<h1>{e(str(rep.get('scenario', '')))}: replay of {e(str(replay.get('session', '')))}</h1>")
     parts.append(f"<p>session kind {e(str(replay.get('kind')))}, joystick map "
@@ -404,7 +585,7 @@ def write_html(out: Path, rep: dict[str, Any], cmp: dict[str, Any] | None,
         for tp in cmp["topics"]:
             for ch in tp["channels"]:
                 bad = ch["first_diverge_s"] is not None
-                fmt = lambda v: "" if v is None else f"{v:.4g}"  # noqa: E731
+                fmt = lambda v: "" if v is None else f"{v:.4g}"
                 parts.append(
                     f"<tr class='{'bad' if bad else ''}'><td>{e(tp['topic'])}</td>"
                     f"<td>{e(ch['channel'])} {e(ch['unit'])}</td><td>{fmt(ch['max_dev'])}</td>"

@@ -236,13 +236,12 @@ def _stem(path: Path) -> str:
     if path.is_dir() and name == "bag":
         name = path.parent.name
     for suffix in (".tlog", ".bag", ".mcap", ".db3"):
-        if name.endswith(suffix):
-            name = name[: -len(suffix)]
+        name = name.removesuffix(suffix)
     return name
 
 
 def _clamp(v: float) -> float:
-    return -1.0 if v < -1.0 else 1.0 if v > 1.0 else v
+    return -1.0 if v < -1.0 else min(v, 1.0)
 
 
 def _mode_event(t_s: float, mode: str) -> Event:
@@ -287,7 +286,7 @@ def bag_custom_data(bag_dir: Path) -> dict[str, str]:
         meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
         data = meta["rosbag2_bagfile_information"].get("custom_data") or {}
         return {str(k): str(v) for k, v in data.items()}
-    except Exception:
+    except Exception:  # noqa: BLE001 (unreadable metadata: no custom data)
         return {}
 
 
@@ -298,7 +297,7 @@ def _is_rig_bag(bag_dir: Path) -> bool:
         meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
         topics = {t["topic_metadata"]["name"]
                   for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
-    except Exception:
+    except Exception:  # noqa: BLE001 (not a rig bag)
         return False
     return "/pivot/setpoint" in topics and "/joy" in topics
 
@@ -340,12 +339,16 @@ def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
     from rosbags.rosbag2 import Reader
 
     from .bag import TYPESTORE
+    from .replay import _mcap_messages, _MetadataReader
 
     src = _bag_dir(path)
     rosbag2 = src.is_dir()
+    fast = _mcap_messages(src) if rosbag2 else None  # one mcap file: read with struct
     try:
-        if rosbag2:
-            reader: Any = Reader(src)  # raw CDR, decoded with struct below
+        if fast is not None:
+            reader: Any = _MetadataReader(src)
+        elif rosbag2:
+            reader = Reader(src)  # raw CDR, decoded with struct below
         else:
             reader = AnyReader([src], default_typestore=TYPESTORE)
         reader.open()
@@ -365,8 +368,12 @@ def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
                 raise BagError(f"{path}: topic {topic}: expected type {JOY_TYPE}, found "
                                f"{c.msgtype}")
         out: list[tuple[int, Any, Any]] = []
+        if fast is not None:
+            stream: Any = ((conns[0], t_ns, raw) for t_ns, raw in fast.get(topic, ()))
+        else:
+            stream = reader.messages(connections=conns)
         try:
-            for conn, t_ns, raw in reader.messages(connections=conns):
+            for conn, t_ns, raw in stream:
                 if rosbag2:
                     try:
                         axes, buttons = _decode_joy(raw)
@@ -572,8 +579,8 @@ def read_tlog(path: str | Path) -> Session:
             s.t_us.append(t)
             s.axes.append((axis(m.y), axis(m.x), axis(m.r)))
         elif m.command == mav.MAV_CMD_DO_SET_MODE:
-            mode = MODE_NAMES.get(int(round(m.param2))) if math.isfinite(m.param2) else None
-            orient = int(round(m.param3)) if math.isfinite(m.param3) else 0
+            mode = MODE_NAMES.get(round(m.param2)) if math.isfinite(m.param2) else None
+            orient = round(m.param3) if math.isfinite(m.param3) else 0
             if mode is None:
                 continue  # the firmware denies it too
             if t <= 0:
@@ -630,11 +637,11 @@ class TlogRecorder:
 
         self._lock = threading.Lock()
 
-    def start(self) -> "TlogRecorder":
+    def start(self) -> TlogRecorder:
         import socket
         import threading
 
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in stop())
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -657,7 +664,7 @@ class TlogRecorder:
 
         try:
             msgs = parser.parse_buffer(data) or []
-        except Exception:
+        except Exception:  # noqa: BLE001 (a frame the proxy cannot parse is forwarded, not logged)
             return
         now_us = int(_time.time() * 1e6)
         with self._lock:
@@ -678,7 +685,7 @@ class TlogRecorder:
         while not self._stop:
             try:
                 cli, _ = self._srv.accept()
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -724,7 +731,7 @@ class TlogRecorder:
                 self._file.close()
             self._file = None
 
-    def __enter__(self) -> "TlogRecorder":
+    def __enter__(self) -> TlogRecorder:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

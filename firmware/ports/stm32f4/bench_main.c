@@ -214,7 +214,7 @@ static uint64_t bench_part(part_t part, float instr_per_count)
     params_t p;
     params_defaults(&p);
     const filter_cfg_t fcfg = {p.kf_q_angle, p.kf_q_rate, p.kf_r, p.kf_gate,
-                               p.kf_u_rate, p.kf_u_tau, p.kf_u_db};
+                               p.kf_u_rate, p.kf_u_tau, p.kf_u_db, 0.0f, 0.0f};
     const pid_gains_t g = {p.steer_kp, p.steer_ki, p.steer_kd, p.steer_imax,
                            p.arc_lim_deg * PIVOT_DEG2RAD};
     pivot_filter_t f;
