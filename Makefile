@@ -14,7 +14,7 @@ APT_PKGS := cmake gcc make valgrind gcc-arm-none-eabi libnewlib-arm-none-eabi qe
 BENCH_SCENARIO ?= scenarios/crab_steps.yaml
 BENCH_OUT ?= out/bench
 
-.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py bench benchmarks clean lint
+.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz bench benchmarks clean lint
 
 all: venv gen firmware
 
@@ -58,13 +58,17 @@ firmware-m4: $(BUILD)/.deps $(VENV)/.stamp
 bench: all
 	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
 
-test: all firmware-m4 test-c test-py
+test: all firmware-m4 test-c test-py test-realtime fuzz
 
 test-c: firmware
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
 
 test-py: all
-	$(VPY) -m pytest -n $(JOBS) -q
+	$(VPY) -m pytest -n $(JOBS) -q -m "not realtime"
+
+# real-time runs measure their own deadlines: alone, not beside the xdist workers
+test-realtime: all
+	$(VPY) -m pytest -q -m realtime
 
 # libFuzzer (clang, ASan + UBSan) on the MAVLink input path and the CAN handler,
 # FUZZ_SECONDS each, from the committed corpus; any finding fails.

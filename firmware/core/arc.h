@@ -9,8 +9,11 @@
 #ifndef PIVOT_ARC_H
 #define PIVOT_ARC_H
 
+#include <math.h>
 #include <stdbool.h>
 #include <stdint.h>
+
+#include "geometry.h"
 
 typedef struct {
     bool chosen;   /* a choice has been made since reset */
@@ -31,7 +34,46 @@ float arc_wrap(float a_rad);
 module_state_t arc_select(arc_choice_t *c, float phi_rad, float speed_frac,
                           float current_rad, float lim_rad);
 
+/* arc_select inlined for the control step (the same rule; arc_select is it). */
+static inline __attribute__((always_inline)) module_state_t
+arc_select_inline(arc_choice_t *c, float phi_rad, float speed_frac, float current_rad,
+                  float lim_rad)
+{
+    /* (-pi, pi] already: the common case (atan2 results), no call */
+    const float phi = (phi_rad > -PIVOT_PI && phi_rad <= PIVOT_PI) ? phi_rad : arc_wrap(phi_rad);
+    const float rev = (phi > 0.0f) ? phi - PIVOT_PI : phi + PIVOT_PI;
+    const bool direct_ok = fabsf(phi) <= lim_rad;
+    const bool rev_ok = fabsf(rev) <= lim_rad;
+    bool reversed;
+    if (direct_ok && rev_ok) {
+        if (c->chosen) {
+            reversed = c->reversed;
+        } else {
+            reversed = fabsf(rev - current_rad) < fabsf(phi - current_rad);
+        }
+    } else {
+        reversed = !direct_ok;
+    }
+    c->chosen = true;
+    c->reversed = reversed;
+    module_state_t m;
+    m.angle_rad = reversed ? rev : phi;
+    m.speed_frac = reversed ? -speed_frac : speed_frac;
+    return m;
+}
+
 /* Clamp a setpoint into [-lim, lim]; sets *limited when it clamped. */
-float arc_clamp(float angle_rad, float lim_rad, bool *limited);
+static inline float arc_clamp(float angle_rad, float lim_rad, bool *limited)
+{
+    if (angle_rad > lim_rad) {
+        *limited = true;
+        return lim_rad;
+    }
+    if (angle_rad < -lim_rad) {
+        *limited = true;
+        return -lim_rad;
+    }
+    return angle_rad;
+}
 
 #endif

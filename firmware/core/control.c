@@ -40,6 +40,11 @@ void control_init(control_t *c, const params_t *p)
         c->setpoint_rad[k] = 0.0f;
     }
     c->last_us = 0;
+    c->dt_us = 0;
+    c->dt_s = DEFAULT_DT_S;
+    c->decay_dt = 0.0f;
+    c->decay_tau = 0.0f;
+    c->decay = 0.0f;
     c->started = false;
     c->lft = (p->lft < 0.0f) ? -1 : 1;
 }
@@ -70,10 +75,14 @@ void control_apply_params(control_t *c, const params_t *p)
 void control_step(control_t *c, const params_t *p, const control_in_t *in, uint64_t now_us,
                   control_out_t *out)
 {
-    float dt_s = DEFAULT_DT_S;
-    if (c->started && now_us > c->last_us) {
-        dt_s = (float)(now_us - c->last_us) * 1e-6f;
+    /* dt from the interval, converted only when it changed */
+    const uint64_t dt_us = (c->started && now_us > c->last_us) ? now_us - c->last_us : 0u;
+    if (dt_us != c->dt_us) {
+        c->dt_us = dt_us;
+        c->dt_s = dt_us == 0u ? DEFAULT_DT_S
+                              : (dt_us <= UINT32_MAX ? (float)(uint32_t)dt_us : (float)dt_us) * 1e-6f;
     }
+    const float dt_s = c->dt_s;
     c->last_us = now_us;
 
     /* the motor model's decay over this step, once for all four filters and
@@ -84,26 +93,32 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
         c->decay_tau = p->kf_u_tau;
         c->decay = p->kf_u_tau > 0.0f ? expf(-dt_s / p->kf_u_tau) : 0.0f;
     }
-    const float decay = c->decay;
     const filter_cfg_t fcfg = {p->kf_q_angle, p->kf_q_rate, p->kf_r, p->kf_gate,
-                               p->kf_u_rate, p->kf_u_tau, p->kf_u_db, dt_s, decay};
+                               p->kf_u_rate, p->kf_u_tau, p->kf_u_db, dt_s, c->decay};
+    filter_step_t fk; /* the filters' dt-only terms, once for the four */
+    filter_step_prepare(&fk, &fcfg, dt_s, true, c->decay);
+    const bool kf_on = p->kf_enable > 0.5f;
+    const float ofs[PIVOT_WHEELS] = {p->pot1_ofs, p->pot2_ofs, p->pot3_ofs, p->pot4_ofs};
+    const float pot_min = p->pot_min;
+    const float pot_max = p->pot_max;
     uint32_t flags = in->inhibit;
     float est[PIVOT_WHEELS];
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        const uint16_t cnt = in->pot_counts[k];
-        const bool valid = (float)cnt >= p->pot_min && (float)cnt <= p->pot_max;
-        if (!valid) {
+        pivot_filter_t *f = &c->filter[k];
+        const float cnt = (float)in->pot_counts[k];
+        if (!(cnt >= pot_min && cnt <= pot_max)) {
             flags |= FLAG_POT_FAULT(k);
-            c->filter[k].primed = false; /* re-initialise on the first valid reading */
-        } else if (in->pots_fresh || !c->filter[k].primed) {
-            const float meas_rad = control_pot_to_rad(p, k, cnt);
-            if (p->kf_enable > 0.5f) {
-                (void)filter_update(&c->filter[k], &fcfg, meas_rad, dt_s); /* counts rejects */
-            } else {
-                filter_bypass(&c->filter[k], meas_rad);
+            f->primed = false; /* re-initialise on the first valid reading */
+        } else if (in->pots_fresh || !f->primed) {
+            /* as control_pot_to_rad */
+            const float meas_rad = (POT_CENTER_COUNTS + ofs[k] - cnt) / POT_COUNTS_PER_RAD;
+            if (!kf_on) {
+                filter_bypass(f, meas_rad);
+            } else if (fk.update_ok) {
+                (void)filter_update_step(f, &fk, meas_rad); /* counts rejects */
             }
         }
-        est[k] = c->filter[k].angle_rad;
+        est[k] = f->angle_rad;
         out->estimate_rad[k] = est[k];
     }
     if (!c->started) {
@@ -117,7 +132,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
 
     /* Setpoints follow the stick unless a fault or failsafe freezes them. */
     const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
-    float speed[PIVOT_WHEELS] = {0.0f, 0.0f, 0.0f, 0.0f};
+    float speed[PIVOT_WHEELS];
     if (!freeze) {
         drive_out_t d;
         drive_compute(&c->drive, &c->drive_cfg, &in->js, est, &d);
@@ -128,6 +143,10 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
         if (d.arc_limited) {
             flags |= FLAG_ARC_LIMIT;
         }
+    } else {
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            speed[k] = 0.0f;
+        }
     }
 
     /* Drive interlock: hold drive while any pivot is far off its setpoint,
@@ -137,9 +156,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     bool far = false;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         err[k] = c->setpoint_rad[k] - est[k];
-        if (fabsf(err[k]) > hold_rad) {
-            far = true;
-        }
+        far = far || fabsf(err[k]) > hold_rad;
     }
     if (far) {
         flags |= FLAG_DRIVE_INTERLOCK;
@@ -148,22 +165,25 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
 
     const pid_gains_t g = {p->steer_kp, p->steer_ki, p->steer_kd, p->steer_imax,
                            p->arc_lim_deg * PIVOT_DEG2RAD};
+    pid_step_t pk; /* dt folded into the gains, once for the four */
+    pid_step_prepare(&pk, &g, dt_s);
+    const float lft = (float)c->lft;
+    bool at_limit = false;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        bool at_limit = false;
-        float u = pid_update(&c->pid[k], &g, c->setpoint_rad[k], est[k], dt_s, &at_limit);
-        if (at_limit) {
-            flags |= FLAG_ARC_LIMIT;
-        }
-        if ((flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
+        float u = pid_update_step(&c->pid[k], &pk, c->setpoint_rad[k], est[k], &at_limit);
+        if ((flags & ((0x101u << k) | FLAG_CAN_LOSS)) != 0u) { /* POT_FAULT(k), STALL(k) */
             u = 0.0f;
             pid_reset(&c->pid[k]);
         }
         out->steer_cmd[k] = u;
-        filter_command(&c->filter[k], &fcfg, u, dt_s); /* the filter's control input */
+        filter_command_step(&c->filter[k], &fk, u); /* the filter's control input */
         /* not far: |err| <= DRV_HOLD_DEG <= 90 deg, inside fm_cosf_small's range */
         const float rolling = drive_off ? 0.0f : speed[k] * fm_cosf_small(err[k]);
-        out->drive_cmd[k] = clamp1(rolling * k_motor_wiring[k] * (float)c->lft);
+        out->drive_cmd[k] = clamp1(rolling * k_motor_wiring[k] * lft);
         out->setpoint_rad[k] = c->setpoint_rad[k];
+    }
+    if (at_limit) {
+        flags |= FLAG_ARC_LIMIT;
     }
     out->flags = flags;
 }

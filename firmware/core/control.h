@@ -49,6 +49,8 @@ typedef struct {
     pid_state_t pid[PIVOT_WHEELS];
     float setpoint_rad[PIVOT_WHEELS];
     uint64_t last_us;
+    uint64_t dt_us; /* the last step's interval (0: none yet), and dt_s of it */
+    float dt_s;
     float decay_dt; /* the filters' motor-model decay, cached for this dt and tau */
     float decay_tau;
     float decay;

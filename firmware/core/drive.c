@@ -74,14 +74,15 @@ static void to_module_states(drive_state_t *s, const drive_cfg_t *cfg,
 {
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* <= 1: desaturated vectors can come back 1 ulp above it */
-        const float speed = fminf(sqrtf(vx[k] * vx[k] + vy[k] * vy[k]), 1.0f);
+        const float norm = sqrtf(vx[k] * vx[k] + vy[k] * vy[k]);
+        const float speed = norm > 1.0f ? 1.0f : norm;
         if (speed < 1e-6f) {
             out->m[k].angle_rad = s->hold_rad[k];
             out->m[k].speed_frac = 0.0f;
             continue;
         }
-        out->m[k] = arc_select(&s->choice[k], fm_atan2f(vy[k], vx[k]), speed,
-                               estimate_rad[k], cfg->lim_rad);
+        out->m[k] = arc_select_inline(&s->choice[k], fm_atan2f(vy[k], vx[k]), speed,
+                                      estimate_rad[k], cfg->lim_rad);
         s->hold_rad[k] = out->m[k].angle_rad;
     }
 }
@@ -118,13 +119,13 @@ static void stick_direction(uint8_t orientation, float x, float y, float *ux, fl
 static void crab(drive_state_t *s, const drive_cfg_t *cfg, float x, float y,
                  const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
-    const float mag = fmaxf(fabsf(x), fabsf(y));
+    const float mag = fabsf(x) > fabsf(y) ? fabsf(x) : fabsf(y); /* fmaxf, no NaN here */
     float ux;
     float uy;
     stick_direction(cfg->orientation, x, y, &ux, &uy);
     const float phi = fm_atan2f(uy, ux);
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        out->m[k] = arc_select(&s->choice[k], phi, mag, estimate_rad[k], cfg->lim_rad);
+        out->m[k] = arc_select_inline(&s->choice[k], phi, mag, estimate_rad[k], cfg->lim_rad);
         s->hold_rad[k] = out->m[k].angle_rad;
     }
 }
@@ -135,7 +136,7 @@ static void crab(drive_state_t *s, const drive_cfg_t *cfg, float x, float y,
 static void swerve(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, float r,
                    const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
-    const float mag = fmaxf(fabsf(x), fabsf(y));
+    const float mag = fabsf(x) > fabsf(y) ? fabsf(x) : fabsf(y);
     float tx = 0.0f;
     float ty = 0.0f;
     if (mag > 0.0f) {
@@ -149,14 +150,17 @@ static void swerve(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, f
     const float omega = r / radius; /* fraction of full speed per metre */
     float vx[PIVOT_WHEELS];
     float vy[PIVOT_WHEELS];
-    float vmax = 0.0f;
+    /* the largest |v|^2 (sqrtf is monotonic: its root is the largest |v|) */
+    float vmax2 = 0.0f;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         const float rx = k_wheel_sx[k] * hx;
         const float ry = k_wheel_sy[k] * hy;
         vx[k] = tx - omega * ry;
         vy[k] = ty + omega * rx;
-        vmax = fmaxf(vmax, sqrtf(vx[k] * vx[k] + vy[k] * vy[k]));
+        const float n2 = vx[k] * vx[k] + vy[k] * vy[k];
+        vmax2 = n2 > vmax2 ? n2 : vmax2;
     }
+    const float vmax = sqrtf(vmax2);
     if (vmax > 1.0f) {
         for (int k = 0; k < PIVOT_WHEELS; k++) {
             vx[k] /= vmax;
@@ -172,7 +176,7 @@ static void apply_turn(drive_state_t *s, const drive_cfg_t *cfg, const drive_tur
                        float y, drive_out_t *out)
 {
     const uint8_t o = (cfg->orientation >= 1u && cfg->orientation <= 4u) ? cfg->orientation : 1u;
-    const uint8_t bias = drive_bias(o);
+    const uint8_t bias = (o == 2u || o == 4u) ? DRIVE_BIAS_Y : DRIVE_BIAS_X; /* drive_bias */
     for (uint8_t j = 0; j < PIVOT_WHEELS; j++) {
         const uint8_t k = wheel_of_relative(j, o);
         out->m[k].angle_rad = k_cp_rad[bias][k] + t->psi_rad[j];
@@ -211,7 +215,7 @@ static void tank(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, dri
 {
     float left = y + x;
     float right = y - x;
-    const float m = fmaxf(fabsf(left), fabsf(right));
+    const float m = fabsf(left) > fabsf(right) ? fabsf(left) : fabsf(right);
     if (m > 1.0f) {
         left /= m;
         right /= m;

@@ -16,7 +16,7 @@
 #define FM_PI 3.14159265358979f
 #define FM_PI_2 1.57079632679490f
 
-static inline float fm_atan2f(float y, float x)
+static inline __attribute__((always_inline)) float fm_atan2f(float y, float x)
 {
     const float ax = fabsf(x);
     const float ay = fabsf(y);

@@ -1,7 +1,5 @@
 #include "filter.h"
 
-#include <math.h>
-
 void filter_reset(pivot_filter_t *f)
 {
     f->angle_rad = 0.0f;
@@ -17,97 +15,50 @@ void filter_reset(pivot_filter_t *f)
     f->consecutive_rejects = 0;
 }
 
-static void init_on(pivot_filter_t *f, float meas_rad, float r)
+void filter_step_prepare(filter_step_t *k, const filter_cfg_t *cfg, float dt_s, bool decay_known,
+                         float decay)
 {
-    f->angle_rad = meas_rad;
-    f->rate_rads = 0.0f;
-    f->p[0][0] = r;
-    f->p[0][1] = 0.0f;
-    f->p[1][0] = 0.0f;
-    f->p[1][1] = FILTER_RATE_VAR0;
-    f->primed = true;
-    f->consecutive_rejects = 0;
+    const bool dt_ok = dt_s > 0.0f && isfinite(dt_s);
+    const float dt = dt_ok ? dt_s : 0.0f;
+    const float qa = cfg->q_angle > 0.0f ? cfg->q_angle : 0.0f;
+    const float qr = cfg->q_rate > 0.0f ? cfg->q_rate : 0.0f;
+    const float dt2 = dt * dt;
+    k->dt = dt;
+    k->q00 = qa * dt + qr * dt2 * dt / 3.0f;
+    k->q01 = qr * dt2 * 0.5f;
+    k->q11 = qr * dt;
+    k->r = cfg->r;
+    k->update_ok = cfg->r > 0.0f && isfinite(cfg->r);
+    k->gate2 = cfg->gate > 0.0f ? cfg->gate * cfg->gate : INFINITY;
+    k->u_rate = cfg->u_rate;
+    k->u_db = cfg->u_db;
+    k->cmd_ok = cfg->u_rate > 0.0f && isfinite(cfg->u_rate) && dt_ok;
+    k->lag = cfg->u_tau > 0.0f;
+    k->a = 0.0f;
+    k->c = 0.0f;
+    if (k->cmd_ok && k->lag) {
+        k->a = decay_known ? decay : expf(-dt_s / cfg->u_tau);
+        k->c = cfg->u_tau * (1.0f - k->a) / dt_s;
+    }
 }
 
 int filter_update(pivot_filter_t *f, const filter_cfg_t *cfg, float meas_rad, float dt_s)
 {
-    const float r = cfg->r;
-    if (!isfinite(meas_rad) || !(r > 0.0f) || !isfinite(r)) {
+    filter_step_t k;
+    filter_step_prepare(&k, cfg, dt_s, true, 0.0f); /* no command model needed */
+    if (!isfinite(meas_rad) || !k.update_ok) {
         return FILTER_EINVAL;
     }
-    if (!f->primed) {
-        init_on(f, meas_rad, r);
-        return FILTER_USED;
-    }
-
-    /* predict: x = F x, P = F P F' + Q */
-    const float dt = (dt_s > 0.0f && isfinite(dt_s)) ? dt_s : 0.0f;
-    const float qa = cfg->q_angle > 0.0f ? cfg->q_angle : 0.0f;
-    const float qr = cfg->q_rate > 0.0f ? cfg->q_rate : 0.0f;
-    const float dt2 = dt * dt;
-    const float p00 = f->p[0][0];
-    const float p01 = f->p[0][1];
-    const float p11 = f->p[1][1];
-    const float pp00 = p00 + dt * (2.0f * p01 + dt * p11) + qa * dt + qr * dt2 * dt / 3.0f;
-    const float pp01 = p01 + dt * p11 + qr * dt2 * 0.5f;
-    const float pp11 = p11 + qr * dt;
-    const float u = isfinite(f->u_rads) ? f->u_rads : 0.0f;
-    const float angle = f->angle_rad + dt * (f->rate_rads + u);
-    const float rate = f->rate_rads;
-
-    /* gate on the innovation */
-    const float y = meas_rad - angle;
-    const float s = pp00 + r;
-    const float g = cfg->gate;
-    if (g > 0.0f && y * y > g * g * s) {
-        if (f->consecutive_rejects >= FILTER_REJECT_RUN) {
-            init_on(f, meas_rad, r);
-            return FILTER_REINIT;
-        }
-        f->consecutive_rejects++;
-        f->rejects++;
-        f->angle_rad = angle;
-        f->rate_rads = rate;
-        f->p[0][0] = pp00;
-        f->p[0][1] = pp01;
-        f->p[1][0] = pp01;
-        f->p[1][1] = pp11;
-        return FILTER_REJECTED;
-    }
-
-    /* update: K = P H' / S, x += K y, P = (I - K H) P */
-    const float k0 = pp00 / s;
-    const float k1 = pp01 / s;
-    f->angle_rad = angle + k0 * y;
-    f->rate_rads = rate + k1 * y;
-    f->p[0][0] = (1.0f - k0) * pp00;
-    f->p[0][1] = (1.0f - k0) * pp01;
-    f->p[1][0] = f->p[0][1];
-    f->p[1][1] = pp11 - k1 * pp01;
-    f->consecutive_rejects = 0;
-    return FILTER_USED;
+    return filter_update_step(f, &k, meas_rad);
 }
 
 void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd, float dt_s)
 {
-    const float w0 = f->cmd_rate_rads;
-    if (!(cfg->u_rate > 0.0f) || !isfinite(cfg->u_rate) || !isfinite(steer_cmd) ||
-        !(dt_s > 0.0f) || !isfinite(dt_s) || !isfinite(w0)) {
-        f->u_rads = 0.0f;
-        f->cmd_rate_rads = 0.0f;
-        return;
-    }
-    const float target = fabsf(steer_cmd) < cfg->u_db ? 0.0f : cfg->u_rate * steer_cmd;
-    if (!(cfg->u_tau > 0.0f)) {
-        f->u_rads = target;
-        f->cmd_rate_rads = target;
-        return;
-    }
     const bool given = cfg->u_decay_dt > 0.0f && !(dt_s < cfg->u_decay_dt) &&
                        !(dt_s > cfg->u_decay_dt);
-    const float a = given ? cfg->u_decay : expf(-dt_s / cfg->u_tau);
-    f->u_rads = target + (w0 - target) * cfg->u_tau * (1.0f - a) / dt_s;
-    f->cmd_rate_rads = target + (w0 - target) * a;
+    filter_step_t k;
+    filter_step_prepare(&k, cfg, dt_s, given, cfg->u_decay);
+    filter_command_step(f, &k, steer_cmd);
 }
 
 void filter_bypass(pivot_filter_t *f, float meas_rad)

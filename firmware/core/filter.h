@@ -27,6 +27,7 @@
 #ifndef PIVOT_FILTER_H
 #define PIVOT_FILTER_H
 
+#include <math.h>
 #include <stdbool.h>
 #include <stdint.h>
 
@@ -83,6 +84,118 @@ int filter_update(pivot_filter_t *f, const filter_cfg_t *cfg, float meas_rad, fl
  * set f->u_rads to its mean rate over dt_s (the next predict's control input).
  * u_rate = 0 (or bad input) gives u_rads = 0. Cannot fail; one expf. */
 void filter_command(pivot_filter_t *f, const filter_cfg_t *cfg, float steer_cmd, float dt_s);
+
+/* The dt- and cfg-only quantities of one control step, shared by the four
+ * pivots' filter_update_step / filter_command_step (the control step's cost
+ * bar: the same arithmetic as filter_update / filter_command without
+ * re-deriving these per wheel). Built by filter_step_prepare. */
+typedef struct {
+    float dt;       /* predict interval: dt_s if > 0 and finite, else 0 */
+    float q00;      /* Q for dt: q_angle*dt + q_rate*dt^3/3 */
+    float q01;      /* q_rate*dt^2/2 */
+    float q11;      /* q_rate*dt */
+    float r;        /* measurement variance */
+    float gate2;    /* gate^2, +inf when the gate is off */
+    float u_rate;   /* command model: full-command rate */
+    float u_db;     /* deadband */
+    float a;        /* exp(-dt/u_tau) */
+    float c;        /* u_tau * (1 - a) / dt: a step's mean-rate weight */
+    bool update_ok; /* r > 0 and finite (else filter_update is FILTER_EINVAL) */
+    bool cmd_ok;    /* u_rate > 0 and finite, dt_s > 0 and finite */
+    bool lag;       /* u_tau > 0 */
+} filter_step_t;
+
+/* Build k for cfg and dt_s. decay: exp(-dt_s / cfg->u_tau) when the caller
+ * has it (decay_known), else computed here (one expf) when u_tau > 0. */
+void filter_step_prepare(filter_step_t *k, const filter_cfg_t *cfg, float dt_s, bool decay_known,
+                         float decay);
+
+/* filter_update with k prepared for its cfg and dt_s; k->update_ok and
+ * meas_rad finite are the caller's to ensure. Same results. */
+static inline int filter_update_step(pivot_filter_t *f, const filter_step_t *k, float meas_rad)
+{
+    const float r = k->r;
+    if (!f->primed) {
+        f->angle_rad = meas_rad;
+        f->rate_rads = 0.0f;
+        f->p[0][0] = r;
+        f->p[0][1] = 0.0f;
+        f->p[1][0] = 0.0f;
+        f->p[1][1] = FILTER_RATE_VAR0;
+        f->primed = true;
+        f->consecutive_rejects = 0;
+        return FILTER_USED;
+    }
+
+    /* predict: x = F x, P = F P F' + Q */
+    const float dt = k->dt;
+    const float p00 = f->p[0][0];
+    const float p01 = f->p[0][1];
+    const float p11 = f->p[1][1];
+    const float pp00 = p00 + dt * (2.0f * p01 + dt * p11) + k->q00;
+    const float pp01 = p01 + dt * p11 + k->q01;
+    const float pp11 = p11 + k->q11;
+    const float u = isfinite(f->u_rads) ? f->u_rads : 0.0f;
+    const float rate = f->rate_rads;
+    const float angle = f->angle_rad + dt * (rate + u);
+
+    /* gate on the innovation */
+    const float y = meas_rad - angle;
+    const float s = pp00 + r;
+    if (y * y > k->gate2 * s) {
+        if (f->consecutive_rejects >= FILTER_REJECT_RUN) {
+            f->angle_rad = meas_rad;
+            f->rate_rads = 0.0f;
+            f->p[0][0] = r;
+            f->p[0][1] = 0.0f;
+            f->p[1][0] = 0.0f;
+            f->p[1][1] = FILTER_RATE_VAR0;
+            f->consecutive_rejects = 0;
+            return FILTER_REINIT;
+        }
+        f->consecutive_rejects++;
+        f->rejects++;
+        f->angle_rad = angle;
+        f->p[0][0] = pp00;
+        f->p[0][1] = pp01;
+        f->p[1][0] = pp01;
+        f->p[1][1] = pp11;
+        return FILTER_REJECTED;
+    }
+
+    /* update: K = P H' / S, x += K y, P = (I - K H) P */
+    const float k0 = pp00 / s;
+    const float k1 = pp01 / s;
+    const float p01n = (1.0f - k0) * pp01;
+    f->angle_rad = angle + k0 * y;
+    f->rate_rads = rate + k1 * y;
+    f->p[0][0] = (1.0f - k0) * pp00;
+    f->p[0][1] = p01n;
+    f->p[1][0] = p01n;
+    f->p[1][1] = pp11 - k1 * pp01;
+    f->consecutive_rejects = 0;
+    return FILTER_USED;
+}
+
+/* filter_command with k prepared for its cfg and dt_s. Same results. */
+static inline void filter_command_step(pivot_filter_t *f, const filter_step_t *k, float steer_cmd)
+{
+    const float w0 = f->cmd_rate_rads;
+    if (!k->cmd_ok || !isfinite(steer_cmd) || !isfinite(w0)) {
+        f->u_rads = 0.0f;
+        f->cmd_rate_rads = 0.0f;
+        return;
+    }
+    const float target = fabsf(steer_cmd) < k->u_db ? 0.0f : k->u_rate * steer_cmd;
+    if (!k->lag) {
+        f->u_rads = target;
+        f->cmd_rate_rads = target;
+        return;
+    }
+    const float d = w0 - target;
+    f->u_rads = target + d * k->c;
+    f->cmd_rate_rads = target + d * k->a;
+}
 
 /* Filter bypassed (KF_ENABLE = 0): the estimate is the reading itself, rate 0;
  * the filter re-initialises on the next filter_update. Cannot fail. */

@@ -7,10 +7,10 @@ motor commands as they arrive. Tick lateness is measured and reported.
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from dataclasses import dataclass, field
-
 from typing import Any
 
 import can
@@ -36,7 +36,7 @@ class Lateness:
         s = sorted(self.samples_us)
         if not s:
             return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed}
-        pick = lambda q: float(s[min(len(s) - 1, int(q * len(s)))])  # noqa: E731
+        pick = lambda q: float(s[min(len(s) - 1, int(q * len(s)))])
         return {"p50_us": pick(0.5), "p99_us": pick(0.99), "max_us": float(s[-1]),
                 "missed": self.missed, "ticks": len(s)}
 
@@ -91,7 +91,7 @@ class RealtimePlant:
             elif fid == DRIVE_ID and len(data) == 8:
                 self.plant.set_commands(None, [v * inv for v in self._drive.decode_raw(data)])
 
-    def run(self, duration_s: float | None = None, on_tick=None) -> None:  # noqa: ANN001
+    def run(self, duration_s: float | None = None, on_tick=None) -> None:
         t0 = time.monotonic()
         n = 0
         while not self._stop.is_set():
@@ -211,9 +211,9 @@ class RealtimeRun(LockstepRun):
                            "firmware running and is this its MAVLink link?")
         self._status_at = (m.time_usec, time.monotonic())
 
-    def _loop(self) -> None:  # noqa: C901 - one real-time loop, kept in one place
-        link, plant, rec = self.link, self.plant, self.record
-        assert link is not None and self.bus is not None
+    def _loop(self) -> None:
+        plant, rec = self.plant, self.record
+        assert self.link is not None and self.bus is not None
         self._check_configured()
         self._wait_first_status()
         rec.telemetry.clear()
@@ -225,8 +225,23 @@ class RealtimeRun(LockstepRun):
         hb_every = self.physics_hz
         events = sorted(self.drive.events, key=lambda e: e.t_s)
         jumps = list(self.drive.jump_times_s)
+        n_ticks = round(self.drive.duration_s * self.physics_hz) + 1
+        gc_was = gc.isenabled()
+        gc.collect()
+        gc.disable()  # a collection in the loop is a late tick; collect after the run
+        try:
+            self._run_ticks(rt, n_ticks, period_s, joy_every, truth_every, odom_every,
+                            hb_every, events, jumps)
+        finally:
+            if gc_was:
+                gc.enable()
+
+    def _run_ticks(self, rt: RealtimePlant, n_ticks: int, period_s: float, joy_every: int,
+                   truth_every: int, odom_every: int, hb_every: int, events: list[Any],
+                   jumps: list[float]) -> None:
+        link, plant, rec = self.link, self.plant, self.record
+        assert link is not None
         ei = ji = 0
-        n_ticks = int(round(self.drive.duration_s * self.physics_hz)) + 1
         t0 = time.monotonic()
         fw_us, seen_at = self._status_at
         self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)

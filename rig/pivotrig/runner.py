@@ -246,7 +246,10 @@ class LockstepRun:
                     rec.add_statustext(self._t_us, 4, f"rig: firmware rebooted (step counter "
                                        f"{self._last_fw_tick} -> {m.tick})")
                 self._last_fw_tick = m.tick
-                rec.add_telemetry(m.time_usec - self._fw_offset_us, tuple(m.setpoint_rad),
+                t_fw = m.time_usec - self._fw_offset_us
+                if t_fw < 0:
+                    continue  # real time: sent before the scenario's t_s = 0
+                rec.add_telemetry(t_fw, tuple(m.setpoint_rad),
                                   tuple(m.estimate_rad),
                                   tuple(m.pot_counts), tuple(m.steer_cmd), tuple(m.drive_cmd),
                                   m.flags, m.mode, m.orientation, tuple(m.reject_count),
