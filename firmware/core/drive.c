@@ -75,7 +75,7 @@ static void to_module_states(drive_state_t *s, const drive_cfg_t *cfg,
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* <= 1: desaturated vectors can come back 1 ulp above it */
         const float norm = sqrtf(vx[k] * vx[k] + vy[k] * vy[k]);
-        const float speed = norm > 1.0f ? 1.0f : norm;
+        const float speed = fm_minf(norm, 1.0f);
         if (speed < 1e-6f) {
             out->m[k].angle_rad = s->hold_rad[k];
             out->m[k].speed_frac = 0.0f;
@@ -119,7 +119,7 @@ static void stick_direction(uint8_t orientation, float x, float y, float *ux, fl
 static void crab(drive_state_t *s, const drive_cfg_t *cfg, float x, float y,
                  const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
-    const float mag = fabsf(x) > fabsf(y) ? fabsf(x) : fabsf(y); /* fmaxf, no NaN here */
+    const float mag = fm_maxf(fabsf(x), fabsf(y));
     float ux;
     float uy;
     stick_direction(cfg->orientation, x, y, &ux, &uy);
@@ -136,7 +136,7 @@ static void crab(drive_state_t *s, const drive_cfg_t *cfg, float x, float y,
 static void swerve(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, float r,
                    const float estimate_rad[PIVOT_WHEELS], drive_out_t *out)
 {
-    const float mag = fabsf(x) > fabsf(y) ? fabsf(x) : fabsf(y);
+    const float mag = fm_maxf(fabsf(x), fabsf(y));
     float tx = 0.0f;
     float ty = 0.0f;
     if (mag > 0.0f) {
@@ -158,7 +158,7 @@ static void swerve(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, f
         vx[k] = tx - omega * ry;
         vy[k] = ty + omega * rx;
         const float n2 = vx[k] * vx[k] + vy[k] * vy[k];
-        vmax2 = n2 > vmax2 ? n2 : vmax2;
+        vmax2 = fm_maxf(vmax2, n2);
     }
     const float vmax = sqrtf(vmax2);
     if (vmax > 1.0f) {
@@ -215,7 +215,7 @@ static void tank(drive_state_t *s, const drive_cfg_t *cfg, float x, float y, dri
 {
     float left = y + x;
     float right = y - x;
-    const float m = fabsf(left) > fabsf(right) ? fabsf(left) : fabsf(right);
+    const float m = fm_maxf(fabsf(left), fabsf(right));
     if (m > 1.0f) {
         left /= m;
         right /= m;

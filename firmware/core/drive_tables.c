@@ -71,7 +71,7 @@ static void left_turn(int mi, const bias_geom_t *g, float c, float s, drive_turn
     const float psi_in = fm_atan2f(h, q);
     const float d_out = sqrtf(p * p + h * h); /* >= min(lb, a) > 0 */
     const float d_in = sqrtf(q * q + h * h);
-    const float inner = fminf(d_in / d_out, 1.0f); /* <= 1: rounding at |x| = 1 */
+    const float inner = fm_minf(d_in / d_out, 1.0f); /* <= 1: rounding at |x| = 1 */
     if (mi == 0) {
         t->psi_rad[DRIVE_REL_RR] = -psi_out;
         t->psi_rad[DRIVE_REL_FR] = psi_out;
@@ -88,8 +88,8 @@ static void left_turn(int mi, const bias_geom_t *g, float c, float s, drive_turn
         t->psi_rad[DRIVE_REL_FL] = psi_in;
         t->speed[DRIVE_REL_FR] = 1.0f;
         t->speed[DRIVE_REL_FL] = inner;
-        t->speed[DRIVE_REL_RR] = fminf(p / d_out, 1.0f);
-        t->speed[DRIVE_REL_RL] = fmaxf(fminf(q / d_out, 1.0f), -1.0f);
+        t->speed[DRIVE_REL_RR] = fm_minf(p / d_out, 1.0f);
+        t->speed[DRIVE_REL_RL] = fm_maxf(fm_minf(q / d_out, 1.0f), -1.0f);
     }
 }
 
@@ -145,8 +145,8 @@ int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
         limited = 1;
     }
     /* theta in [0, pi/2]: both inside fm_cosf_small's range */
-    left_turn(mi, &g_geom[bias], fmaxf(fm_cosf_small(theta), 0.0f),
-              fmaxf(fm_cosf_small(0.5f * PIVOT_PI - theta), 0.0f), t);
+    left_turn(mi, &g_geom[bias], fm_maxf(fm_cosf_small(theta), 0.0f),
+              fm_maxf(fm_cosf_small(0.5f * PIVOT_PI - theta), 0.0f), t);
     if (x > 0.0f) {
         mirror(t);
     }

@@ -16,6 +16,18 @@
 #define FM_PI 3.14159265358979f
 #define FM_PI_2 1.57079632679490f
 
+/* fminf / fmaxf for operands that are never NaN: two instructions, where
+ * -Os on the M4 (no VMINNM) calls newlib. */
+static inline float fm_minf(float a, float b)
+{
+    return b < a ? b : a;
+}
+
+static inline float fm_maxf(float a, float b)
+{
+    return b > a ? b : a;
+}
+
 static inline __attribute__((always_inline)) float fm_atan2f(float y, float x)
 {
     const float ax = fabsf(x);

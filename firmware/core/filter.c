@@ -15,33 +15,6 @@ void filter_reset(pivot_filter_t *f)
     f->consecutive_rejects = 0;
 }
 
-void filter_step_prepare(filter_step_t *k, const filter_cfg_t *cfg, float dt_s, bool decay_known,
-                         float decay)
-{
-    const bool dt_ok = dt_s > 0.0f && isfinite(dt_s);
-    const float dt = dt_ok ? dt_s : 0.0f;
-    const float qa = cfg->q_angle > 0.0f ? cfg->q_angle : 0.0f;
-    const float qr = cfg->q_rate > 0.0f ? cfg->q_rate : 0.0f;
-    const float dt2 = dt * dt;
-    k->dt = dt;
-    k->q00 = qa * dt + qr * dt2 * dt / 3.0f;
-    k->q01 = qr * dt2 * 0.5f;
-    k->q11 = qr * dt;
-    k->r = cfg->r;
-    k->update_ok = cfg->r > 0.0f && isfinite(cfg->r);
-    k->gate2 = cfg->gate > 0.0f ? cfg->gate * cfg->gate : INFINITY;
-    k->u_rate = cfg->u_rate;
-    k->u_db = cfg->u_db;
-    k->cmd_ok = cfg->u_rate > 0.0f && isfinite(cfg->u_rate) && dt_ok;
-    k->lag = cfg->u_tau > 0.0f;
-    k->a = 0.0f;
-    k->c = 0.0f;
-    if (k->cmd_ok && k->lag) {
-        k->a = decay_known ? decay : expf(-dt_s / cfg->u_tau);
-        k->c = cfg->u_tau * (1.0f - k->a) / dt_s;
-    }
-}
-
 int filter_update(pivot_filter_t *f, const filter_cfg_t *cfg, float meas_rad, float dt_s)
 {
     filter_step_t k;

@@ -7,16 +7,6 @@ void pid_reset(pid_state_t *s)
     s->primed = false;
 }
 
-void pid_step_prepare(pid_step_t *k, const pid_gains_t *g, float dt_s)
-{
-    k->dt_ok = dt_s > 0.0f;
-    k->kp = g->kp;
-    k->ki_dt = g->ki * dt_s;
-    k->kd_dt = k->dt_ok ? g->kd / dt_s : 0.0f;
-    k->imax = g->imax;
-    k->lim_rad = g->lim_rad;
-}
-
 float pid_update(pid_state_t *s, const pid_gains_t *g, float setpoint_rad,
                  float estimate_rad, float dt_s, bool *at_limit)
 {

@@ -40,7 +40,16 @@ typedef struct {
 void pid_reset(pid_state_t *s);
 
 /* Fold dt_s into g for pid_update_step. Cannot fail. */
-void pid_step_prepare(pid_step_t *k, const pid_gains_t *g, float dt_s);
+static inline __attribute__((always_inline)) void
+pid_step_prepare(pid_step_t *k, const pid_gains_t *g, float dt_s)
+{
+    k->dt_ok = dt_s > 0.0f;
+    k->kp = g->kp;
+    k->ki_dt = g->ki * dt_s;
+    k->kd_dt = k->dt_ok ? g->kd / dt_s : 0.0f;
+    k->imax = g->imax;
+    k->lim_rad = g->lim_rad;
+}
 
 /* pid_update with k prepared for its gains and dt_s: the same law (the
  * derivative as kd/dt times the estimate's change). Sets *at_limit when the

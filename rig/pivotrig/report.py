@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Mapping, Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -500,7 +500,7 @@ def evaluate(scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> dict[s
         if key in scenario.expect:
             expectations += checker(run, scenario.expect[key])
     metrics = _metrics(run)
-    est = estimator_arrays(scenario, arrays)
+    est = arrays.get("estimator") or estimator_arrays(scenario, arrays)
     arrays["estimator"] = est  # for plot(): the same arrays go to it (runner.write_outputs)
     metrics["filter"] = filter_metrics(run, arrays, est)
     return {
@@ -518,10 +518,16 @@ def estimator_arrays(scenario: Scenario | None, arrays: Arrays) -> dict[str, np.
     """At the telemetry times: the raw pot angle ("raw", rad, (N, 4), converted as the
     firmware does) and the rig's own filterpy estimate over the raw pot telemetry ("rig"),
     with the firmware params of the scenario (params.h defaults without one)."""
+    return estimator_arrays_for(scenario.firmware.params if scenario else {},
+                                arrays["telemetry"])
+
+
+def estimator_arrays_for(params: Mapping[str, float],
+                         tel: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """estimator_arrays from the firmware params and the telemetry table alone."""
     from . import estimator
 
-    tel = arrays["telemetry"]
-    cfg = estimator.KfConfig.from_params(scenario.firmware.params if scenario else {})
+    cfg = estimator.KfConfig.from_params(params)
     rig, rejects = estimator.estimate(tel["t_s"], tel["pot_counts"].reshape(-1, 4),
                                       tel["steer"].reshape(-1, 4), cfg)
     raw = estimator.pot_to_rad(tel["pot_counts"].reshape(-1, 4), cfg.pot_ofs)

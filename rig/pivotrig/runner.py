@@ -216,7 +216,8 @@ class LockstepRun:
         lft = plant_cfg.lft if plant_cfg.lft is not None else firmware_cfg.lft
         self.plant = Plant(plant_cfg, lft)
         self.period_us = 1_000_000 // firmware_cfg.rate_hz
-        self.record = RunRecord({"rate_hz": firmware_cfg.rate_hz,
+        self.record = RunRecord({"firmware_params": dict(firmware_cfg.params),
+                                 "rate_hz": firmware_cfg.rate_hz,
                                  "telemetry_hz": self.telemetry_hz,
                                  "plant_lft": lft, "target": getattr(target, "name", "sitl")})
         from .session import run_config  # the set-up a rig bag needs to replay this run
@@ -368,6 +369,9 @@ class LockstepRun:
                                f"{self.last_statustext}")
 
     def run(self) -> RunResult:
+        from . import reportworker
+
+        reportworker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
         try:
             self._connect(*self.target.start())
@@ -564,20 +568,27 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: 
 
     from . import bag, report
 
+    from . import reportworker
+
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         arrays = result.record.arrays()
+        # the rig estimate runs in the report worker while the bag is written here
+        est = reportworker.estimate(result.record.metadata.get("firmware_params", {}),
+                                    arrays["telemetry"])
         from .session import run_metadata
 
         bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
+        arrays["estimator"] = est.result()
+        png = reportworker.plot(arrays, tmp / "report.png", title)
         rep = evaluate(arrays)
         rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
                                           "firmware_counters": result.counters,
                                           "link": result.link_stats})
         (tmp / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n")
-        report.plot(arrays, tmp / "report.png", title)
+        png.result()
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
