@@ -27,6 +27,7 @@ from typing import Any
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
+from .sitl import ManagedProcess
 
 DEFAULT_IMAGE = REPO_DIR / "build-m4" / "pivot-m4.elf"
 DEFAULT_BENCH_IMAGE = REPO_DIR / "build-m4" / "pivot-m4-bench.elf"
@@ -69,7 +70,7 @@ def boot_loader_arg(lockstep: bool, rate_hz: int) -> str:
             f"data=0x{(rate_hz & 0xFFFFFFFF) << 32 | magic:016X},data-len=8")
 
 
-class QemuProcess:
+class QemuProcess(ManagedProcess):
     """qemu-system-arm running pivot-m4.elf with both UARTs on free loopback ports.
 
     A context manager that always stops QEMU. ``mavlink_url`` and ``can_channel``
@@ -77,6 +78,7 @@ class QemuProcess:
     """
 
     START_TRIES = 3  # a port picked free can be taken before QEMU binds it
+    exit_label = "QEMU "
 
     def __init__(self, image: str | os.PathLike[str] | None = None, rate_hz: int = 200,
                  lockstep: bool = True, qemu: str | None = None,
@@ -165,49 +167,6 @@ class QemuProcess:
                         return seen
         raise FirmwareError(f"{self.image.name} under QEMU sent no boot message within "
                             f"{timeout:.0f} s on {self.mavlink_url}")
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def wait_exit(self, timeout: float) -> bool:
-        """True when QEMU has exited (waiting up to timeout for it)."""
-        if self.proc is None:
-            return True
-        try:
-            self.proc.wait(timeout)
-            return True
-        except subprocess.TimeoutExpired:
-            return False
-
-    def kill(self) -> None:
-        """SIGKILL, as a power cut would."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-
-    def exit_status(self) -> int | None:
-        return None if self.proc is None else self.proc.poll()
-
-    def describe_exit(self) -> str:
-        rc = self.exit_status()
-        if rc is None:
-            return "running" if self.proc is not None else "not started"
-        if rc < 0:
-            return f"QEMU killed by signal {-rc}"
-        return f"QEMU exit status {rc}"
-
-    def stop(self, timeout: float = 3.0) -> None:
-        if self.proc is None:
-            return
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for t in self._threads:
-            t.join(timeout=1.0)
 
     def __enter__(self) -> QemuProcess:  # noqa: PYI034 (no typing.Self on 3.10)
         return self.start()

@@ -68,7 +68,44 @@ class RunResult:
     link_stats: dict[str, int] = field(default_factory=dict)
 
 
-class FirmwareTarget:
+class ProcessTarget:
+    """A firmware in a local process (pivot-sitl, QEMU): start, restart after a
+    crash, watch and stop it. Subclasses say how to make the process."""
+
+    name = "process"
+    telemetry_hz_max = 1000
+    proc: Any
+
+    def _new_proc(self) -> Any:
+        raise NotImplementedError
+
+    def start(self) -> tuple[str, str]:
+        self.proc.start()
+        return self.proc.mavlink_url, self.proc.can_channel
+
+    def restart(self) -> tuple[str, str]:
+        self.proc.stop()
+        self.proc = self._new_proc()
+        return self.start()
+
+    def alive(self) -> bool:
+        return self.proc.alive()
+
+    def kill(self) -> None:
+        self.proc.kill()
+
+    def wait_exit(self, timeout: float) -> bool:
+        """True when the firmware has exited (waiting up to timeout for it)."""
+        return self.proc.wait_exit(timeout)
+
+    def describe_exit(self) -> str:
+        return self.proc.describe_exit()
+
+    def stop(self) -> None:
+        self.proc.stop()
+
+
+class FirmwareTarget(ProcessTarget):
     """Where the firmware runs: a pivot-sitl process (lockstep).
 
     Its parameter storage is a file that outlives the process, as flash
@@ -96,28 +133,6 @@ class FirmwareTarget:
         return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=self.lockstep,
                            params_file=self.params_file, extra_args=self.extra)
 
-    def start(self) -> tuple[str, str]:
-        self.proc.start()
-        return self.proc.mavlink_url, self.proc.can_channel
-
-    def restart(self) -> tuple[str, str]:
-        self.proc.stop()
-        self.proc = self._new_proc()
-        return self.start()
-
-    def alive(self) -> bool:
-        return self.proc.alive()
-
-    def kill(self) -> None:
-        self.proc.kill()
-
-    def wait_exit(self, timeout: float) -> bool:
-        """True when the firmware has exited (waiting up to timeout for it)."""
-        return self.proc.wait_exit(timeout)
-
-    def describe_exit(self) -> str:
-        return self.proc.describe_exit()
-
     def stop(self) -> None:
         self.proc.stop()
         if self._tmp is not None:
@@ -125,7 +140,7 @@ class FirmwareTarget:
             self._tmp = None
 
 
-class QemuTarget:
+class QemuTarget(ProcessTarget):
     """Where the firmware runs: the Cortex-M4 image under QEMU netduinoplus2 (lockstep).
 
     Same interface as FirmwareTarget. QEMU's UARTs take ~10 kB/s towards the
@@ -143,35 +158,14 @@ class QemuTarget:
     def __init__(self, rate_hz: int, image: str | None = None) -> None:
         self.rate_hz = rate_hz
         self.image = image
-        self.proc = QemuProcess(image=image, rate_hz=rate_hz, lockstep=True)
+        self.proc = self._new_proc()
 
-    def start(self) -> tuple[str, str]:
-        self.proc.start()
-        return self.proc.mavlink_url, self.proc.can_channel
+    def _new_proc(self) -> QemuProcess:
+        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=True)
 
     def wait_ready(self, link: MavLink) -> list[Any]:
         """After both links are connected: the boot messages (see qemu.py)."""
         return self.proc.wait_ready(link)
-
-    def restart(self) -> tuple[str, str]:
-        self.proc.stop()
-        self.proc = QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=True)
-        return self.start()
-
-    def alive(self) -> bool:
-        return self.proc.alive()
-
-    def kill(self) -> None:
-        self.proc.kill()
-
-    def wait_exit(self, timeout: float) -> bool:
-        return self.proc.wait_exit(timeout)
-
-    def describe_exit(self) -> str:
-        return self.proc.describe_exit()
-
-    def stop(self) -> None:
-        self.proc.stop()
 
 
 TARGETS = ("sitl", "qemu")

@@ -24,7 +24,60 @@ def find_binary(explicit: str | os.PathLike[str] | None = None) -> Path:
     return cand
 
 
-class SitlProcess:
+class ManagedProcess:
+    """The life cycle both firmware processes share (pivot-sitl, QEMU): Popen in
+    ``self.proc``, output pump threads in ``self._threads``, and stopping that
+    always reaps. ``exit_label`` prefixes exit descriptions ("" or "QEMU ")."""
+
+    exit_label = ""
+    proc: subprocess.Popen[bytes] | None
+    _threads: list[threading.Thread]
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def wait_exit(self, timeout: float) -> bool:
+        """True when the process has exited (waiting up to timeout for it)."""
+        if self.proc is None:
+            return True
+        try:
+            self.proc.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def exit_status(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def describe_exit(self) -> str:
+        rc = self.exit_status()
+        if rc is None:
+            return "running" if self.proc is not None else "not started"
+        if rc < 0:
+            return f"{self.exit_label}killed by signal {-rc}"
+        return f"{self.exit_label}exit status {rc}"
+
+    def stop(self, timeout: float = 3.0) -> None:
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for t in self._threads:
+            t.join(timeout=1.0)
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash or a power cut would."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class SitlProcess(ManagedProcess):
     """pivot-sitl on free loopback ports; a context manager that always stops it."""
 
     def __init__(self, binary: str | os.PathLike[str] | None = None, rate_hz: int = 200,
@@ -86,48 +139,6 @@ class SitlProcess:
             t.join(timeout=1.0)
         err = "; ".join(self.stderr_tail) or "no output"
         raise FirmwareError(f"{self.binary} {what} (exit status {rc}): {err}")
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def wait_exit(self, timeout: float) -> bool:
-        if self.proc is None:
-            return True
-        try:
-            self.proc.wait(timeout)
-            return True
-        except subprocess.TimeoutExpired:
-            return False
-
-    def exit_status(self) -> int | None:
-        return None if self.proc is None else self.proc.poll()
-
-    def describe_exit(self) -> str:
-        rc = self.exit_status()
-        if rc is None:
-            return "running"
-        if rc < 0:
-            return f"killed by signal {-rc}"
-        return f"exit status {rc}"
-
-    def stop(self, timeout: float = 3.0) -> None:
-        if self.proc is None:
-            return
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        for t in self._threads:
-            t.join(timeout=1.0)
-
-    def kill(self) -> None:
-        """SIGKILL, as a crash or a power cut would."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
 
     def __enter__(self) -> "SitlProcess":
         return self.start()
