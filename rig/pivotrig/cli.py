@@ -79,8 +79,9 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
                                 lockstep=False)
     else:
-        raise RigError("--realtime with --target qemu is not supported yet: QEMU runs in "
-                       "lockstep here")
+        from .runner import QemuTarget
+
+        target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False)
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:

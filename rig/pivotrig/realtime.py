@@ -191,9 +191,12 @@ class RealtimeRun(LockstepRun):
         self._stop.set()
 
     def _connect(self, mav_url: str, can_channel: str) -> None:
-        self.link = MavLink(mav_url, signing_key=self.signing_key)
         opener = getattr(self.target, "open_bus", None)
-        self.bus = opener(can_channel) if opener else PivotTcpBus(channel=can_channel)
+        if opener is None:
+            super()._connect(mav_url, can_channel)  # SITL, QEMU: pivot_tcp (+ QEMU's boot wait)
+            return
+        self.link = MavLink(mav_url, signing_key=self.signing_key)
+        self.bus = opener(can_channel)
 
     def _configure(self) -> None:
         assert self.link is not None
@@ -222,6 +225,8 @@ class RealtimeRun(LockstepRun):
         joy_every = max(1, round(self.physics_hz / self.drive.joy_hz))
         truth_every = max(1, round(self.physics_hz / self.fw.rate_hz))
         odom_every = max(1, round(self.physics_hz / self.telemetry_hz))
+        pot_hz = min(self.physics_hz, getattr(self.target, "pot_hz_max", self.physics_hz))
+        self._pot_every = max(1, round(self.physics_hz / pot_hz))
         hb_every = self.physics_hz
         events = sorted(self.drive.events, key=lambda e: e.t_s)
         jumps = list(self.drive.jump_times_s)
@@ -279,7 +284,7 @@ class RealtimeRun(LockstepRun):
                 self._send_joy(t_us)
             if mav_up and n % hb_every == 0:
                 link.heartbeat()
-            if can_up:
+            if can_up and n % self._pot_every == 0:
                 rt._send_pots()
             if n % truth_every == 0:
                 rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)

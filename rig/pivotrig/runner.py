@@ -154,14 +154,16 @@ class QemuTarget(ProcessTarget):
 
     name = "qemu"
     telemetry_hz_max = 50
+    pot_hz_max = 200  # real time: POT_FEEDBACK at 1 kHz would fill the ~10 kB/s UART
 
-    def __init__(self, rate_hz: int, image: str | None = None) -> None:
+    def __init__(self, rate_hz: int, image: str | None = None, lockstep: bool = True) -> None:
         self.rate_hz = rate_hz
         self.image = image
+        self.lockstep = lockstep
         self.proc = self._new_proc()
 
     def _new_proc(self) -> QemuProcess:
-        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=True)
+        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=self.lockstep)
 
     def wait_ready(self, link: MavLink) -> list[Any]:
         """After both links are connected: the boot messages (see qemu.py)."""
