@@ -10,7 +10,6 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from pivotrig.errors import FirmwareError
 from pivotrig.runner import FirmwareTarget, run_scenario
 from pivotrig.scenario import load_scenario

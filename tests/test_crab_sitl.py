@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pivotrig import bag
 from pivotrig.protocol import MOTOR_WIRING
 from pivotrig.runner import run_scenario

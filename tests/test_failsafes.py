@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from pivotrig.errors import FirmwareError
 from pivotrig.protocol import FLAG_BITS
 from pivotrig.runner import run_scenario

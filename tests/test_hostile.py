@@ -8,7 +8,6 @@ import math
 import time
 
 import pytest
-
 from pivotrig.canbus import encode_frame
 from pivotrig.link import MavLink
 from pivotrig.protocol import mav

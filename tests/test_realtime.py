@@ -15,10 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
-
-from pivotrig.errors import RigError
 from pivotrig.link import MavLink
-from pivotrig.protocol import FLAG_BITS, mav
+from pivotrig.protocol import FLAG_BITS
 from pivotrig.realtime import run_scenario_realtime
 from pivotrig.runner import FirmwareTarget
 from pivotrig.scenario import load_scenario

@@ -10,7 +10,6 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from pivotrig.runner import DriveInput, FirmwareTarget, LockstepRun
 from pivotrig.scenario import Event, FirmwareConfig, PlantConfig
 

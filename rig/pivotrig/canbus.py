@@ -222,4 +222,4 @@ class PivotTcpBus(BusABC):
             super().shutdown()
 
 
-__all__ = ["PivotTcpBus", "FrameDecoder", "encode_frame", "crc8", "can"]
+__all__ = ["FrameDecoder", "PivotTcpBus", "can", "crc8", "encode_frame"]

@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 import importlib
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 from types import ModuleType
 
@@ -73,7 +73,7 @@ class FastCodec:
             raw = round((v - offset) / scale)
             lo, hi = ((-(1 << (length - 1)) + 1, (1 << (length - 1)) - 1) if signed
                       else (0, (1 << length) - 1))
-            raws.append(lo if raw < lo else hi if raw > hi else raw)
+            raws.append(lo if raw < lo else min(raw, hi))
         return self.encode_raw(raws)
 
     def decode_raw(self, data: bytes) -> list[int]:
@@ -101,7 +101,7 @@ def dbc() -> cantools.database.Database:
         raise RigError(f"{DBC_PATH}: cannot load the CAN database: {e}") from e
 
 
-@lru_cache(maxsize=None)
+@cache
 def codec(name: str) -> FastCodec:
     return FastCodec(dbc().get_message_by_name(name))
 
@@ -117,7 +117,7 @@ def _mav_module() -> ModuleType:
 
 
 class _LazyMav:
-    def __getattr__(self, name: str):  # noqa: ANN204
+    def __getattr__(self, name: str):
         return getattr(_mav_module(), name)
 
 

@@ -53,7 +53,7 @@ class DriveInput:
     joy_hz: int = 50  # MANUAL_CONTROL rate, plus one at every jump
 
     @classmethod
-    def from_scenario(cls, scn: Scenario) -> "DriveInput":
+    def from_scenario(cls, scn: Scenario) -> DriveInput:
         js = Joystick(scn.joystick)
         return cls(js.at, scn.duration_s, sorted({k.t_s for k in scn.joystick}), scn.events,
                    scn.joy_hz)
@@ -457,7 +457,7 @@ class LockstepRun:
         assert link is not None and bus is not None
         period = self.period_us
         dt_s = period * 1e-6
-        n_ticks = int(round(self.drive.duration_s * 1e6 / period)) + 1
+        n_ticks = round(self.drive.duration_s * 1e6 / period) + 1
         rate = self.fw.rate_hz
         joy_every = max(1, round(rate / self.drive.joy_hz))
         tel_every = max(1, round(rate / self.fw.telemetry_hz))
@@ -475,7 +475,6 @@ class LockstepRun:
         for n in range(n_ticks):
             t_us = n * period
             self._t_us = t_us
-            t_s = t_us * 1e-6
             try:
                 while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
                     self._apply_event(events[ei])
@@ -562,9 +561,7 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: 
     only when complete (a failed run never leaves a result that looks whole)."""
     import json
 
-    from . import bag, report
-
-    from . import reportworker
+    from . import bag, reportworker
 
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -102,7 +102,7 @@ class SitlProcess(ManagedProcess):
             sink.append(raw.decode("utf-8", "replace").rstrip())
         stream.close()
 
-    def start(self, timeout: float = 10.0) -> "SitlProcess":
+    def start(self, timeout: float = 10.0) -> SitlProcess:
         self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      stdin=subprocess.DEVNULL)
         t = threading.Thread(target=self._pump, args=(self.proc.stderr, self.stderr_tail),
@@ -140,7 +140,7 @@ class SitlProcess(ManagedProcess):
         err = "; ".join(self.stderr_tail) or "no output"
         raise FirmwareError(f"{self.binary} {what} (exit status {rc}): {err}")
 
-    def __enter__(self) -> "SitlProcess":
+    def __enter__(self) -> SitlProcess:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

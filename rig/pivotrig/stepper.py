@@ -37,7 +37,7 @@ class Stepper:
         self.steer: list[float] = [0.0] * 4
         self.drive: list[float] = [0.0] * 4
 
-    def __enter__(self) -> "Stepper":
+    def __enter__(self) -> Stepper:
         self.proc.start()
         try:
             self.link = MavLink(self.proc.mavlink_url, signing_key=self.signing_key)
