@@ -253,6 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in ("run", "replay"):
+        from . import reportworker
+
+        reportworker.start()  # its imports run while this process loads and runs
     try:
         return int(args.func(args))
     except RigError as e:

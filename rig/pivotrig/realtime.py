@@ -175,6 +175,8 @@ class RealtimeRun(LockstepRun):
     """The same scenario against a firmware on its own clock: the plant in real
     time at 1 kHz on CAN, the joystick over MAVLink, the deadlines monitored."""
 
+    pin_cpu = False  # two clocks, not a ping-pong: let the scheduler spread them
+
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
                  profile: dict[str, Any] | None = None, **kw: Any) -> None:
         super().__init__(*args, **kw)

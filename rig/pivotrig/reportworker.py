@@ -1,24 +1,28 @@
 """The report's heavy half in a second process, started before a run.
 
-filterpy pulls in scipy.stats (~1 s to import) and matplotlib another ~0.5 s;
+filterpy pulls in scipy.stats (~1.4 s to import) and matplotlib another ~0.9 s;
 the rig estimate and the plot take a few hundred milliseconds more. A lockstep
 run spends most of its time waiting for the firmware, so this work overlaps it
-on the other core: :func:`start` spawns the worker (which imports both while
-the run goes on); :func:`estimate` and :func:`plot` then run there. One worker
-per rig process, reused by every run in it (the pytest suite, bench loops).
+on the other core: :func:`start` launches ``python -m pivotrig.reportworker``
+(which imports both while the run goes on); :func:`estimate` and :func:`plot`
+then run there. One worker per rig process, reused by every run in it (the
+pytest suite, bench loops). Requests and answers are pickles on the worker's
+stdin and stdout, one at a time, in order.
 
-PIVOTRIG_REPORT_WORKER=0 keeps everything in-process (same results).
+If the worker cannot start or dies, the work runs in this process instead
+(same results). PIVOTRIG_REPORT_WORKER=0 always keeps it here.
 """
 
 from __future__ import annotations
 
 import atexit
-import multiprocessing
 import os
-from concurrent.futures import Future, ProcessPoolExecutor
+import pickle
+import subprocess
+import sys
+import threading
+from concurrent.futures import Future
 from typing import Any
-
-_POOL: ProcessPoolExecutor | None = None
 
 
 def _warm() -> None:
@@ -30,35 +34,6 @@ def _warm() -> None:
     from matplotlib.figure import Figure  # noqa: F401
 
     from . import estimator, report  # noqa: F401
-
-
-def _ready() -> bool:
-    return True
-
-
-def enabled() -> bool:
-    return os.environ.get("PIVOTRIG_REPORT_WORKER", "1") != "0"
-
-
-def start() -> None:
-    """Spawn the worker (once per process) so its imports overlap the run."""
-    global _POOL
-    if _POOL is not None or not enabled():
-        return
-    ctx = multiprocessing.get_context("spawn")  # the rig has threads: no fork
-    _POOL = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_warm)
-    _POOL.submit(_ready)
-    atexit.register(_POOL.shutdown, wait=False, cancel_futures=True)
-
-
-def _run(fn: Any, *args: Any) -> Future:
-    if _POOL is None:
-        start()
-    if _POOL is None:  # disabled: run here
-        f: Future = Future()
-        f.set_result(fn(*args))
-        return f
-    return _POOL.submit(fn, *args)
 
 
 def _estimate(params: dict[str, float], telemetry: dict[str, Any]) -> dict[str, Any]:
@@ -73,10 +48,115 @@ def _plot(arrays: dict[str, Any], path: str, title: str) -> None:
     plot(arrays, path, title)
 
 
+_JOBS = {"estimate": _estimate, "plot": _plot}
+
+
+class _Worker:
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "pivotrig.reportworker"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL)
+        self.lock = threading.Lock()  # one request at a time, answers in order
+
+    def call(self, job: str, args: tuple[Any, ...]) -> Any:
+        with self.lock:
+            assert self.proc.stdin is not None and self.proc.stdout is not None
+            pickle.dump((job, args), self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self.proc.stdin.flush()
+            ok, value = pickle.load(self.proc.stdout)
+        if not ok:
+            raise value
+        return value
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                assert self.proc.stdin is not None
+                self.proc.stdin.close()
+                self.proc.wait(2.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+
+
+_WORKER: _Worker | None = None
+_FAILED = False
+
+
+def pid() -> int | None:
+    """The worker's process id, while it runs."""
+    return _WORKER.proc.pid if _WORKER is not None and _WORKER.proc.poll() is None else None
+
+
+def enabled() -> bool:
+    return os.environ.get("PIVOTRIG_REPORT_WORKER", "1") != "0" and not _FAILED
+
+
+def start() -> None:
+    """Launch the worker (once per process) so its imports overlap the run."""
+    global _WORKER, _FAILED
+    if _WORKER is not None or not enabled():
+        return
+    try:
+        _WORKER = _Worker()
+    except OSError:
+        _FAILED = True
+        return
+    atexit.register(_WORKER.close)
+
+
+def _submit(job: str, *args: Any) -> Future:
+    """Run a job in the worker (in a thread, so the caller goes on), or here."""
+    global _FAILED
+    fut: Future = Future()
+    start()
+    worker = _WORKER if enabled() else None
+
+    def run() -> None:
+        global _FAILED
+        try:
+            if worker is not None:
+                try:
+                    fut.set_result(worker.call(job, args))
+                    return
+                except (OSError, EOFError, pickle.UnpicklingError):
+                    _FAILED = True  # the worker died: do it here from now on
+            fut.set_result(_JOBS[job](*args))
+        except BaseException as e:  # noqa: BLE001 - handed to the caller via the future
+            fut.set_exception(e)
+
+    if worker is None:
+        run()
+    else:
+        threading.Thread(target=run, daemon=True).start()
+    return fut
+
+
 def estimate(params: dict[str, float], telemetry: dict[str, Any]) -> Future:
     """The rig's filterpy estimate over the raw pot telemetry (report.estimator_arrays)."""
-    return _run(_estimate, params, telemetry)
+    return _submit("estimate", params, telemetry)
 
 
 def plot(arrays: dict[str, Any], path: str, title: str) -> Future:
-    return _run(_plot, arrays, str(path), title)
+    return _submit("plot", arrays, str(path), title)
+
+
+def _serve() -> None:
+    """The worker: warm up, then answer (job, args) pickles until stdin closes."""
+    _warm()
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        try:
+            job, args = pickle.load(stdin)
+        except EOFError:
+            return
+        try:
+            answer = (True, _JOBS[job](*args))
+        except Exception as e:  # noqa: BLE001 - sent back and raised in the rig
+            answer = (False, e)
+        pickle.dump(answer, stdout, protocol=pickle.HIGHEST_PROTOCOL)
+        stdout.flush()
+
+
+if __name__ == "__main__":
+    _serve()

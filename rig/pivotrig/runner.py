@@ -187,6 +187,58 @@ def make_target(kind: str, rate_hz: int, binary: str | None = None,
     raise RigError(f"target must be one of {', '.join(TARGETS)}, got {kind!r}")
 
 
+def _lockstep_cpu() -> int | None:
+    """The CPU to run a lockstep pair on: the rig's loop and the firmware strictly
+    alternate, so on one CPU each hand-over is a local context switch (~27 us per
+    tick round trip measured here) instead of a cross-CPU wake-up (100-700 us in
+    a VM). xdist workers take different CPUs; PIVOTRIG_PIN=0 turns it off."""
+    if os.environ.get("PIVOTRIG_PIN", "1") == "0" or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw") and worker[2:].isdigit():
+        return cpus[int(worker[2:]) % len(cpus)]
+    try:  # the CPU this process is on now ("processor", field 39 of /proc/self/stat)
+        here = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[36])
+    except (OSError, ValueError, IndexError):
+        return cpus[0]
+    return here if here in cpus else cpus[0]
+
+
+class CpuPin:
+    """Pin this thread and the firmware process to one CPU for a lockstep run;
+    restore this thread's affinity afterwards."""
+
+    def __init__(self) -> None:
+        self.cpu = _lockstep_cpu()
+        self._saved = os.sched_getaffinity(0) if self.cpu is not None else None
+
+    def pin(self, pid: int | None) -> None:
+        if self.cpu is None:
+            return
+        from . import reportworker
+
+        try:
+            os.sched_setaffinity(0, {self.cpu})
+            if pid is not None:
+                os.sched_setaffinity(pid, {self.cpu})
+            others = set(self._saved or ()) - {self.cpu}
+            wpid = reportworker.pid()
+            if wpid is not None and others:
+                os.sched_setaffinity(wpid, others)  # the report worker: out of the way
+        except OSError:
+            self.cpu = None  # not allowed here: run unpinned
+
+    def release(self) -> None:
+        if self._saved is not None:
+            try:
+                os.sched_setaffinity(0, self._saved)
+            except OSError:
+                pass
+
+
 class FirmwareLost(Exception):
     """The firmware went away in the middle of a tick."""
 
@@ -369,8 +421,10 @@ class LockstepRun:
 
         reportworker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
+        self._pin = CpuPin() if self.pin_cpu else None
         try:
             self._connect(*self.target.start())
+            self._pin_firmware()
             self._configure()
             self._loop()
             self._drain()
@@ -381,6 +435,8 @@ class LockstepRun:
         finally:
             self._disconnect()
             self.target.stop()
+            if self._pin is not None:
+                self._pin.release()
         stats = {"mav_rx": self.link.rx_msgs, "mav_rx_bad": self.link.rx_bad,
                  "mav_seq_gaps": self.link.seq_gaps,
                  "can_bad_frames": self.bus.bad_frames if self.bus else 0,
@@ -388,6 +444,13 @@ class LockstepRun:
                  "firmware_restarts": len(self.firmware_restarts)}
         return RunResult(self.record, dict(self.params), dict(self.counters),
                          time.perf_counter() - wall0, stats)
+
+    pin_cpu = True  # lockstep: rig loop and firmware on one CPU (see CpuPin)
+
+    def _pin_firmware(self) -> None:
+        proc = getattr(getattr(self.target, "proc", None), "proc", None)
+        if self._pin is not None and getattr(self.target, "name", "") == "sitl" and proc:
+            self._pin.pin(proc.pid)
 
     def _connect(self, mav_url: str, can_channel: str) -> None:
         self.link = MavLink(mav_url, signing_key=self.signing_key)
@@ -415,6 +478,7 @@ class LockstepRun:
         mode = self._current_mode()
         orient = int(self.record.telemetry[-1][8]) if self.record.telemetry else self.fw.orientation
         self._connect(*self.target.restart())
+        self._pin_firmware()
         link = self.link
         assert link is not None
         link.heartbeat()
