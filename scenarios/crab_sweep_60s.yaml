@@ -3,7 +3,7 @@
 name: crab_sweep_60s
 duration_s: 60.0
 firmware: {mode: crab, orientation: 1, lft: 1, steering: table}
-plant: {seed: 7, pot_noise_counts: 1.0}
+plant: {seed: 7}
 joystick:
   # x = -sin(phi), y = cos(phi): phi from 0 to 360 deg in 20 s, then back
   - {t_s: 0.0, x: 0.0, y: 0.8}

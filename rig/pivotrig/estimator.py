@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from .plant import K_C, POT_CENTRE
 
@@ -53,6 +53,26 @@ class KfConfig:
         if kw.get("r", d.r) <= 0.0:
             raise ValueError(f"KF_R must be > 0 rad^2, got {kw['r']!r}")
         return cls(**kw, pot_ofs=ofs)  # type: ignore[arg-type]
+
+
+def _kalman_filter():  # noqa: ANN202 - filterpy's KalmanFilter
+    """filterpy imported on first use: it pulls in scipy.stats (~1.4 s)."""
+    from filterpy.kalman import KalmanFilter
+
+    return KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+
+
+def ideal_pots(plant: Mapping[str, Any] | None) -> bool:
+    """True for a plant whose pots have no noise model (no noise, spikes, dropouts,
+    drift or gain error): their readings are the quantised truth, and a filter over
+    them has nothing to show. An unknown plant (None) is not ideal."""
+    if not plant:
+        return False
+    zero = lambda key: all(float(v) == 0.0 for v in (plant.get(key) or (0.0,)))  # noqa: E731
+    return (float(plant.get("pot_noise_counts", 0.0)) == 0.0
+            and float(plant.get("pot_spike_prob", 0.0)) == 0.0
+            and not plant.get("pot_dropouts") and zero("pot_drift_counts_per_s")
+            and zero("pot_gain_error"))
 
 
 def pot_to_rad(counts: np.ndarray, pot_ofs: tuple[float, ...]) -> np.ndarray:
@@ -96,7 +116,7 @@ def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
     u_arr = np.zeros((1, 1))
     z_arr = np.zeros((1, 1))
     for k in range(4):
-        kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+        kf = _kalman_filter()
         kf.H = H
         kf.R = np.array([[cfg.r]])
         primed, run, u, w = False, 0, 0.0, 0.0

@@ -522,18 +522,23 @@ def estimator_arrays(scenario: Scenario | None, arrays: Arrays) -> dict[str, np.
                                 arrays["telemetry"])
 
 
-def estimator_arrays_for(params: Mapping[str, float],
-                         tel: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """estimator_arrays from the firmware params and the telemetry table alone."""
+def estimator_arrays_for(params: Mapping[str, float], tel: Mapping[str, np.ndarray],
+                         run_filter: bool = True) -> dict[str, np.ndarray]:
+    """estimator_arrays from the firmware params and the telemetry table alone.
+    run_filter=False (ideal pots): raw only, "rig" all NaN and "rig_skipped" set."""
     from . import estimator
 
     cfg = estimator.KfConfig.from_params(params)
-    rig, rejects = estimator.estimate(tel["t_s"], tel["pot_counts"].reshape(-1, 4),
-                                      tel["steer"].reshape(-1, 4), cfg)
+    n = len(tel["t_s"])
+    if run_filter:
+        rig, rejects = estimator.estimate(tel["t_s"], tel["pot_counts"].reshape(-1, 4),
+                                          tel["steer"].reshape(-1, 4), cfg)
+    else:
+        rig, rejects = np.full((n, 4), math.nan), np.zeros(4, dtype=np.int64)
     raw = estimator.pot_to_rad(tel["pot_counts"].reshape(-1, 4), cfg.pot_ofs)
     valid = (tel["pot_counts"] >= cfg.pot_min) & (tel["pot_counts"] <= cfg.pot_max)
     return {"t_s": tel["t_s"], "raw": raw, "raw_valid": valid.reshape(-1, 4), "rig": rig,
-            "rig_rejects": rejects}
+            "rig_rejects": rejects, "rig_skipped": np.array(not run_filter)}
 
 
 def _rms_deg(e: np.ndarray) -> float | None:
@@ -572,7 +577,10 @@ def filter_metrics(run: _Run, arrays: Arrays, est: dict[str, np.ndarray]) -> dic
             "fw_rejects": int(tel["reject_count"][-1, k]),
             "rig_rejects": int(est["rig_rejects"][k]),
         })
-    return {"wheels": wheels, "samples_per_s": _f(1.0 / period)}
+    out: dict[str, Any] = {"wheels": wheels, "samples_per_s": _f(1.0 / period)}
+    if bool(est.get("rig_skipped", False)):
+        out["rig_estimate"] = "skipped: ideal pots (no noise model), nothing to filter"
+    return out
 
 
 # --------------------------------------------------------------------------- plot

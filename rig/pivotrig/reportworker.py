@@ -10,7 +10,8 @@ pytest suite, bench loops). Requests and answers are pickles on the worker's
 stdin and stdout, one at a time, in order.
 
 If the worker cannot start or dies, the work runs in this process instead
-(same results). PIVOTRIG_REPORT_WORKER=0 always keeps it here.
+(same results). PIVOTRIG_REPORT_WORKER=0 always keeps it here, and so does a
+pytest-xdist worker (see :func:`enabled`).
 """
 
 from __future__ import annotations
@@ -36,10 +37,11 @@ def _warm() -> None:
     from . import estimator, report  # noqa: F401
 
 
-def _estimate(params: dict[str, float], telemetry: dict[str, Any]) -> dict[str, Any]:
+def _estimate(params: dict[str, float], telemetry: dict[str, Any],
+              run_filter: bool = True) -> dict[str, Any]:
     from .report import estimator_arrays_for
 
-    return estimator_arrays_for(params, telemetry)
+    return estimator_arrays_for(params, telemetry, run_filter)
 
 
 def _plot(arrays: dict[str, Any], path: str, title: str) -> None:
@@ -48,7 +50,14 @@ def _plot(arrays: dict[str, Any], path: str, title: str) -> None:
     plot(arrays, path, title)
 
 
-_JOBS = {"estimate": _estimate, "plot": _plot}
+def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
+                       path: str, title: str) -> dict[str, Any]:
+    est = _estimate(params, arrays["telemetry"], run_filter)
+    _plot({**arrays, "estimator": est}, path, title)
+    return est
+
+
+_JOBS = {"estimate": _estimate, "plot": _plot, "estimate_and_plot": _estimate_and_plot}
 
 
 class _Worker:
@@ -89,7 +98,12 @@ def pid() -> int | None:
 
 
 def enabled() -> bool:
-    return os.environ.get("PIVOTRIG_REPORT_WORKER", "1") != "0" and not _FAILED
+    """On unless PIVOTRIG_REPORT_WORKER=0, or under pytest-xdist: there every worker
+    already has a core of its own to fill, and one more process each would only
+    oversubscribe them (the suite scales with workers, not with this)."""
+    if _FAILED or os.environ.get("PIVOTRIG_REPORT_WORKER", "1") == "0":
+        return False
+    return "PYTEST_XDIST_WORKER" not in os.environ
 
 
 def start() -> None:
@@ -132,13 +146,25 @@ def _submit(job: str, *args: Any) -> Future:
     return fut
 
 
-def estimate(params: dict[str, float], telemetry: dict[str, Any]) -> Future:
-    """The rig's filterpy estimate over the raw pot telemetry (report.estimator_arrays)."""
+def estimate(params: dict[str, float], telemetry: dict[str, Any],
+             run_filter: bool = True) -> Future:
+    """The rig's filterpy estimate over the raw pot telemetry (report.estimator_arrays);
+    run_filter=False (ideal pots) computes the raw angles only, here, without filterpy."""
+    if not run_filter:
+        f: Future = Future()
+        f.set_result(_estimate(params, telemetry, False))
+        return f
     return _submit("estimate", params, telemetry)
 
 
 def plot(arrays: dict[str, Any], path: str, title: str) -> Future:
     return _submit("plot", arrays, str(path), title)
+
+
+def estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
+                      path: Any, title: str) -> Future:
+    """One job: the estimate, then report.png with it; the future gives the estimate."""
+    return _submit("estimate_and_plot", params, arrays, run_filter, str(path), title)
 
 
 def _serve() -> None:

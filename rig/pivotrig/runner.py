@@ -632,20 +632,21 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: 
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         arrays = result.record.arrays()
-        # the rig estimate runs in the report worker while the bag is written here
-        est = reportworker.estimate(result.record.metadata.get("firmware_params", {}),
-                                    arrays["telemetry"])
+        # the rig estimate and the plot run in the report worker, the bag is written here
+        from .estimator import ideal_pots
         from .session import run_metadata
 
+        meta = result.record.metadata
+        job = reportworker.estimate_and_plot(meta.get("firmware_params", {}), arrays,
+                                             not ideal_pots(meta.get("plant")),
+                                             tmp / "report.png", title)
         bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
-        arrays["estimator"] = est.result()
-        png = reportworker.plot(arrays, tmp / "report.png", title)
+        arrays["estimator"] = job.result()
         rep = evaluate(arrays)
         rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
                                           "firmware_counters": result.counters,
                                           "link": result.link_stats})
         (tmp / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n")
-        png.result()
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
