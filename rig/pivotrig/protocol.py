@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import importlib
+import struct
 from functools import cache, lru_cache
 from pathlib import Path
 from types import ModuleType
@@ -57,9 +58,27 @@ class FastCodec:
             self.signals.append((s.name, s.start, s.length, s.is_signed, float(s.scale),
                                  float(s.offset)))
         self.names = [s[0] for s in self.signals]
+        # byte-aligned 8/16/32-bit signals filling the frame: one struct call
+        fmt = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h",
+               (32, False): "I", (32, True): "i"}
+        pos, codes = 0, []
+        for _, start, length, signed, _, _ in self.signals:
+            code = fmt.get((length, signed))
+            if code is None or start != pos:
+                codes = []
+                break
+            codes.append(code)
+            pos += length
+        self._struct = (struct.Struct("<" + "".join(codes))
+                        if codes and pos == 8 * self.length else None)
 
     def encode_raw(self, raws: list[int] | tuple[int, ...]) -> bytes:
         """Raw (unscaled) integer per signal, in DBC order."""
+        if self._struct is not None:
+            try:
+                return self._struct.pack(*raws)
+            except struct.error:
+                pass  # out of the signal's range: masked below, as the generic path does
         acc = 0
         for (_, start, length, _, _, _), raw in zip(self.signals, raws):
             acc |= (int(raw) & ((1 << length) - 1)) << start
@@ -80,6 +99,8 @@ class FastCodec:
         if len(data) != self.length:
             raise RigError(f"CAN {self.name} (0x{self.frame_id:X}): {len(data)} data bytes, "
                            f"the DBC says {self.length}")
+        if self._struct is not None:
+            return list(self._struct.unpack(data))
         acc = int.from_bytes(data, "little")
         out = []
         for _, start, length, signed, _, _ in self.signals:

@@ -10,6 +10,7 @@ joystick source ``at(t_s) -> (x, y, r)``, the times where it jumps, and events.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import shutil
@@ -426,7 +427,14 @@ class LockstepRun:
             self._connect(*self.target.start())
             self._pin_firmware()
             self._configure()
-            self._loop()
+            gc_was = gc.isenabled()
+            gc.collect()
+            gc.disable()  # the loop makes many small tuples: no collection pauses in it
+            try:
+                self._loop()
+            finally:
+                if gc_was:
+                    gc.enable()
             self._drain()
         except (LinkError, OSError, CanError) as e:
             if self.target.wait_exit(1.0):

@@ -1,0 +1,69 @@
+"""The rig's fast CAN codec and framing against their references: cantools for
+the DBC, the framing spec of docs/internals.md (CRC-8/SMBUS check value)."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from pivotrig.canbus import FrameDecoder, crc8, encode_frame
+from pivotrig.errors import RigError
+from pivotrig.protocol import codec, dbc
+
+MESSAGES = ("SIM_TICK", "POT_FEEDBACK", "STEER_CMD", "DRIVE_CMD")
+
+
+@pytest.mark.parametrize("name", MESSAGES)
+def test_fast_codec_matches_cantools(name):
+    db = dbc()
+    msg = db.get_message_by_name(name)
+    fast = codec(name)
+    rng = random.Random(name)
+    for _ in range(500):
+        raws = []
+        for s in msg.signals:
+            lo, hi = ((-(1 << (s.length - 1)) + 1, (1 << (s.length - 1)) - 1) if s.is_signed
+                      else (0, (1 << s.length) - 1))
+            if s.maximum is not None and s.scale == 1:
+                hi = min(hi, int(s.maximum))
+            raws.append(rng.randint(lo, hi))
+        data = fast.encode_raw(raws)
+        assert len(data) == msg.length
+        ref = db.decode_message(name, data, scaling=False)
+        assert [ref[s.name] for s in msg.signals] == raws
+        assert fast.decode_raw(data) == raws
+        assert data == db.encode_message(name, dict(zip(fast.names, raws)), scaling=False,
+                                         strict=False)
+
+
+def test_scaled_values_round_trip():
+    st = codec("STEER_CMD")
+    data = st.encode([1.0, -1.0, 0.5, 2.0])  # 2.0 saturates into range
+    scale = dbc().get_message_by_name("STEER_CMD").signals[2].scale
+    assert st.decode_raw(data) == [32767, -32767, round(0.5 / scale), 32767]
+    assert dbc().decode_message("STEER_CMD", data)["STEER_3"] == pytest.approx(0.5, abs=1e-4)
+
+
+def test_wrong_length_is_an_error_naming_the_message():
+    with pytest.raises(RigError, match=r"POT_FEEDBACK \(0x110\): 6 data bytes, the DBC says 8"):
+        codec("POT_FEEDBACK").decode_raw(bytes(6))
+
+
+def test_framing_round_trip_resync_and_crc():
+    assert crc8(b"123456789") == 0xF4  # CRC-8/SMBUS check value, as firmware/core/pcf.c
+    frames = [(0x110, bytes(range(8))), (0x100, b"\xa5" * 8), (0x7FF, b""), (0x121, b"\x01")]
+    wire = b"".join(encode_frame(i, d) for i, d in frames)
+    bad = bytearray(encode_frame(0x120, bytes(8)))
+    bad[5] ^= 0x40  # corrupted payload: its CRC fails
+    dec = FrameDecoder()
+    got = []
+    stream = b"\x00\x13" + bytes(bad) + wire
+    for i in range(0, len(stream), 5):  # arrives in pieces
+        got += dec.feed(stream[i:i + 5])
+    assert got == frames
+    assert dec.bad_frames >= 3
+    with pytest.raises(ValueError):
+        encode_frame(0x800, b"")
+    with pytest.raises(ValueError):
+        encode_frame(0x100, bytes(9))
