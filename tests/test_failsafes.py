@@ -31,9 +31,11 @@ def _first(tel: dict, flag: str, after_s: float = 0.0) -> float:
 
 
 def _engage_time_exact(a: dict, flag: str, after_s: float) -> float:
-    """Telemetry is at 50 Hz; the drive commands in the truth-rate record are
-    not, so use the telemetry edges bracketing the flag (20 ms resolution)."""
-    return _first(a["telemetry"], flag, after_s)
+    """The fault scenarios send telemetry at the control rate (200 Hz): every
+    step's flags are seen, so engagement is exact to one control period."""
+    tel = a["telemetry"]
+    assert np.all(np.diff(tel["time_us"]) == PERIOD_S * 1e6), "telemetry not at 200 Hz"
+    return _first(tel, flag, after_s)
 
 
 def test_link_loss_stops_drive_then_waits_for_throttle_zero(sitl_binary, tmp_path):
@@ -42,9 +44,8 @@ def test_link_loss_stops_drive_then_waits_for_throttle_zero(sitl_binary, tmp_pat
     t = tel["time_us"] * 1e-6
     last_sent = float(joy["time_us"][joy["time_us"] < 2.0e6][-1]) * 1e-6
     engaged = _engage_time_exact(a, "link_loss", 2.0)
-    # FS_LINK_MS = 250 ms after the last MANUAL_CONTROL, plus at most one control
-    # period, seen at the next 20 ms telemetry sample
-    assert 0.250 <= engaged - last_sent <= 0.250 + PERIOD_S + 0.020, (
+    # FS_LINK_MS = 250 ms after the last MANUAL_CONTROL, plus at most one control period
+    assert 0.250 <= engaged - last_sent <= 0.250 + PERIOD_S + 1e-9, (
         f"link loss engaged {engaged - last_sent:.3f} s after the last MANUAL_CONTROL")
     lost = (t >= engaged) & (t < 3.0)
     assert np.all(tel["drive"][lost] == 0.0), "drive must be zero while the link is lost"
@@ -67,8 +68,8 @@ def test_can_loss_zeroes_every_motor_and_recovers(sitl_binary, tmp_path):
     tel, tr = a["telemetry"], a["truth"]
     t = tel["time_us"] * 1e-6
     engaged = _engage_time_exact(a, "can_loss", 1.0)
-    # last pot frame at 1.995 s; FS_CAN_MS = 50 ms, plus one period, 20 ms telemetry
-    assert 1.995 + 0.050 <= engaged <= 1.995 + 0.050 + PERIOD_S + 0.020, engaged
+    # last pot frame at 1.995 s; FS_CAN_MS = 50 ms, plus at most one control period
+    assert 1.995 + 0.050 <= engaged <= 1.995 + 0.050 + PERIOD_S + 1e-9, engaged
     lost = (t >= engaged) & (t < 2.5)
     assert np.all(tel["drive"][lost] == 0.0) and np.all(tel["steer"][lost] == 0.0)
     # the plant's motor controllers stop by themselves 100 ms after the last command
@@ -85,8 +86,8 @@ def test_pot_fault_stops_that_pivot_and_drive_holds_others(sitl_binary, tmp_path
     _, rep, a = _run("pot_open", sitl_binary, tmp_path)
     tel = a["telemetry"]
     t = tel["time_us"] * 1e-6
-    engaged = _first(tel, "pot_fault_2", 1.0)
-    assert engaged <= 2.0 + PERIOD_S + 0.020
+    engaged = _engage_time_exact(a, "pot_fault_2", 1.0)
+    assert 2.0 <= engaged <= 2.0 + PERIOD_S + 1e-9, engaged
     faulted = (t >= engaged) & (t < 2.5)
     assert np.all(tel["drive"][faulted] == 0.0)
     assert np.all(tel["steer"][faulted][:, 1] == 0.0), "the faulted pivot must stop"
@@ -103,8 +104,8 @@ def test_pivot_stall_turns_that_motor_off_until_cleared(sitl_binary, tmp_path):
     _, rep, a = _run("pivot_stall", sitl_binary, tmp_path)
     tel, st = a["telemetry"], a["statustext"]
     t = tel["time_us"] * 1e-6
-    engaged = _first(tel, "stall_3", 2.0)
-    assert 2.0 + 0.5 <= engaged <= 2.0 + 0.5 + PERIOD_S + 0.020, engaged  # STALL_MS = 500
+    engaged = _engage_time_exact(a, "stall_3", 2.0)
+    assert 2.0 + 0.5 <= engaged <= 2.0 + 0.5 + PERIOD_S + 1e-9, engaged  # STALL_MS = 500
     stalled = (t >= engaged) & (t < 4.5)
     assert np.all(tel["steer"][stalled][:, 2] == 0.0), "the stalled pivot's motor must be off"
     assert np.all(tel["drive"][stalled] == 0.0)

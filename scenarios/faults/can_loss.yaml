@@ -2,7 +2,7 @@
 # motor controllers stop by themselves 100 ms after their last command.
 name: fault_can_loss
 duration_s: 4.0
-firmware: {mode: crab}
+firmware: {mode: crab, telemetry_hz: 200}
 joystick:
   - {t_s: 0.0, x: 0.0, y: 0.6}
 events:

@@ -2,7 +2,7 @@
 # pivots hold; once back, drive resumes only after the sticks were near zero.
 name: fault_link_loss
 duration_s: 5.0
-firmware: {mode: crab}
+firmware: {mode: crab, telemetry_hz: 200}
 joystick:
   - {t_s: 0.0, x: 0.0, y: 0.6}
   - {t_s: 3.5, x: 0.0, y: 0.6}

@@ -2,7 +2,7 @@
 # motor goes off and the stall is reported; clearing the fault lets it go on.
 name: fault_pivot_stall
 duration_s: 6.0
-firmware: {mode: crab}
+firmware: {mode: crab, telemetry_hz: 200}
 joystick:
   - {t_s: 0.0, x: 0.0, y: 0.6}
   - {t_s: 2.0, x: 0.0, y: 0.6}

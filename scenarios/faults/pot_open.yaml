@@ -2,7 +2,7 @@
 # stops, drive stops, the other pivots hold; all recover when it reads again.
 name: fault_pot_open
 duration_s: 4.0
-firmware: {mode: crab}
+firmware: {mode: crab, telemetry_hz: 200}
 joystick:
   - {t_s: 0.0, x: 0.0, y: 0.6}
   - {t_s: 2.2, x: 0.0, y: 0.6}
