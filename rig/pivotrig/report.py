@@ -614,7 +614,7 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
                 label="setpoint")
         ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
                 label="estimate")
-        if len(filt["t_s"]):
+        if len(filt["t_s"]) and not bool(filt.get("rig_skipped", False)):
             ax.plot(filt["t_s"], np.degrees(filt["rig"][:, k]), lw=0.8, ls=":",
                     label="rig estimate (filterpy)")
         for lim in (-135.0, 135.0):
