@@ -8,6 +8,7 @@ motor commands as they arrive. Tick lateness is measured and reported.
 from __future__ import annotations
 
 import gc
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -187,6 +188,8 @@ class RealtimeRun(LockstepRun):
         self.physics_hz = self.plant.cfg.physics_hz
         self._stop = threading.Event()
         self.interrupted = False
+        self.clock_shift_us = 0
+        self._offset_best = -math.inf
 
     def stop(self) -> None:
         """Ask the loop to end (Ctrl-C): the robot is left stopped."""
@@ -242,6 +245,32 @@ class RealtimeRun(LockstepRun):
         finally:
             if gc_was:
                 gc.enable()
+        self._restamp()
+
+    def _handle(self, msgs: Any) -> None:
+        """Also: the clock offset bound of every PIVOT_STATUS (see _restamp)."""
+        t0 = getattr(self, "_t0", None)
+        if t0 is not None:
+            now_us = (time.monotonic() - t0) * 1e6
+            for m in msgs:
+                if m.get_type() == "PIVOT_STATUS":
+                    bound = m.time_usec - now_us  # firmware minus rig clock, minus latency
+                    self._offset_best = max(self._offset_best, bound)
+        super()._handle(msgs)
+
+    def _restamp(self) -> None:
+        """Map firmware time to the scenario's clock by the best offset seen in the
+        whole run: firmware time minus receive time is the true offset less that
+        message's latency, so its maximum over the run is the tightest estimate. The
+        first PIVOT_STATUS alone can be stale (buffered by a slow link, as QEMU's)."""
+        if self._offset_best == -math.inf:
+            return
+        shift = int(self._fw_offset_us - self._offset_best)
+        if shift:
+            tel = self.record.telemetry
+            tel[:] = [(r[0] + shift, *r[1:]) for r in tel if r[0] + shift >= 0]
+            self._fw_offset_us -= shift
+        self.clock_shift_us = shift
 
     def _run_ticks(self, rt: RealtimePlant, n_ticks: int, period_s: float, joy_every: int,
                    truth_every: int, odom_every: int, hb_every: int, events: list[Any],
@@ -252,6 +281,8 @@ class RealtimeRun(LockstepRun):
         t0 = time.monotonic()
         fw_us, seen_at = self._status_at
         self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)
+        self._t0 = t0
+        self._offset_best = -math.inf
         last = t0
         for n in range(n_ticks):
             if self._stop.is_set():
@@ -346,6 +377,7 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
         rep["timing"] = timing
         rep["interrupted"] = run.interrupted
         rep["preflight"] = run.preflight_checked
+        timing["clock_shift_us"] = run.clock_shift_us
         if run.interrupted:
             rep["verdict"] = "interrupted"
             rep["passed"] = False

@@ -99,6 +99,7 @@ class _Run:
         self.flags_at = self.flags[idx]
         self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
         self.steps = [self._steps(k) for k in range(4)]
+        self.guard_s = guard_s
         guard = guard_s + (period if math.isfinite(period) else 0.0)
         self.steady = [[(s.t_change + self.within, s.t_end - guard) for s in steps]
                        for steps in self.steps]
@@ -333,6 +334,15 @@ def check_drive_crab(run: _Run, spec: dict[str, float]) -> list[Verdict]:
               & ((run.flags & _DRIVE_OFF_BITS) == 0))
     for k in range(4):
         judged &= run.steady_mask(k, run.tel_t)
+    guard = getattr(run, "guard_s", 0.0)
+    if guard > 0.0 and len(run.joy["t_s"]):
+        # real time: firmware and rig clocks agree only to within the guard, so a
+        # sample that close after a stick change may show either side of it
+        i_then = np.maximum(np.searchsorted(run.joy["t_s"], run.tel_t - guard, side="right") - 1, 0)
+        i_now = np.maximum(np.searchsorted(run.joy["t_s"], run.tel_t, side="right") - 1, 0)
+        same = ((run.joy["x"][i_then] == run.joy["x"][i_now])
+                & (run.joy["y"][i_then] == run.joy["y"][i_now]))
+        judged &= same
     failures, n = [], int(judged.sum())
     for k in range(4):
         direct = np.abs(_wrap_deg(run.sp[:, k] - stick_deg)) < 90.0
