@@ -132,17 +132,30 @@ static float theta_of(float x)
     return 0.5f * PIVOT_PI * ax * ax;
 }
 
-int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
+/* The steering angle of the virtual wheel for stick x, held to the smallest
+ * reachable turn of this mode and bias: 1 when that limit applied, 0 when not,
+ * -1 for a mode without a turn table or a bad bias. */
+static int turn_theta(uint8_t mode, uint8_t bias, float x, int *mi, float *theta)
 {
-    const int mi = mode_index(mode);
-    if (mi < 0 || bias > DRIVE_BIAS_Y) {
+    *mi = mode_index(mode);
+    if (*mi < 0 || bias > DRIVE_BIAS_Y) {
         return -1;
     }
-    float theta = theta_of(x);
-    int limited = 0;
-    if (theta > g_theta_max[mi][bias]) {
-        theta = g_theta_max[mi][bias];
-        limited = 1;
+    *theta = theta_of(x);
+    if (*theta > g_theta_max[*mi][bias]) {
+        *theta = g_theta_max[*mi][bias];
+        return 1;
+    }
+    return 0;
+}
+
+int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
+{
+    int mi;
+    float theta;
+    const int limited = turn_theta(mode, bias, x, &mi, &theta);
+    if (limited < 0) {
+        return -1;
     }
     /* theta in [0, pi/2]: both inside fm_cosf_small's range */
     left_turn(mi, &g_geom[bias], fm_maxf(fm_cosf_small(theta), 0.0f),
@@ -155,15 +168,11 @@ int drive_turn(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
 
 int drive_turn_direct(uint8_t mode, uint8_t bias, float x, drive_turn_t *t)
 {
-    const int mi = mode_index(mode);
-    if (mi < 0 || bias > DRIVE_BIAS_Y) {
+    int mi;
+    float theta;
+    const int limited = turn_theta(mode, bias, x, &mi, &theta);
+    if (limited < 0) {
         return -1;
-    }
-    float theta = theta_of(x);
-    int limited = 0;
-    if (theta > g_theta_max[mi][bias]) {
-        theta = g_theta_max[mi][bias];
-        limited = 1;
     }
     const bias_geom_t *g = &g_geom[bias];
     /* wheel positions in the drive frame, relative order RR, RL, FL, FR */
