@@ -11,20 +11,22 @@ REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
 
 
-@pytest.fixture(scope="session")
-def sitl_binary() -> Path:
-    path = Path(os.environ.get("PIVOT_SITL", REPO / "build" / "bin" / "pivot-sitl"))
+def _built(env: str, default: Path) -> Path:
+    """A build product ($env overrides the default); the test fails if it is missing."""
+    path = Path(os.environ.get(env, default))
     if not path.exists():
         pytest.fail(f"{path} is missing: build the firmware with `make` first")
     return path
+
+
+@pytest.fixture(scope="session")
+def sitl_binary() -> Path:
+    return _built("PIVOT_SITL", REPO / "build" / "bin" / "pivot-sitl")
 
 
 @pytest.fixture(scope="session")
 def host_lib() -> Path:
-    path = Path(os.environ.get("PIVOT_HOST_LIB", REPO / "build" / "lib" / "libpivot_host.so"))
-    if not path.exists():
-        pytest.fail(f"{path} is missing: build the firmware with `make` first")
-    return path
+    return _built("PIVOT_HOST_LIB", REPO / "build" / "lib" / "libpivot_host.so")
 
 
 # --- firmware targets (issue 8): pytest --target sitl|qemu --------------------------

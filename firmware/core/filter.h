@@ -135,20 +135,28 @@ filter_step_prepare(filter_step_t *k, const filter_cfg_t *cfg, float dt_s, bool 
     }
 }
 
+/* (Re)start the state on a reading: angle = the reading (variance r), rate 0
+ * (variance FILTER_RATE_VAR0). Used at the first reading and after a run of
+ * gate rejections. */
+static inline void filter_start_at(pivot_filter_t *f, float meas_rad, float r)
+{
+    f->angle_rad = meas_rad;
+    f->rate_rads = 0.0f;
+    f->p[0][0] = r;
+    f->p[0][1] = 0.0f;
+    f->p[1][0] = 0.0f;
+    f->p[1][1] = FILTER_RATE_VAR0;
+    f->consecutive_rejects = 0;
+}
+
 /* filter_update with k prepared for its cfg and dt_s; k->update_ok and
  * meas_rad finite are the caller's to ensure. Same results. */
 static inline int filter_update_step(pivot_filter_t *f, const filter_step_t *k, float meas_rad)
 {
     const float r = k->r;
     if (!f->primed) {
-        f->angle_rad = meas_rad;
-        f->rate_rads = 0.0f;
-        f->p[0][0] = r;
-        f->p[0][1] = 0.0f;
-        f->p[1][0] = 0.0f;
-        f->p[1][1] = FILTER_RATE_VAR0;
+        filter_start_at(f, meas_rad, r);
         f->primed = true;
-        f->consecutive_rejects = 0;
         return FILTER_USED;
     }
 
@@ -169,13 +177,7 @@ static inline int filter_update_step(pivot_filter_t *f, const filter_step_t *k, 
     const float s = pp00 + r;
     if (y * y > k->gate2 * s) {
         if (f->consecutive_rejects >= FILTER_REJECT_RUN) {
-            f->angle_rad = meas_rad;
-            f->rate_rads = 0.0f;
-            f->p[0][0] = r;
-            f->p[0][1] = 0.0f;
-            f->p[1][0] = 0.0f;
-            f->p[1][1] = FILTER_RATE_VAR0;
-            f->consecutive_rejects = 0;
+            filter_start_at(f, meas_rad, r);
             return FILTER_REINIT;
         }
         f->consecutive_rejects++;

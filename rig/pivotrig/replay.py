@@ -85,15 +85,21 @@ def _f64_seq(raw: bytes, o: int) -> tuple[tuple[float, ...], int]:
     return struct.unpack_from(f"<{n}d", raw, o), o + 8 * n
 
 
-def _joint_state_offsets(raw: bytes) -> tuple[tuple[int, int], tuple[int, int]]:
-    """((count, offset) of position, (count, offset) of velocity) in a CDR JointState."""
-    _t, o = _skip_header(raw)
+def _skip_names(raw: bytes, o: int) -> int:
+    """Past a CDR string sequence (JointState.name) starting at offset o."""
     o = _align(o, 4)
     count = _U32.unpack_from(raw, o)[0]
     o += 4
     for _ in range(count):
         o = _align(o, 4)
         o += 4 + _U32.unpack_from(raw, o)[0]
+    return o
+
+
+def _joint_state_offsets(raw: bytes) -> tuple[tuple[int, int], tuple[int, int]]:
+    """((count, offset) of position, (count, offset) of velocity) in a CDR JointState."""
+    _t, o = _skip_header(raw)
+    o = _skip_names(raw, o)
     out = []
     for _ in range(2):
         o = _align(o, 4)
@@ -109,12 +115,7 @@ def _joint_state_offsets(raw: bytes) -> tuple[tuple[int, int], tuple[int, int]]:
 def decode_joint_state(raw: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
     """(t_us, position, velocity) of a CDR sensor_msgs/msg/JointState."""
     t, o = _skip_header(raw)
-    o = _align(o, 4)
-    count = _U32.unpack_from(raw, o)[0]
-    o += 4
-    for _ in range(count):
-        o = _align(o, 4)
-        o += 4 + _U32.unpack_from(raw, o)[0]
+    o = _skip_names(raw, o)
     pos, o = _f64_seq(raw, o)
     vel, o = _f64_seq(raw, o)
     return t, pos, vel
