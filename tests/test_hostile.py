@@ -107,12 +107,16 @@ def test_signing_unsigned_client_cannot_drive_or_set_params(sitl_binary):
             for i, other in enumerate(intruders):
                 other.manual_control(-1.0, 0.0, 0.0)  # full left
                 other.param_set("STEER_KP", 1.0 + i)
-            time.sleep(0.1)  # not lockstep-synchronised: let the firmware read them
+            # not lockstep-synchronised: wait (a bounded time) until the firmware has
+            # read and ignored all four, so the checks below come after them
+            deadline = time.monotonic() + 5.0
+            while st.counters().mav_unsigned < 4 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert st.counters().mav_unsigned >= 4
             st.tick(20)
             s = st.status()
             assert max(abs(_deg(a)) for a in s.setpoint_rad) < 0.01, "an unsigned client drove"
             assert st.param("STEER_KP") == pytest.approx(3.0), "an unsigned client set a param"
-            assert st.counters().mav_unsigned >= 4
             # the signed rig can do both
             st.link.manual_control(-1.0, 0.0, 0.0)
             st.link.param_set("STEER_KP", 2.0)
