@@ -36,7 +36,7 @@ from pivotrig.realtime import RealtimePlant
 from pivotrig.scenario import PlantConfig
 from pivotrig.sitl import SitlProcess
 
-pytestmark = pytest.mark.sitl
+pytestmark = [pytest.mark.sitl, pytest.mark.realtime]  # a real-time plant: run alone (make test-realtime)
 
 SEEDS = range(10)
 NOISE = 3.0
