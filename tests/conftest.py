@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
+
+
+def param_default(name: str) -> float:
+    """The firmware's default for param ``name``, read from its single source
+    (firmware/core/params.h, PARAM_LIST), so no test restates a default."""
+    text = (REPO / "firmware" / "core" / "params.h").read_text()
+    m = re.search(rf'X\(\s*\w+,\s*"{re.escape(name)}",\s*PARAM_\w+,[^,]+,[^,]+,\s*([-\d.]+)f\)',
+                  text)
+    if m is None:
+        raise KeyError(f"{name}: not in PARAM_LIST of firmware/core/params.h")
+    return float(m[1])
 
 
 def _built(env: str, default: Path) -> Path:

@@ -13,6 +13,8 @@ from pivotrig.link import MavLink
 from pivotrig.protocol import mav
 from pivotrig.stepper import Stepper
 
+from conftest import param_default
+
 pytestmark = pytest.mark.sitl
 KEY = bytes(range(32))
 
@@ -44,7 +46,7 @@ def test_param_set_bad_values_change_nothing(st, value):
     before = st.counters().mav_rejected
     st.link.param_set("STEER_KP", value)
     st.tick()
-    assert st.param("STEER_KP") == pytest.approx(3.0)
+    assert st.param("STEER_KP") == pytest.approx(param_default("STEER_KP"))
     assert st.counters().mav_rejected == before + 1
     texts = st.texts()
     why = "out of range" if math.isfinite(value) else "not a finite number"
@@ -116,7 +118,8 @@ def test_signing_unsigned_client_cannot_drive_or_set_params(sitl_binary):
             st.tick(20)
             s = st.status()
             assert max(abs(_deg(a)) for a in s.setpoint_rad) < 0.01, "an unsigned client drove"
-            assert st.param("STEER_KP") == pytest.approx(3.0), "an unsigned client set a param"
+            assert st.param("STEER_KP") == pytest.approx(param_default("STEER_KP")), \
+                "an unsigned client set a param"
             # the signed rig can do both
             st.link.manual_control(-1.0, 0.0, 0.0)
             st.link.param_set("STEER_KP", 2.0)

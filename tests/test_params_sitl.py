@@ -38,6 +38,8 @@ from pivotrig.link import MavLink
 from pivotrig.protocol import mav
 from pivotrig.sitl import SitlProcess
 
+from conftest import param_default
+
 pytestmark = pytest.mark.sitl
 
 REPO = Path(__file__).resolve().parent.parent
@@ -232,7 +234,7 @@ def test_storage_survives_restart_reload_save_and_faults(sitl_binary, tmp_path):
     with firmware(sitl_binary, path) as gcs:
         assert gcs.status().flags & FLAG_PARAM_FAULT
         assert any("storage empty or corrupt, using defaults" in t for t in gcs.texts())
-        assert gcs.read("STEER_KP").param_value == f32(3.0)
+        assert gcs.read("STEER_KP").param_value == f32(param_default("STEER_KP"))
         assert gcs.read("DRV_MODE").param_value == 1.0
         # reload of a corrupt store fails and keeps RAM
         gcs.set("STEER_KP", 4.0)  # saved to slot 0 (seq 1); slot 1 stays corrupt
@@ -321,7 +323,7 @@ def test_mavproxy_fetch_show_set(sitl_binary, tmp_path):
             listed = gcs.fetch_all()
         finally:
             gcs.close()
-    assert shown == pytest.approx(3.0)
+    assert shown == pytest.approx(param_default("STEER_KP"))
     assert after == pytest.approx(2.5) and kept == pytest.approx(2.5)
     assert fw == pytest.approx(after) and len(listed) == n
     with firmware(sitl_binary, path, lockstep=True) as gcs:  # MAVProxy's set was saved

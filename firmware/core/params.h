@@ -25,7 +25,7 @@
     X(pot_min,       "POT_MIN",      PARAM_INT,     0.0f, 200.0f,      4.0f)   \
     X(pot_max,       "POT_MAX",      PARAM_INT,   824.0f, 1023.0f,  1019.0f)   \
     X(pot_ofs_max,   "POT_OFS_MAX",  PARAM_REAL,    1.0f, 200.0f,     60.0f)   \
-    X(steer_kp,      "STEER_KP",     PARAM_REAL,    0.0f,  50.0f,      3.0f)   \
+    X(steer_kp,      "STEER_KP",     PARAM_REAL,    0.0f,  50.0f,      5.0f)   \
     X(steer_ki,      "STEER_KI",     PARAM_REAL,    0.0f,  50.0f,      1.0f)   \
     X(steer_kd,      "STEER_KD",     PARAM_REAL,    0.0f,   5.0f,     0.05f)   \
     X(steer_imax,    "STEER_IMAX",   PARAM_REAL,    0.0f,   1.0f,      0.2f)   \

@@ -12,6 +12,9 @@ Settling, as every checker uses it (per wheel, tol = settle.tol_deg, W = settle.
   next step's first change (or the end of telemetry);
 - the step *settled* at the first time after which truth stays within tol to the end of the
   window; it passes if that is at most W after its last change;
+- the last *guard* of a window (one telemetry period, plus the measured lateness and
+  transport delay in real time) is not judged: the truth already moves for the next step
+  before telemetry shows its change;
 - the *steady* part of the window starts W after the last change. Samples while the wheel's
   pot_fault/stall flag is set, or while telemetry is stale (no PIVOT_STATUS for 2.5
   periods), are left out.
@@ -98,10 +101,10 @@ class _Run:
         self.err = self.truth - self.sp_at
         self.flags_at = self.flags[idx]
         self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
-        self.steps = [self._steps(k) for k in range(4)]
         self.guard_s = guard_s
-        guard = guard_s + (period if math.isfinite(period) else 0.0)
-        self.steady = [[(s.t_change + self.within, s.t_end - guard) for s in steps]
+        self.guard = guard_s + (period if math.isfinite(period) else 0.0)
+        self.steps = [self._steps(k) for k in range(4)]
+        self.steady = [[(s.t_change + self.within, s.t_end - self.guard) for s in steps]
                        for steps in self.steps]
 
     def usable(self, k: int) -> np.ndarray:
@@ -135,7 +138,9 @@ class _Run:
 
     def _judge(self, k: int, t_change: float, t_end: float, to_deg: float,
                usable: np.ndarray) -> Step:
-        sel = usable & (self.t >= t_change) & (self.t < t_end)
+        # The truth starts for the next step before its telemetry shows the change: the
+        # guard before t_end is not judged (as for the steady part).
+        sel = usable & (self.t >= t_change) & (self.t < t_end - self.guard)
         t, err = self.t[sel], np.abs(self.err[sel, k])
         settle_s: float | None = None
         if len(t):

@@ -7,10 +7,10 @@ rosbag2_bagfile_information:
       "value": 5}, "kind": "mode", "t_s": 20.012303}, {"data": {"mode": "crab", "value":
       1}, "kind": "mode", "t_s": 42.012004}], "firmware": {"lft": 1, "mode": "crab",
       "orientation": 1, "params": {}, "rate_hz": 200, "steering": "table", "telemetry_hz":
-      50}, "joy_hz": 10, "plant": {"drive_max_mps": 3.0, "drive_tau_s": 0.08, "hard_stop_deg":
-      140.0, "initial_angle_deg": [0.0, 0.0, 0.0, 0.0], "lft": null, "motor_timeout_s":
-      0.1, "physics_hz": 1000, "pivot_deadband": 0.02, "pivot_max_rate_rads": 12.0,
-      "pivot_tau_s": 0.03, "pot_drift_counts_per_s": [0.0, 0.0, 0.0, 0.0], "pot_dropouts":
+      50}, "firmware_params": {}, "joy_hz": 10, "plant": {"drive_max_mps": 3.0, "drive_tau_s":
+      0.08, "hard_stop_deg": 140.0, "initial_angle_deg": [0.0, 0.0, 0.0, 0.0], "lft":
+      null, "motor_timeout_s": 0.1, "physics_hz": 1000, "pivot_deadband": 0.02, "pivot_max_rate_rads":
+      12.0, "pivot_tau_s": 0.03, "pot_drift_counts_per_s": [0.0, 0.0, 0.0, 0.0], "pot_dropouts":
       [], "pot_gain_error": [0.0, 0.0, 0.0, 0.0], "pot_noise_counts": 0.0, "pot_offset_counts":
       [0.0, 0.0, 0.0, 0.0], "pot_spike_counts": 100.0, "pot_spike_prob": 0.0, "seed":
       0, "track_in": 10.0, "wheel_base_in": 14.0}, "plant_lft": 1, "rate_hz": 200,
@@ -25,11 +25,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 59965000000
-    message_count: 17037
+    message_count: 17033
     path: bag.mcap.zstd
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 17037
+  message_count: 17033
   relative_file_paths:
   - bag.mcap.zstd
   ros_distro: rosbags
@@ -85,7 +85,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 26
+  - message_count: 22
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles: []
