@@ -31,15 +31,27 @@ CLI = [sys.executable, "-m", "pivotrig.cli"]
 @pytest.mark.parametrize("name", ["crab_steps", "snake_x"])
 def test_realtime_sitl_passes_the_lockstep_checks(name, tmp_path, sitl_binary):
     scn = load_scenario(SCENARIOS / f"{name}.yaml")
-    target = FirmwareTarget(scn.firmware.rate_hz, binary=str(sitl_binary), lockstep=False)
-    _, rep = run_scenario_realtime(scn, tmp_path / name, target, progress=False)
-    timing = rep["timing"]
-    assert timing["ticks"] >= scn.duration_s * 1000
-    assert timing["valid"], f"timing invalid on this machine: {timing}"
+    # A shared machine can stall the plant now and then: the rig then marks the run
+    # "timing invalid" (that is its job, tested below). The checks are judged on a run
+    # with valid timing; up to two re-runs get one, and the invalid ones are reported.
+    invalid = []
+    for attempt in range(3):
+        target = FirmwareTarget(scn.firmware.rate_hz, binary=str(sitl_binary), lockstep=False)
+        out = tmp_path / f"{name}-{attempt}"
+        _, rep = run_scenario_realtime(scn, out, target, progress=False)
+        timing = rep["timing"]
+        assert timing["ticks"] >= scn.duration_s * 1000
+        if timing["valid"]:
+            break
+        assert rep["verdict"] == "timing invalid", rep["verdict"]
+        invalid.append(timing)
+    if invalid:
+        print(f"{name}: {len(invalid)} run(s) timing invalid before a valid one: {invalid}")
+    assert timing["valid"], f"timing invalid on this machine, 3 runs: {invalid}"
     failed = [e for e in rep["expectations"] if not e["passed"]]
     assert not failed, failed
     assert rep["verdict"] == "pass"
-    assert (tmp_path / name / "bag").is_dir() and (tmp_path / name / "report.png").exists()
+    assert (out / "bag").is_dir() and (out / "report.png").exists()
 
 
 def test_interrupted_run_leaves_robot_stopped_and_firmware_reports_link_loss(tmp_path,

@@ -144,8 +144,14 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             flags |= FLAG_ARC_LIMIT;
         }
     } else {
+        /* held, but never outside the soft limit: it may have been lowered meanwhile */
+        bool limited = false;
         for (int k = 0; k < PIVOT_WHEELS; k++) {
+            c->setpoint_rad[k] = arc_clamp(c->setpoint_rad[k], c->drive_cfg.lim_rad, &limited);
             speed[k] = 0.0f;
+        }
+        if (limited) {
+            flags |= FLAG_ARC_LIMIT;
         }
     }
 

@@ -25,9 +25,9 @@
     X(pot_min,       "POT_MIN",      PARAM_INT,     0.0f, 200.0f,      4.0f)   \
     X(pot_max,       "POT_MAX",      PARAM_INT,   824.0f, 1023.0f,  1019.0f)   \
     X(pot_ofs_max,   "POT_OFS_MAX",  PARAM_REAL,    1.0f, 200.0f,     60.0f)   \
-    X(steer_kp,      "STEER_KP",     PARAM_REAL,    0.0f,  50.0f,      5.0f)   \
+    X(steer_kp,      "STEER_KP",     PARAM_REAL,    0.0f,  50.0f,      6.0f)   \
     X(steer_ki,      "STEER_KI",     PARAM_REAL,    0.0f,  50.0f,      1.0f)   \
-    X(steer_kd,      "STEER_KD",     PARAM_REAL,    0.0f,   5.0f,     0.05f)   \
+    X(steer_kd,      "STEER_KD",     PARAM_REAL,    0.0f,   5.0f,      0.1f)   \
     X(steer_imax,    "STEER_IMAX",   PARAM_REAL,    0.0f,   1.0f,      0.2f)   \
     X(arc_lim_deg,   "ARC_LIM_DEG",  PARAM_REAL,   90.0f, 135.0f,    130.0f)   \
     X(hold_deg,      "DRV_HOLD_DEG", PARAM_REAL,    1.0f,  90.0f,     30.0f)   \

@@ -196,6 +196,36 @@ static void test_crab(void)
     CHECK_NEAR(1.0, out.m[0].speed_frac, 1e-6);
 }
 
+/* A failsafe freezes the setpoints; lowering ARC_LIM_DEG meanwhile must still
+ * pull a held setpoint inside the new limit (and say so). */
+static void test_frozen_setpoint_respects_a_lowered_limit(void)
+{
+    params_t p;
+    params_defaults(&p);
+    control_t c;
+    control_init(&c, &p);
+    control_in_t in = {{-1.0f, 0.0f, 0.0f}, {512, 512, 512, 512}, true, 0u}; /* full left */
+    control_out_t out;
+    uint64_t now = 0;
+    for (int i = 0; i < 3; i++, now += 5000) {
+        control_step(&c, &p, &in, now, &out);
+    }
+    CHECK_NEAR(90.0, out.setpoint_rad[0] / DEG, 1e-3);
+    in.inhibit = FLAG_LINK_LOSS; /* frozen from here */
+    p.arc_lim_deg = 90.0f;
+    control_step(&c, &p, &in, now, &out);
+    CHECK_NEAR(90.0, out.setpoint_rad[0] / DEG, 1e-3);
+    p.arc_lim_deg = 80.0f; /* below the params' floor: control clamps whatever it is given */
+    control_apply_params(&c, &p);
+    control_step(&c, &p, &in, now += 5000, &out);
+    for (int k = 0; k < 4; k++) {
+        CHECK(out.setpoint_rad[k] <= 80.0f * DEG + 1e-6f);
+        CHECK_NEAR(0.0, out.drive_cmd[k], 0.0);
+    }
+    CHECK((out.flags & FLAG_ARC_LIMIT) != 0u);
+    CHECK((out.flags & FLAG_LINK_LOSS) != 0u);
+}
+
 static void test_fastmath(void)
 {
     double worst_atan = 0.0;
@@ -231,5 +261,6 @@ int main(void)
     test_pcf();
     test_params();
     test_crab();
+    test_frozen_setpoint_respects_a_lowered_limit();
     return unit_report("test_core");
 }

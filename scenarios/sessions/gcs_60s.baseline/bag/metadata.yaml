@@ -25,11 +25,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 59965000000
-    message_count: 17033
+    message_count: 17035
     path: bag.mcap.zstd
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 17033
+  message_count: 17035
   relative_file_paths:
   - bag.mcap.zstd
   ros_distro: rosbags
@@ -85,7 +85,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 22
+  - message_count: 24
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles: []
