@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
-import re
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -18,17 +19,6 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
-
-
-def param_default(name: str) -> float:
-    """The firmware's default for param ``name``, read from its single source
-    (firmware/core/params.h, PARAM_LIST), so no test restates a default."""
-    text = (REPO / "firmware" / "core" / "params.h").read_text()
-    m = re.search(rf'X\(\s*\w+,\s*"{re.escape(name)}",\s*PARAM_\w+,[^,]+,[^,]+,\s*([-\d.]+)f\)',
-                  text)
-    if m is None:
-        raise KeyError(f"{name}: not in PARAM_LIST of firmware/core/params.h")
-    return float(m[1])
 
 
 def _built(env: str, default: Path) -> Path:
@@ -47,6 +37,27 @@ def sitl_binary() -> Path:
 @pytest.fixture(scope="session")
 def host_lib() -> Path:
     return _built("PIVOT_HOST_LIB", REPO / "build" / "lib" / "libpivot_host.so")
+
+
+@pytest.fixture(scope="session")
+def param_default(host_lib: Path) -> Callable[[str], float]:
+    """``param_default(NAME)``: the firmware's default for a param, as the built firmware
+    has it (the host library after a reset), so no test restates a default."""
+    so = ctypes.CDLL(str(host_lib))
+    so.host_reset.argtypes = [ctypes.c_uint32]
+    so.host_param_set.argtypes = [ctypes.c_char_p, ctypes.c_float]
+    so.host_param_set.restype = ctypes.c_int
+    so.host_param_get.argtypes = [ctypes.c_char_p]
+    so.host_param_get.restype = ctypes.c_float
+
+    def get(name: str) -> float:
+        so.host_reset(200)
+        value = so.host_param_get(name.encode())
+        if so.host_param_set(name.encode(), value) == -1:  # -1: no such name
+            raise KeyError(f"{name}: not a firmware param")
+        return value
+
+    return get
 
 
 # --- firmware targets (issue 8): pytest --target sitl|qemu --------------------------

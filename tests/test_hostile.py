@@ -13,8 +13,6 @@ from pivotrig.link import MavLink
 from pivotrig.protocol import mav
 from pivotrig.stepper import Stepper
 
-from conftest import param_default
-
 pytestmark = pytest.mark.sitl
 KEY = bytes(range(32))
 
@@ -42,7 +40,7 @@ def test_manual_control_out_of_range_and_absent_axes(st):
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, 1e9])
-def test_param_set_bad_values_change_nothing(st, value):
+def test_param_set_bad_values_change_nothing(st, value, param_default):
     before = st.counters().mav_rejected
     st.link.param_set("STEER_KP", value)
     st.tick()
@@ -99,7 +97,7 @@ def test_mavlink_bad_crc_is_counted(st):
     assert max(abs(d) for d in st.status().drive_cmd) == 0.0
 
 
-def test_signing_unsigned_client_cannot_drive_or_set_params(sitl_binary):
+def test_signing_unsigned_client_cannot_drive_or_set_params(sitl_binary, param_default):
     with Stepper(binary=str(sitl_binary), signing_key=KEY) as st:
         st.link.manual_control(0.0, 0.0, 0.0)
         st.tick(5)

@@ -38,8 +38,6 @@ from pivotrig.link import MavLink
 from pivotrig.protocol import mav
 from pivotrig.sitl import SitlProcess
 
-from conftest import param_default
-
 pytestmark = pytest.mark.sitl
 
 REPO = Path(__file__).resolve().parent.parent
@@ -201,7 +199,7 @@ def test_bad_sets_change_nothing_and_say_why(sitl_binary, tmp_path):
 
 # ---------------------------------------------------------------- storage
 
-def test_storage_survives_restart_reload_save_and_faults(sitl_binary, tmp_path):
+def test_storage_survives_restart_reload_save_and_faults(sitl_binary, tmp_path, param_default):
     path = tmp_path / "p.bin"
     with firmware(sitl_binary, path) as gcs:  # real time: telemetry flows
         assert gcs.status().flags & FLAG_PARAM_FAULT, "empty storage must raise PARAM_FAULT"
@@ -292,7 +290,7 @@ def _expect(lines: queue.Queue, pattern: str, seen: list[str], timeout: float = 
     raise AssertionError(f"MAVProxy never printed /{pattern}/; it printed:\n" + "\n".join(seen))
 
 
-def test_mavproxy_fetch_show_set(sitl_binary, tmp_path):
+def test_mavproxy_fetch_show_set(sitl_binary, tmp_path, param_default):
     path = tmp_path / "p.bin"
     seen: list[str] = []
     with SitlProcess(binary=sitl_binary, lockstep=False, params_file=path) as proc:

@@ -133,6 +133,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     /* Setpoints follow the stick unless a fault or failsafe freezes them. */
     const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
     float speed[PIVOT_WHEELS];
+    bool limited = false;
     if (!freeze) {
         drive_out_t d;
         drive_compute(&c->drive, &c->drive_cfg, &in->js, est, &d);
@@ -140,19 +141,16 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             c->setpoint_rad[k] = d.m[k].angle_rad;
             speed[k] = d.m[k].speed_frac;
         }
-        if (d.arc_limited) {
-            flags |= FLAG_ARC_LIMIT;
-        }
+        limited = d.arc_limited;
     } else {
         /* held, but never outside the soft limit: it may have been lowered meanwhile */
-        bool limited = false;
         for (int k = 0; k < PIVOT_WHEELS; k++) {
             c->setpoint_rad[k] = arc_clamp(c->setpoint_rad[k], c->drive_cfg.lim_rad, &limited);
             speed[k] = 0.0f;
         }
-        if (limited) {
-            flags |= FLAG_ARC_LIMIT;
-        }
+    }
+    if (limited) {
+        flags |= FLAG_ARC_LIMIT;
     }
 
     /* Drive interlock: hold drive while any pivot is far off its setpoint,
