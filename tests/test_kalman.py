@@ -8,6 +8,7 @@ the C filter runs through ctypes on libpivot_host.so and must match at every ste
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 from pathlib import Path
 
@@ -96,3 +97,19 @@ def test_filter_smooths_sigma3(lib: ctypes.CDLL) -> None:
     raw = np.sqrt(np.mean((np.array(case["meas_rad"][40:]) - truth) ** 2))
     est = np.sqrt(np.mean((got["angle_rad"][40:] - truth) ** 2))
     assert est < 0.4 * raw, f"estimate RMS {est:.2e} rad vs raw {raw:.2e} rad"
+
+
+def test_rig_estimator_defaults_are_the_firmwares(param_default):
+    """The rig's filterpy estimator restates the firmware's filter and pot defaults
+    (it also runs on bags of a board, with no host library): they must not drift."""
+    from pivotrig.estimator import KfConfig
+
+    names = ["KF_Q_ANG", "KF_Q_RATE", "KF_R", "KF_GATE", "KF_U_RATE", "KF_U_TAU", "KF_U_DB",
+             "POT_MIN", "POT_MAX", "POT1_OFS", "POT2_OFS", "POT3_OFS", "POT4_OFS"]
+    firmware = KfConfig.from_params({n: param_default(n) for n in names})
+
+    def values(c: KfConfig) -> np.ndarray:  # float32, as the firmware holds them
+        *scalars, ofs = dataclasses.astuple(c)
+        return np.float32([*scalars, *ofs])
+
+    np.testing.assert_array_equal(values(KfConfig()), values(firmware))
