@@ -200,3 +200,37 @@ def test_plugin_collects_and_explains_failures(tmp_path: Path, original: Path,
     assert str(tmp_path / "o" / "drive" / "compare.png") in text
     assert json.loads((tmp_path / "o" / "drive" / "compare.json").read_text())["verdict"] == \
         "REGRESSION"
+
+
+def test_plugin_hands_out_the_longest_items_first(tmp_path: Path, original: Path) -> None:
+    """Under pytest-xdist the items are ordered by simulated length, longest first (a
+    scenario's duration_s, a baseline bag's duration), so the workers finish together;
+    a file whose length cannot be read keeps its place after them. Without xdist: file
+    order."""
+    import shutil
+
+    import yaml
+
+    root = tmp_path / "proj"
+    sessions = root / "scenarios" / "sessions"
+    sessions.mkdir(parents=True)
+    for name, dur in (("a_short", 1.0), ("b_long", 9.0), ("c_mid", 3.0)):
+        (root / "scenarios" / f"{name}.yaml").write_text(yaml.safe_dump(
+            {**SCENARIO, "name": name, "duration_s": dur}))
+    (root / "scenarios" / "d_broken.yaml").write_text("duration_s: [\n")
+    shutil.copytree(original / "bag", sessions / "drive")  # 4 s, baseline = the same run
+    shutil.copytree(original, sessions / "drive.baseline")
+    (root / "pytest.ini").write_text("[pytest]\n")
+
+    def order(xdist_worker: bool) -> list[str]:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
+        if xdist_worker:
+            env["PYTEST_XDIST_WORKER"] = "gw0"
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "--collect-only",
+                            "-p", "no:cacheprovider", "--rootdir", str(root), "scenarios"],
+                           cwd=root, capture_output=True, text=True, timeout=120, check=False,
+                           env=env)
+        return [ln.rsplit("::", 1)[1] for ln in r.stdout.splitlines() if "::" in ln]
+
+    assert order(True) == ["b_long", "drive", "c_mid", "a_short", "d_broken"]
+    assert order(False) == ["a_short", "b_long", "c_mid", "d_broken", "drive"]

@@ -14,7 +14,9 @@ environment collects, below a folder named ``scenarios``:
 
 A failure names the wheel, the time, the expected and measured values, and the bag
 and plot to open. Each item starts its own firmware on OS-assigned ports, so the
-suite runs in parallel with pytest-xdist (``-n auto``). Outputs go to pytest's
+suite runs in parallel with pytest-xdist (``-n auto``); there the items run longest
+first (a scenario's ``duration_s``, a baseline bag's duration), so no worker is left
+with a long item after the others have run out. Outputs go to pytest's
 temporary folder, or to ``--pivotrig-out DIR``. Items carry the markers
 ``scenario`` and ``sitl`` (``-m "not scenario"`` leaves them out).
 """
@@ -43,6 +45,39 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "scenario: a scenario YAML or recorded session "
                             "collected by the pivotrig plugin")
     config.addinivalue_line("markers", "sitl: needs the built pivot-sitl firmware")
+
+
+def _sim_seconds(item: pytest.Item) -> float | None:
+    """How much simulated time the item runs, from its file (None: not known)."""
+    import yaml
+
+    target = getattr(item, "target", None)
+    if not isinstance(item, _Item) or target is None:
+        return None
+    try:
+        if isinstance(item, SessionItem):
+            base = _baseline_of(target)
+            info = yaml.safe_load((base / "bag" / "metadata.yaml").read_text()) if base else None
+            ns = info["rosbag2_bagfile_information"]["duration"]["nanoseconds"]
+            return float(ns) * 1e-9
+        return float(yaml.safe_load(Path(target).read_text())["duration_s"])
+    except (OSError, ValueError, TypeError, KeyError, yaml.YAMLError):
+        return None  # a malformed file: its item says so when it runs
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist, hand out the pivotrig items longest first (then the rest in
+    their order): the classic longest-processing-time rule, so the workers finish
+    together instead of one running a 150 s session while the other idles."""
+    if not (os.environ.get("PYTEST_XDIST_WORKER") or config.getoption("numprocesses",
+                                                                         default=None)):
+        return
+    known = [(s, i) for i, s in enumerate(_sim_seconds(it) for it in items) if s is not None]
+    if len(known) < 2:
+        return
+    first = [items[i] for _s, i in sorted(known, key=lambda k: (-k[0], k[1]))]
+    chosen = {i for _s, i in known}
+    items[:] = first + [it for i, it in enumerate(items) if i not in chosen]
 
 
 def _under_scenarios(path: Path) -> bool:
