@@ -21,7 +21,7 @@ PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]
 
 def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(PIVOTRIG + list(args), capture_output=True, text=True, env=env,
-                          timeout=120)
+                          timeout=120, check=False)
 
 
 def test_unknown_scenario_key_names_file_and_key(tmp_path):
@@ -80,8 +80,8 @@ def test_firmware_crash_is_reported_and_nothing_is_left(tmp_path, sitl_binary, m
 
 def test_pivot_sitl_rejects_bad_arguments(sitl_binary):
     r = subprocess.run([str(sitl_binary), "--can", "tcp:10.0.0.1:5000"], capture_output=True,
-                       text=True, timeout=10)
+                       text=True, timeout=10, check=False)
     assert r.returncode == 2 and "loopback only" in r.stderr
     r = subprocess.run([str(sitl_binary), "--rate-hz", "5"], capture_output=True, text=True,
-                       timeout=10)
+                       timeout=10, check=False)
     assert r.returncode == 2 and "--rate-hz" in r.stderr

@@ -64,7 +64,7 @@ def test_link_loss_stops_drive_then_waits_for_throttle_zero(sitl_binary, tmp_pat
 
 
 def test_can_loss_zeroes_every_motor_and_recovers(sitl_binary, tmp_path):
-    _, rep, a = _run("can_loss", sitl_binary, tmp_path)
+    _, _, a = _run("can_loss", sitl_binary, tmp_path)
     tel, tr = a["telemetry"], a["truth"]
     t = tel["time_us"] * 1e-6
     engaged = _engage_time_exact(a, "can_loss", 1.0)
@@ -101,7 +101,7 @@ def test_pot_fault_stops_that_pivot_and_drive_holds_others(sitl_binary, tmp_path
 
 
 def test_pivot_stall_turns_that_motor_off_until_cleared(sitl_binary, tmp_path):
-    _, rep, a = _run("pivot_stall", sitl_binary, tmp_path)
+    _, _, a = _run("pivot_stall", sitl_binary, tmp_path)
     tel, st = a["telemetry"], a["statustext"]
     t = tel["time_us"] * 1e-6
     engaged = _engage_time_exact(a, "stall_3", 2.0)
@@ -126,7 +126,7 @@ def test_firmware_kill_aborts_when_asked(sitl_binary, tmp_path):
 
 
 def test_firmware_kill_restart_goes_on_and_params_survive(sitl_binary, tmp_path):
-    result, rep, a = _run("firmware_kill", sitl_binary, tmp_path)  # the scenario says restart
+    result, _, a = _run("firmware_kill", sitl_binary, tmp_path)  # the scenario says restart
     texts = list(a["statustext"]["text"])
     assert any("firmware lost at t=3.000 s" in s for s in texts), texts
     assert any("firmware rebooted" in s for s in texts), "step counter reset not detected"

@@ -6,7 +6,6 @@ from __future__ import annotations
 import random
 
 import pytest
-
 from pivotrig.canbus import FrameDecoder, crc8, encode_frame
 from pivotrig.errors import RigError
 from pivotrig.protocol import codec, dbc

@@ -124,7 +124,7 @@ def test_unreachable_mavlink_is_one_line_naming_the_url(tmp_path):
     r = subprocess.run(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--target", "board",
                               "--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1",
                               "--yes", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "tcp:127.0.0.1:1" in lines[0], r.stderr
@@ -136,7 +136,7 @@ def test_missing_can_adapter_is_one_line_naming_it(tmp_path, sitl_binary):
                                   "board", "--mavlink", s.mavlink_url, "--can",
                                   "socketcan:pivotrig_nope0@500000", "--yes",
                                   "--out", str(tmp_path / "o")],
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "socketcan:pivotrig_nope0" in lines[0], r.stderr
@@ -155,7 +155,7 @@ def test_profile_mismatch_stops_before_anything_moves(tmp_path, sitl_binary, pro
             r = subprocess.run(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--target",
                                       "board", "--profile", str(prof), "--yes",
                                       "--out", str(tmp_path / "o")],
-                               capture_output=True, text=True, timeout=60)
+                               capture_output=True, text=True, timeout=60, check=False)
             assert r.returncode == 2 and why in r.stderr, r.stderr
             assert "nothing was moved" in r.stderr
             # nothing moved: drive zero and pivots held straight the whole time (the rig
@@ -180,7 +180,7 @@ def test_matching_profile_runs(tmp_path, sitl_binary):
                        "joystick: [{t_s: 0, x: 0, y: 0.5}]\n")
         r = subprocess.run(CLI + ["run", str(scn), "--target", "board", "--profile", str(prof),
                                   "--yes", "--out", str(tmp_path / "o"), "--no-progress"],
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode in (0, 3), r.stdout + r.stderr  # 3: timing invalid on a busy machine
     import json
 
@@ -192,7 +192,8 @@ def test_board_run_asks_first_without_yes(tmp_path):
     r = subprocess.run(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--target", "board",
                               "--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1",
                               "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
+                       check=False)
     assert r.returncode == 2
     assert "WILL move" in r.stdout and "--yes" in r.stderr
 

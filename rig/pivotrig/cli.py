@@ -84,8 +84,8 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
-        result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
-                                            signing_key=key, stop_event=stop, profile=profile)
+        _result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
+                                             signing_key=key, stop_event=stop, profile=profile)
     finally:
         signal.signal(signal.SIGINT, prev)
     _print_report(rep, out)

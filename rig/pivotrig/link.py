@@ -24,7 +24,7 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 def _axis(v: float) -> int:
-    return max(-1000, min(1000, int(round(v * 1000.0))))
+    return max(-1000, min(1000, round(v * 1000.0)))
 
 
 class MavLink:

@@ -121,7 +121,6 @@ def start() -> None:
 
 def _submit(job: str, *args: Any) -> Future:
     """Run a job in the worker (in a thread, so the caller goes on), or here."""
-    global _FAILED
     fut: Future = Future()
     start()
     worker = _WORKER if enabled() else None

@@ -32,12 +32,15 @@ from bisect import bisect_right
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from .errors import BagError, RigError
 from .scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 JOY_TYPE = "sensor_msgs/msg/Joy"
 RUN_KEY = "pivotrig.run"  # custom_data key of rig bags: JSON of the run's configuration
@@ -637,7 +640,7 @@ class TlogRecorder:
 
         self._lock = threading.Lock()
 
-    def start(self) -> TlogRecorder:
+    def start(self) -> Self:
         import socket
         import threading
 
@@ -731,7 +734,7 @@ class TlogRecorder:
                 self._file.close()
             self._file = None
 
-    def __enter__(self) -> TlogRecorder:
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -8,9 +8,13 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 DEFAULT_BINARY = REPO_DIR / "build" / "bin" / "pivot-sitl"
 
@@ -102,7 +106,7 @@ class SitlProcess(ManagedProcess):
             sink.append(raw.decode("utf-8", "replace").rstrip())
         stream.close()
 
-    def start(self, timeout: float = 10.0) -> SitlProcess:
+    def start(self, timeout: float = 10.0) -> Self:
         self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      stdin=subprocess.DEVNULL)
         t = threading.Thread(target=self._pump, args=(self.proc.stderr, self.stderr_tail),
@@ -140,7 +144,7 @@ class SitlProcess(ManagedProcess):
         err = "; ".join(self.stderr_tail) or "no output"
         raise FirmwareError(f"{self.binary} {what} (exit status {rc}): {err}")
 
-    def __enter__(self) -> SitlProcess:
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -11,13 +11,16 @@ between two ticks (hostile input, signing, protocol checks)::
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .canbus import PivotTcpBus, encode_frame
 from .errors import FirmwareError
 from .link import MavLink
 from .protocol import codec, mav
 from .sitl import SitlProcess
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 POT_ID, TICK_ID, STEER_ID, DRIVE_ID = 0x110, 0x100, 0x120, 0x121
 
@@ -37,7 +40,7 @@ class Stepper:
         self.steer: list[float] = [0.0] * 4
         self.drive: list[float] = [0.0] * 4
 
-    def __enter__(self) -> Stepper:
+    def __enter__(self) -> Self:
         self.proc.start()
         try:
             self.link = MavLink(self.proc.mavlink_url, signing_key=self.signing_key)
