@@ -147,3 +147,33 @@ def test_lockstep_is_deterministic(tmp_path, sitl_binary):
             assert ta == tb, f"{topic}: stamps differ ({ta} vs {tb})"
             assert repr(ma) == repr(mb), f"{topic} at {ta} ns differs between two runs"
     assert math.isfinite(outs[0]["/pivot/truth"][-1][1].position[0])
+
+
+def test_side_by_side_lockstep_runs_take_different_cpus(tmp_path, monkeypatch):
+    """A lockstep run pins itself and its firmware to one CPU, one that no other run
+    holds: two rigs started side by side must not share a CPU while another idles.
+    With every CPU held, a run shares its preferred one; a released CPU is free again."""
+    import os
+
+    from pivotrig.runner import CpuPin
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one CPU: lockstep runs are not pinned")
+    monkeypatch.setenv("PIVOTRIG_CPU_LOCKS", str(tmp_path))  # this test's own claims
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw0")  # prefers the first CPU
+    pins = [CpuPin() for _ in cpus]
+    try:
+        assert [p.cpu for p in pins] == cpus
+        extra = CpuPin()  # all held: shares the preferred CPU, holds no claim
+        assert extra.cpu == cpus[0]
+        extra.release()
+        pins[1].release()
+        again = CpuPin()
+        assert again.cpu == cpus[1]
+        again.release()
+    finally:
+        for p in pins:
+            p.release()
+    monkeypatch.setenv("PIVOTRIG_PIN", "0")
+    assert CpuPin().cpu is None
