@@ -24,6 +24,7 @@ temporary folder, or to ``--pivotrig-out DIR``. Items carry the markers
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -59,10 +60,12 @@ def _sim_seconds(item: pytest.Item) -> float | None:
             base = _baseline_of(target)
             info = yaml.safe_load((base / "bag" / "metadata.yaml").read_text()) if base else None
             ns = info["rosbag2_bagfile_information"]["duration"]["nanoseconds"]
-            return float(ns) * 1e-9
-        return float(yaml.safe_load(Path(target).read_text())["duration_s"])
+            seconds = float(ns) * 1e-9
+        else:
+            seconds = float(yaml.safe_load(Path(target).read_text())["duration_s"])
     except (OSError, ValueError, TypeError, KeyError, yaml.YAMLError):
         return None  # a malformed file: its item says so when it runs
+    return seconds if math.isfinite(seconds) else None
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
