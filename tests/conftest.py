@@ -40,15 +40,23 @@ def host_lib() -> Path:
 
 
 @pytest.fixture(scope="session")
-def param_default(host_lib: Path) -> Callable[[str], float]:
-    """``param_default(NAME)``: the firmware's default for a param, as the built firmware
-    has it (the host library after a reset), so no test restates a default."""
+def host_so(host_lib: Path) -> ctypes.CDLL:
+    """The host library (the firmware core built for this machine) with its reset and
+    param calls declared; a test module declares the other calls it uses."""
     so = ctypes.CDLL(str(host_lib))
     so.host_reset.argtypes = [ctypes.c_uint32]
     so.host_param_set.argtypes = [ctypes.c_char_p, ctypes.c_float]
     so.host_param_set.restype = ctypes.c_int
     so.host_param_get.argtypes = [ctypes.c_char_p]
     so.host_param_get.restype = ctypes.c_float
+    return so
+
+
+@pytest.fixture(scope="session")
+def param_default(host_so: ctypes.CDLL) -> Callable[[str], float]:
+    """``param_default(NAME)``: the firmware's default for a param, as the built firmware
+    has it (the host library after a reset), so no test restates a default."""
+    so = host_so
 
     def get(name: str) -> float:
         so.host_reset(200)

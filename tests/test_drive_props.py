@@ -27,13 +27,8 @@ U4 = ctypes.c_uint16 * 4
 
 
 @pytest.fixture(scope="module")
-def lib(host_lib):
-    so = ctypes.CDLL(str(host_lib))
-    so.host_reset.argtypes = [ctypes.c_uint32]
-    so.host_param_set.argtypes = [ctypes.c_char_p, ctypes.c_float]
-    so.host_param_set.restype = ctypes.c_int
-    so.host_param_get.argtypes = [ctypes.c_char_p]
-    so.host_param_get.restype = ctypes.c_float
+def lib(host_so):
+    so = host_so
     so.host_control_step.argtypes = [ctypes.c_float, ctypes.c_float, ctypes.c_float, U4,
                                      ctypes.c_uint64, F4, F4, F4, F4,
                                      ctypes.POINTER(ctypes.c_uint32)]

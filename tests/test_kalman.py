@@ -21,8 +21,8 @@ ANGLE_TOL_RAD = 1e-4
 
 
 @pytest.fixture(scope="module")
-def lib(host_lib: Path) -> ctypes.CDLL:
-    so = ctypes.CDLL(str(host_lib))
+def lib(host_so: ctypes.CDLL) -> ctypes.CDLL:
+    so = host_so
     fp = ctypes.POINTER(ctypes.c_float)
     so.host_filter_run.argtypes = [ctypes.c_float] * 4 + [ctypes.c_uint32] + [fp] * 6 + [
         ctypes.POINTER(ctypes.c_int32)]
