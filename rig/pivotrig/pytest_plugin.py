@@ -72,8 +72,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     """Under pytest-xdist, hand out the pivotrig items longest first (then the rest in
     their order): the classic longest-processing-time rule, so the workers finish
     together instead of one running a 150 s session while the other idles."""
-    if not (os.environ.get("PYTEST_XDIST_WORKER") or config.getoption("numprocesses",
-                                                                         default=None)):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # only xdist workers collect there
         return
     known = [(s, i) for i, s in enumerate(_sim_seconds(it) for it in items) if s is not None]
     if len(known) < 2:

@@ -339,7 +339,7 @@ def check_drive_crab(run: _Run, spec: dict[str, float]) -> list[Verdict]:
               & ((run.flags & _DRIVE_OFF_BITS) == 0))
     for k in range(4):
         judged &= run.steady_mask(k, run.tel_t)
-    guard = getattr(run, "guard_s", 0.0)
+    guard = run.guard_s
     if guard > 0.0 and len(run.joy["t_s"]):
         # real time: firmware and rig clocks agree only to within the guard, so a
         # sample that close after a stick change may show either side of it
