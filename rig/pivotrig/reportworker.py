@@ -4,8 +4,8 @@ filterpy pulls in scipy.stats (~1.4 s to import) and matplotlib another ~0.9 s;
 the rig estimate and the plot take a few hundred milliseconds more. A lockstep
 run spends most of its time waiting for the firmware, so this work overlaps it
 on the other core: :func:`start` launches ``python -m pivotrig.reportworker``
-(which imports both while the run goes on); :func:`estimate` and :func:`plot`
-then run there. One worker per rig process, reused by every run in it (the
+(which imports both while the run goes on); :func:`estimate_and_plot` then runs
+there. One worker per rig process, reused by every run in it (the
 pytest suite, bench loops). Requests and answers are pickles on the worker's
 stdin and stdout, one at a time, in order.
 
@@ -37,27 +37,16 @@ def _warm() -> None:
     from . import estimator, report  # noqa: F401
 
 
-def _estimate(params: dict[str, float], telemetry: dict[str, Any],
-              run_filter: bool = True) -> dict[str, Any]:
-    from .report import estimator_arrays_for
-
-    return estimator_arrays_for(params, telemetry, run_filter)
-
-
-def _plot(arrays: dict[str, Any], path: str, title: str) -> None:
-    from .report import plot
-
-    plot(arrays, path, title)
-
-
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
                        path: str, title: str) -> dict[str, Any]:
-    est = _estimate(params, arrays["telemetry"], run_filter)
-    _plot({**arrays, "estimator": est}, path, title)
+    from .report import estimator_arrays_for, plot
+
+    est = estimator_arrays_for(params, arrays["telemetry"], run_filter)
+    plot({**arrays, "estimator": est}, path, title)
     return est
 
 
-_JOBS = {"estimate": _estimate, "plot": _plot, "estimate_and_plot": _estimate_and_plot}
+_JOBS = {"estimate_and_plot": _estimate_and_plot}
 
 
 class _Worker:
@@ -143,21 +132,6 @@ def _submit(job: str, *args: Any) -> Future:
     else:
         threading.Thread(target=run, daemon=True).start()
     return fut
-
-
-def estimate(params: dict[str, float], telemetry: dict[str, Any],
-             run_filter: bool = True) -> Future:
-    """The rig's filterpy estimate over the raw pot telemetry (report.estimator_arrays);
-    run_filter=False (ideal pots) computes the raw angles only, here, without filterpy."""
-    if not run_filter:
-        f: Future = Future()
-        f.set_result(_estimate(params, telemetry, False))
-        return f
-    return _submit("estimate", params, telemetry)
-
-
-def plot(arrays: dict[str, Any], path: str, title: str) -> Future:
-    return _submit("plot", arrays, str(path), title)
 
 
 def estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
