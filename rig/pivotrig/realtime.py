@@ -7,7 +7,6 @@ motor commands as they arrive. Tick lateness is measured and reported.
 
 from __future__ import annotations
 
-import gc
 import math
 import threading
 import time
@@ -21,7 +20,7 @@ from .errors import LinkError, RigError
 from .link import MavLink
 from .plant import Plant
 from .protocol import codec
-from .runner import LockstepRun, RunResult
+from .runner import LockstepRun, RunResult, gc_paused
 
 POT_ID = 0x110
 STEER_ID = 0x120
@@ -236,15 +235,9 @@ class RealtimeRun(LockstepRun):
         events = sorted(self.drive.events, key=lambda e: e.t_s)
         jumps = list(self.drive.jump_times_s)
         n_ticks = round(self.drive.duration_s * self.physics_hz) + 1
-        gc_was = gc.isenabled()
-        gc.collect()
-        gc.disable()  # a collection in the loop is a late tick; collect after the run
-        try:
+        with gc_paused():  # a collection in the loop is a late tick
             self._run_ticks(rt, n_ticks, period_s, joy_every, truth_every, odom_every,
                             hb_every, events, jumps)
-        finally:
-            if gc_was:
-                gc.enable()
         self._restamp()
 
     def _handle(self, msgs: Any) -> None:

@@ -17,7 +17,8 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -278,6 +279,20 @@ class CpuPin:
                 pass
 
 
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Collect now, then no garbage collection until the block ends (a tick loop: a
+    collection in it is a pause); the collector's earlier state is restored."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 class FirmwareLost(Exception):
     """The firmware went away in the middle of a tick."""
 
@@ -465,14 +480,8 @@ class LockstepRun:
             self._connect(*self.target.start())
             self._pin_firmware()
             self._configure()
-            gc_was = gc.isenabled()
-            gc.collect()
-            gc.disable()  # the loop makes many small tuples: no collection pauses in it
-            try:
+            with gc_paused():  # the loop makes many small tuples: no collection pauses
                 self._loop()
-            finally:
-                if gc_was:
-                    gc.enable()
             self._drain()
         except (LinkError, OSError, CanError) as e:
             if self.target.wait_exit(1.0):
