@@ -149,6 +149,76 @@ def test_lockstep_is_deterministic(tmp_path, sitl_binary):
     assert math.isfinite(outs[0]["/pivot/truth"][-1][1].position[0])
 
 
+def _collections() -> tuple[list[int], object]:
+    """A list that gets the generation of every garbage collection from now on."""
+    import gc
+
+    seen: list[int] = []
+
+    def count(phase: str, info: dict) -> None:
+        if phase == "start":
+            seen.append(info["generation"])
+    gc.callbacks.append(count)
+    return seen, count
+
+
+def test_gc_paused_nests_and_restores():
+    """One collection when the outermost block starts, none inside (a nested block adds
+    none), the collector on again after it, also when the block raises."""
+    import gc
+
+    from pivotrig.runner import gc_paused
+
+    assert gc.isenabled()
+    seen, cb = _collections()
+    try:
+        with gc_paused():
+            assert not gc.isenabled() and seen == [2]
+            with gc_paused():
+                assert not gc.isenabled()
+            assert not gc.isenabled()
+            _ = [[i] for i in range(100_000)]  # would trigger collections
+            inside = list(seen)
+        assert inside == [2]
+        assert gc.isenabled()
+        with pytest.raises(ValueError), gc_paused():
+            raise ValueError("inside")
+        assert gc.isenabled()
+    finally:
+        gc.callbacks.remove(cb)
+
+
+def test_a_run_and_its_outputs_make_one_collection(tmp_path, sitl_binary, monkeypatch):
+    """run_scenario pauses the collector over the run, the bag, the report and the plot
+    (one full collection before it, none in it) and turns it back on afterwards."""
+    import gc
+
+    from pivotrig import runner
+
+    scn = load_scenario(SCENARIOS / "crab_steps.yaml")
+    seen, cb = _collections()
+    during: list[tuple[bool, int, int]] = []
+    write_outputs = runner.write_outputs
+
+    def watched(*args, **kw):
+        before = len(seen)
+        try:
+            return write_outputs(*args, **kw)
+        finally:
+            during.append((gc.isenabled(), before, len(seen)))
+    monkeypatch.setattr(runner, "write_outputs", watched)
+    try:
+        run_scenario(scn, tmp_path / "r", progress=False, binary=str(sitl_binary))
+    finally:
+        gc.callbacks.remove(cb)
+    assert seen.count(2) == 1, f"collections (generations): {seen}"
+    [(enabled, before, after)] = during
+    assert not enabled and before == after, "a collection while the outputs were written"
+    assert seen.index(2) < before  # the one full collection came before them
+    assert gc.isenabled()
+    assert (tmp_path / "r" / "report.png").exists()
+
+
 def test_side_by_side_lockstep_runs_take_different_cpus(tmp_path, monkeypatch):
     """A lockstep run pins itself and its firmware to one CPU, one that no other run
     holds: two rigs started side by side must not share a CPU while another idles.

@@ -358,7 +358,6 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
                       on_firmware_loss="abort", profile=profile)
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
-    result = run.run()
 
     def evaluate(arrays: Any) -> dict:
         timing = run.timing()
@@ -381,7 +380,10 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
             rep["verdict"] = "pass" if rep["passed"] else "fail"
         return rep
 
-    rep = write_outputs(out_dir, result, evaluate, f"{scn.name} (real time, {target.name})")
+    with gc_paused():  # the run and its outputs
+        result = run.run()
+        rep = write_outputs(out_dir, result, evaluate,
+                            f"{scn.name} (real time, {target.name})")
     return result, rep
 
 

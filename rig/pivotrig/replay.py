@@ -621,7 +621,7 @@ def replay(session_path: str | Path, out_dir: str | Path, baseline: str | Path |
     import time
 
     from . import report
-    from .runner import FirmwareTarget, LockstepRun, write_outputs
+    from .runner import FirmwareTarget, LockstepRun, gc_paused, write_outputs
     from .session import load_session
 
     wall0 = time.perf_counter()
@@ -632,50 +632,51 @@ def replay(session_path: str | Path, out_dir: str | Path, baseline: str | Path |
         if not ((bdir / "bag" / "metadata.yaml").exists() or (bdir / "metadata.yaml").exists()):
             raise RigError(f"{bdir}: baseline is not a run folder (no bag/metadata.yaml)")
     tolerances = _tolerances(tolerances) if tolerances else None
-    session = load_session(session_path, joy_map, topic)
-    fw = session.firmware_config(mode)
-    if params:
-        fw = type(fw)(**{**fw.__dict__, "params": {**fw.params, **params}})
-    plant = session.plant or PlantConfig()
-    drive = session.drive_input()
-    expect = session.expect if session.expect is not None else {"max_abs_angle_deg": 135.0}
-    scn = Scenario(name=session.name, duration_s=session.duration_s, path=str(session.path),
-                   firmware=fw, plant=plant, joystick=(), events=tuple(drive.events),
-                   expect=expect, joy_hz=drive.joy_hz)
-    target = FirmwareTarget(fw.rate_hz, binary=binary)
-    result = LockstepRun(fw, plant, drive, target, progress=progress, label=scn.name).run()
-    info = {"session": str(session.path), "kind": session.kind, "topic": session.topic,
-            "joy_map": session.joy_map, "mode_option": mode, "start_mode": fw.mode,
-            "joy_map_option": joy_map, "params": dict(params or {}),
-            "joystick_messages": len(session.t_us), "mode_events": sum(
-                1 for ev in session.events if ev.kind == "mode")}
-    result.record.metadata["scenario"] = {"name": scn.name, "path": scn.path, "expect": expect}
-    result.record.metadata["replay"] = info
+    with gc_paused():  # reading the session, the run, its outputs, the comparison
+        session = load_session(session_path, joy_map, topic)
+        fw = session.firmware_config(mode)
+        if params:
+            fw = type(fw)(**{**fw.__dict__, "params": {**fw.params, **params}})
+        plant = session.plant or PlantConfig()
+        drive = session.drive_input()
+        expect = session.expect if session.expect is not None else {"max_abs_angle_deg": 135.0}
+        scn = Scenario(name=session.name, duration_s=session.duration_s, path=str(session.path),
+                       firmware=fw, plant=plant, joystick=(), events=tuple(drive.events),
+                       expect=expect, joy_hz=drive.joy_hz)
+        target = FirmwareTarget(fw.rate_hz, binary=binary)
+        result = LockstepRun(fw, plant, drive, target, progress=progress, label=scn.name).run()
+        info = {"session": str(session.path), "kind": session.kind, "topic": session.topic,
+                "joy_map": session.joy_map, "mode_option": mode, "start_mode": fw.mode,
+                "joy_map_option": joy_map, "params": dict(params or {}),
+                "joystick_messages": len(session.t_us), "mode_events": sum(
+                    1 for ev in session.events if ev.kind == "mode")}
+        result.record.metadata["scenario"] = {"name": scn.name, "path": scn.path, "expect": expect}
+        result.record.metadata["replay"] = info
 
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.replay-", dir=out.parent))
-    try:
-        stage = staging / "out"
-        rep = write_outputs(stage, result, lambda arrays: report.evaluate(scn, arrays),
-                            f"{scn.name} (replay)")
-        rep["replay"] = info
-        cmp = None
-        has_png = False
-        if baseline is not None:
-            base_t, new_t = read_run_topics(baseline), read_run_topics(stage)
-            cmp = _compare(base_t, new_t, tolerances, baseline, out)
-            (stage / "compare.json").write_text(json.dumps(cmp, indent=2) + "\n")
-            has_png = plot_comparison(base_t, new_t, cmp, stage / "compare.png")
-            rep["baseline"] = {"dir": str(baseline), "verdict": cmp["verdict"],
-                               "failures": [f["detail"] for f in cmp["failures"]]}
-        (stage / "report.json").write_text(json.dumps(rep, indent=2, default=_json) + "\n")
-        write_html(stage, rep, cmp, has_png)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(stage, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        out = Path(out_dir)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.replay-", dir=out.parent))
+        try:
+            stage = staging / "out"
+            rep = write_outputs(stage, result, lambda arrays: report.evaluate(scn, arrays),
+                                f"{scn.name} (replay)")
+            rep["replay"] = info
+            cmp = None
+            has_png = False
+            if baseline is not None:
+                base_t, new_t = read_run_topics(baseline), read_run_topics(stage)
+                cmp = _compare(base_t, new_t, tolerances, baseline, out)
+                (stage / "compare.json").write_text(json.dumps(cmp, indent=2) + "\n")
+                has_png = plot_comparison(base_t, new_t, cmp, stage / "compare.png")
+                rep["baseline"] = {"dir": str(baseline), "verdict": cmp["verdict"],
+                                   "failures": [f["detail"] for f in cmp["failures"]]}
+            (stage / "report.json").write_text(json.dumps(rep, indent=2, default=_json) + "\n")
+            write_html(stage, rep, cmp, has_png)
+            if out.exists():
+                shutil.rmtree(out)
+            os.replace(stage, out)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     return ReplayResult(out, rep, cmp, time.perf_counter() - wall0)
 
 

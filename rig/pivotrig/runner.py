@@ -281,16 +281,22 @@ class CpuPin:
 
 @contextmanager
 def gc_paused() -> Iterator[None]:
-    """Collect now, then no garbage collection until the block ends (a tick loop: a
-    collection in it is a pause); the collector's earlier state is restored."""
-    was = gc.isenabled()
+    """Collect now, then no garbage collection until the block ends; the collector's
+    earlier state is restored. Around a tick loop a collection would be a pause; around
+    a whole run and its outputs it saves the rest: the bag, plot and comparison of a
+    150 s session would otherwise trigger ~400 collections (~0.15 s, most of it full
+    passes over every object the process holds) for garbage that is nearly all freed
+    by reference counting anyway. Inside an outer block (or with the collector already
+    off) it does nothing: the outer pause holds, with no second collection."""
+    if not gc.isenabled():
+        yield
+        return
     gc.collect()
     gc.disable()
     try:
         yield
     finally:
-        if was:
-            gc.enable()
+        gc.enable()
 
 
 class FirmwareLost(Exception):
@@ -742,11 +748,12 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                       progress=progress, label=scn.name,
                       on_firmware_loss=on_firmware_loss or scn.on_firmware_loss,
                       signing_key=signing_key)
-    result = run.run()
-    result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
-                                          "expect": scn.expect}
-    rep = None
-    if out_dir is not None:
-        rep = write_outputs(out_dir, result, lambda arrays: report.evaluate(scn, arrays),
-                            scn.name)
+    with gc_paused():  # the run and its outputs
+        result = run.run()
+        result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
+                                              "expect": scn.expect}
+        rep = None
+        if out_dir is not None:
+            rep = write_outputs(out_dir, result, lambda arrays: report.evaluate(scn, arrays),
+                                scn.name)
     return result, rep
