@@ -17,11 +17,17 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SOAK_S = 600.0
 
 
-def _rss_kb(pid: int) -> int:
+def _anon_kb(pid: int) -> int:
+    """The process's own resident memory (RssAnon: heap, stack, data), in kB. Not VmRSS:
+    that also counts file-backed pages (the binary's and libc's code), which the kernel
+    maps in 64 kB and more at a time the first time a code path runs. One soak run read
+    VmRSS 2208 kB for ten minutes, then 2296 kB in its last sample; sampled every 10 ms
+    over whole soak runs, RssAnon stayed at 136-140 kB while RssFile moved by 40-56 kB
+    as code paged in. That is not memory growing; a leak grows RssAnon."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith("RssAnon:"):
             return int(line.split()[1])
-    raise AssertionError("no VmRSS")
+    raise AssertionError("no RssAnon")
 
 
 def test_ten_minute_soak_loses_nothing_and_does_not_grow(sitl_binary):
@@ -44,7 +50,7 @@ def test_ten_minute_soak_loses_nothing_and_does_not_grow(sitl_binary):
             proc = target.proc.proc
             if proc is not None and proc.poll() is None:
                 try:
-                    rss.append(_rss_kb(proc.pid))
+                    rss.append(_anon_kb(proc.pid))
                 except (OSError, AssertionError):
                     pass
 
@@ -71,4 +77,4 @@ def test_ten_minute_soak_loses_nothing_and_does_not_grow(sitl_binary):
     assert len(rss) >= 8, f"too few memory samples: {rss}"
     early = max(rss[1:len(rss) // 4 + 1])
     late = max(rss[-len(rss) // 4:])
-    assert late <= early + 64, f"firmware RSS grew from {early} kB to {late} kB: {rss}"
+    assert late <= early + 64, f"firmware memory (RssAnon) grew from {early} kB to {late} kB: {rss}"
