@@ -68,6 +68,8 @@ def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool, seed: int 
         th = threading.Thread(target=rt.run, daemon=True)
         th.start()
         try:
+            # as a bench waits for the robot to power up: the plant is on the bus
+            assert rt.started.wait(10.0), "the real-time plant did not start"
             link = MavLink(proc.mavlink_url)
             try:
                 assert set_param(link, "FS_CAN_MS", FS_CAN_MS) == FS_CAN_MS

@@ -6,7 +6,10 @@ one-line errors naming the URL; a profile mismatch stops before anything moves."
 
 from __future__ import annotations
 
+import json
 import os
+import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,9 +18,11 @@ import time
 from pathlib import Path
 
 import pytest
+from pivotrig import rtsched
 from pivotrig.link import MavLink
 from pivotrig.protocol import FLAG_BITS
 from pivotrig.realtime import run_scenario_realtime
+from pivotrig.rtsched import DEFAULT_PRIORITY, busy_load
 from pivotrig.runner import FirmwareTarget
 from pivotrig.scenario import load_scenario
 from pivotrig.sitl import SitlProcess
@@ -28,30 +33,128 @@ SCENARIOS = REPO / "scenarios"
 CLI = [sys.executable, "-m", "pivotrig.cli"]
 
 
+def _fifo_permitted() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+needs_rt = pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here: "
+                              "grant it as `pivotrig run --realtime` says (setcap/limits.d)")
+
+
+@needs_rt
 @pytest.mark.parametrize("name", ["crab_steps", "snake_x"])
-def test_realtime_sitl_passes_the_lockstep_checks(name, tmp_path, sitl_binary):
+def test_realtime_sitl_passes_the_lockstep_checks_on_a_busy_machine(name, tmp_path, sitl_binary):
+    """Every core kept busy by ordinary (normal-priority) loops, as on a bench laptop or a
+    shared CI runner: the rig's own SCHED_FIFO keeps the ticks on time, so the run is
+    valid (p99 lateness <= 1 ms) and passes the same checks as in lockstep, first time."""
     scn = load_scenario(SCENARIOS / f"{name}.yaml")
-    # A shared machine can stall the plant now and then: the rig then marks the run
-    # "timing invalid" (that is its job, tested below). The checks are judged on a run
-    # with valid timing; up to two re-runs get one, and the invalid ones are reported.
-    invalid = []
-    for attempt in range(3):
-        target = FirmwareTarget(scn.firmware.rate_hz, binary=str(sitl_binary), lockstep=False)
-        out = tmp_path / f"{name}-{attempt}"
+    target = FirmwareTarget(scn.firmware.rate_hz, binary=str(sitl_binary), lockstep=False)
+    out = tmp_path / name
+    with busy_load(max_s=120) as pids:
+        assert all(os.sched_getscheduler(p) == os.SCHED_OTHER for p in pids)
         _, rep = run_scenario_realtime(scn, out, target, progress=False)
-        timing = rep["timing"]
-        assert timing["ticks"] >= scn.duration_s * 1000
-        if timing["valid"]:
-            break
-        assert rep["verdict"] == "timing invalid", rep["verdict"]
-        invalid.append(timing)
-    if invalid:
-        print(f"{name}: {len(invalid)} run(s) timing invalid before a valid one: {invalid}")
-    assert timing["valid"], f"timing invalid on this machine, 3 runs: {invalid}"
+    timing = rep["timing"]
+    assert timing["ticks"] >= scn.duration_s * 1000
+    sched = timing["sched"]
+    assert sched["policy"] == "SCHED_FIFO" and sched["priority"] == DEFAULT_PRIORITY, sched
+    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": DEFAULT_PRIORITY}, sched
+    assert sched["refused"] == [] and sched["memory_locked"] is True, sched
+    assert timing["valid"] and timing["p99_us"] <= 1000, timing
     failed = [e for e in rep["expectations"] if not e["passed"]]
     assert not failed, failed
     assert rep["verdict"] == "pass"
     assert (out / "bag").is_dir() and (out / "report.png").exists()
+    # the rig's thread is back at normal priority, its memory unlocked
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert "VmLck:\t       0 kB" in Path("/proc/self/status").read_text()
+
+
+SHORT = """name: short
+duration_s: 1.5
+firmware: {mode: crab}
+joystick:
+  - {t_s: 0, x: 0, y: 0, r: 0}
+  - {t_s: 0.5, x: 0.5, y: 0, r: 0}
+"""
+
+
+def _short_run(tmp_path: Path, *flags: str, prefix: tuple[str, ...] = ()) -> tuple:
+    scn = tmp_path / "short.yaml"
+    scn.write_text(SHORT)
+    out = tmp_path / "o"
+    r = subprocess.run([*prefix, *CLI, "run", str(scn), "--realtime", "--no-progress",
+                        "--out", str(out), *flags], capture_output=True, text=True,
+                       timeout=120, check=False)
+    rep = json.loads((out / "report.json").read_text()) if (out / "report.json").exists() else {}
+    return r, rep
+
+
+@needs_rt
+def test_realtime_run_reports_what_it_was_granted(tmp_path, sitl_binary):
+    r, rep = _short_run(tmp_path, "--firmware", str(sitl_binary), "--rt-priority", "31")
+    assert r.returncode in (0, 1, 3), r.stderr
+    sched = rep["timing"]["sched"]
+    assert (sched["policy"], sched["priority"], sched["memory_locked"]) == ("SCHED_FIFO", 31,
+                                                                             True), sched
+    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": 31}
+    assert "sched: SCHED_FIFO 31, memory locked; firmware SCHED_FIFO 31" in r.stdout
+    assert "refused" not in r.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("setpriv"),
+                    reason="drops CAP_SYS_NICE and CAP_IPC_LOCK with setpriv (root)")
+def test_refused_real_time_goes_on_and_says_how_to_grant_it(tmp_path, sitl_binary):
+    r, rep = _short_run(tmp_path, "--firmware", str(sitl_binary),
+                        prefix=("setpriv", "--bounding-set=-sys_nice,-ipc_lock"))
+    assert r.returncode in (0, 1, 3), r.stderr  # the run went on to a report
+    sched = rep["timing"]["sched"]
+    assert sched["policy"] == "SCHED_OTHER" and sched["memory_locked"] is False, sched
+    assert sched["requested"] is True and sched["firmware"]["policy"] == "SCHED_OTHER"
+    said = [ln for ln in r.stderr.splitlines() if "real time" in ln]
+    assert len(said) == 1, r.stderr
+    for what in ("SCHED_FIFO 20", "mlockall", "the firmware", "setcap", "limits.d", "--no-rt"):
+        assert what in said[0], (what, said[0])
+    assert "normal priority (SCHED_FIFO refused)" in r.stdout
+
+
+def test_no_rt_asks_for_nothing(tmp_path, sitl_binary):
+    r, rep = _short_run(tmp_path, "--firmware", str(sitl_binary), "--no-rt")
+    assert r.returncode in (0, 1, 3), r.stderr
+    sched = rep["timing"]["sched"]
+    assert sched["requested"] is False and sched["policy"] == "SCHED_OTHER", sched
+    assert sched["firmware"]["policy"] == "SCHED_OTHER"
+    assert "refused" not in r.stderr and "sched: normal priority (--no-rt)" in r.stdout
+
+
+@needs_rt
+def test_firmware_runs_fifo_with_the_rttime_guard(sitl_binary):
+    """pivot-sitl --realtime gets SCHED_FIFO and RLIMIT_RTTIME (a runaway gets SIGXCPU,
+    then SIGKILL, instead of freezing the machine); a lockstep one gets neither."""
+    with SitlProcess(binary=sitl_binary, lockstep=False) as s:
+        assert os.sched_getscheduler(s.proc.pid) == os.SCHED_FIFO
+        soft, hard = resource.prlimit(s.proc.pid, resource.RLIMIT_RTTIME)
+        assert 0 < soft <= hard <= 1_000_000, (soft, hard)
+    with SitlProcess(binary=sitl_binary, lockstep=True) as s:
+        assert os.sched_getscheduler(s.proc.pid) == os.SCHED_OTHER
+
+
+def test_a_loop_far_behind_still_sleeps_before_every_tick(monkeypatch):
+    """The other guard: a SCHED_FIFO loop that can no longer keep up never spins; one a
+    few ticks behind catches up without giving the CPU (and the GIL) away."""
+    slept: list[float] = []
+    monkeypatch.setattr(rtsched.time, "sleep", slept.append)
+    pacer = rtsched.Pacer(0.001)
+    pacer.t0 -= 0.003  # three ticks behind: catch up
+    assert [pacer.wait(n)[1] >= 1000 for n in range(2)] == [True, True] and slept == []
+    pacer.t0 -= 1.0  # a second behind: a runaway
+    lateness = [pacer.wait(n)[1] for n in range(5)]
+    assert slept == [rtsched.MIN_YIELD_S] * 5 and rtsched.MIN_YIELD_S > 0
+    assert all(late >= 990_000 for late in lateness), lateness
 
 
 def test_interrupted_run_leaves_robot_stopped_and_firmware_reports_link_loss(tmp_path,

@@ -137,6 +137,11 @@ def _mav_module() -> ModuleType:
             f"(protocol/gen.py python rig/pivotrig/_generated) [{e}]") from e
 
 
+def load_dialect() -> None:
+    """Load the dialect now (it loads on first use otherwise): before a real-time loop."""
+    _mav_module()
+
+
 class _LazyMav:
     def __getattr__(self, name: str):
         return getattr(_mav_module(), name)

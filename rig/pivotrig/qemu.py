@@ -27,6 +27,7 @@ from typing import Any
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
+from .rtsched import NO_RT, RtConfig, apply_to_process, can_lock_memory
 from .sitl import ManagedProcess
 
 DEFAULT_IMAGE = REPO_DIR / "build-m4" / "pivot-m4.elf"
@@ -82,13 +83,15 @@ class QemuProcess(ManagedProcess):
 
     def __init__(self, image: str | os.PathLike[str] | None = None, rate_hz: int = 200,
                  lockstep: bool = True, qemu: str | None = None,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None, rt: RtConfig | None = None) -> None:
         if not 10 <= rate_hz <= 2000:
             raise ValueError(f"rate_hz {rate_hz}: the M4 firmware runs at 10..2000 Hz")
         self.image = find_image(image)
         self.qemu = find_qemu(qemu)
         self.rate_hz = rate_hz
         self.lockstep = lockstep
+        # real time: SCHED_FIFO for QEMU's threads, its memory locked where permitted
+        self.rt = NO_RT if lockstep else (rt if rt is not None else RtConfig())
         self.extra_args = list(extra_args or [])
         self.proc: subprocess.Popen[bytes] | None = None
         self.args: list[str] = []
@@ -103,7 +106,14 @@ class QemuProcess(ManagedProcess):
                 "-serial", f"tcp:127.0.0.1:{p_mav},server=on,wait=on,nodelay=on",
                 "-serial", f"tcp:127.0.0.1:{p_can},server=on,wait=on,nodelay=on",
                 "-device", boot_loader_arg(self.lockstep, self.rate_hz),
-                "-kernel", str(self.image), *self.extra_args]
+                "-kernel", str(self.image), *self._mem_lock(), *self.extra_args]
+
+    def _mem_lock(self) -> list[str]:
+        """QEMU's own mlockall (it exits when refused, so only where permitted), with a
+        32 MB translation cache: the 1 GiB default would be locked (resident) whole."""
+        if not (self.rt.enabled and can_lock_memory()):
+            return []
+        return ["-overcommit", "mem-lock=on", "-accel", "tcg,tb-size=32"]
 
     def _pump(self, stream: Any, sink: deque[str]) -> None:
         for raw in iter(stream.readline, b""):
@@ -135,6 +145,8 @@ class QemuProcess(ManagedProcess):
                                         f"after {timeout:.0f} s: {self._err()}")
                 self._listening.wait(0.01)
             if self._listening.is_set():
+                # QEMU waits for the rig now, before its vCPU thread exists: they inherit it
+                self.rt_refused = apply_to_process(self.proc.pid, self.rt)
                 self.mavlink_url = f"tcp:127.0.0.1:{p_mav}"
                 self.can_channel = f"127.0.0.1:{p_can}"
                 return self

@@ -19,7 +19,8 @@ from .canbus import PivotTcpBus
 from .errors import LinkError, RigError
 from .link import MavLink
 from .plant import Plant
-from .protocol import codec
+from .protocol import codec, load_dialect
+from .rtsched import Obtained, Pacer, RtConfig, firmware_sched, realtime
 from .runner import LockstepRun, RunResult, gc_paused
 
 POT_ID = 0x110
@@ -44,16 +45,23 @@ class Lateness:
 class RealtimePlant:
     """Drive a Plant from the wall clock on a CAN bus until stop() or duration."""
 
-    def __init__(self, plant: Plant, bus: can.BusABC, physics_hz: int = 1000) -> None:
+    def __init__(self, plant: Plant, bus: can.BusABC, physics_hz: int = 1000,
+                 rt: RtConfig | None = None) -> None:
         self.plant = plant
         self.bus = bus
         self.period_s = 1.0 / physics_hz
+        self.rt = rt if rt is not None else RtConfig()
+        self.sched = Obtained()  # what the tick loop got (set by run)
         self.lateness = Lateness()
         self.frames_rx = 0
         self._stop = threading.Event()
+        self.started = threading.Event()  # set once the first pots have gone out
         self._pot = codec("POT_FEEDBACK")
         self._steer = codec("STEER_CMD")
         self._drive = codec("DRIVE_CMD")
+        # the MAVLink dialect (6,000 lines) loads lazily: load it now, before the tick loop
+        # runs, so no thread of this process holds the GIL for an import while it ticks
+        load_dialect()
 
     def stop(self) -> None:
         self._stop.set()
@@ -91,27 +99,33 @@ class RealtimePlant:
             elif fid == DRIVE_ID and len(data) == 8:
                 self.plant.set_commands(None, [v * inv for v in self._drive.decode_raw(data)])
 
-    def run(self, duration_s: float | None = None, on_tick=None) -> None:
-        t0 = time.monotonic()
-        n = 0
-        while not self._stop.is_set():
-            due = t0 + n * self.period_s
-            now = time.monotonic()
-            if now < due:
-                time.sleep(due - now)
-                now = time.monotonic()
-            late_us = int((now - due) * 1e6)
-            if late_us > int(self.period_s * 1e6):
-                self.lateness.missed += 1
-            self.lateness.samples_us.append(late_us)
-            self._recv()
-            self.plant.step(None, None, self.period_s)
-            self._send_pots()
-            if on_tick is not None:
-                on_tick(n, now - t0)
-            n += 1
-            if duration_s is not None and n * self.period_s >= duration_s:
-                break
+    def run(self, duration_s: float | None = None, on_tick=None, on_start=None) -> None:
+        """The tick loop, under SCHED_FIFO where permitted (``self.rt``), in the calling
+        thread; ``self.sched`` says what it got (``on_start(sched)`` once it is known)."""
+        with realtime(self.rt) as self.sched:
+            if on_start is not None:
+                on_start(self.sched)
+            self.sched.warn_refused()
+            # the plant comes alive now: what the firmware sent before went to no motor
+            # (a backlog of boot-time zero commands would look like a limp steering)
+            self.drain()
+            pacer = Pacer(self.period_s)
+            n = 0
+            while not self._stop.is_set():
+                now, late_us = pacer.wait(n)
+                if late_us > int(self.period_s * 1e6):
+                    self.lateness.missed += 1
+                self.lateness.samples_us.append(late_us)
+                self._recv()
+                self.plant.step(None, None, self.period_s)
+                self._send_pots()
+                if n == 0:
+                    self.started.set()
+                if on_tick is not None:
+                    on_tick(n, now - pacer.t0)
+                n += 1
+                if duration_s is not None and n * self.period_s >= duration_s:
+                    break
 
 
 # --------------------------------------------------------------------------- a real-time run
@@ -148,6 +162,9 @@ class BoardTarget:
     def kill(self) -> None:
         raise RigError("firmware_kill needs a firmware process (sitl or qemu), not a board")
 
+    def sched(self) -> dict[str, Any]:
+        return {}  # the board schedules itself
+
     def stop(self) -> None:
         pass
 
@@ -178,8 +195,11 @@ class RealtimeRun(LockstepRun):
     pin_cpu = False  # two clocks, not a ping-pong: let the scheduler spread them
 
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
-                 profile: dict[str, Any] | None = None, **kw: Any) -> None:
+                 profile: dict[str, Any] | None = None, rt: RtConfig | None = None,
+                 **kw: Any) -> None:
         super().__init__(*args, **kw)
+        self.rt = rt if rt is not None else RtConfig()
+        self.sched = Obtained()
         self.profile = profile or {}
         self.preflight_checked: list[str] = []
         self.lateness_bound_us = lateness_bound_us
@@ -199,7 +219,8 @@ class RealtimeRun(LockstepRun):
         if opener is None:
             super()._connect(mav_url, can_channel)  # SITL, QEMU: pivot_tcp (+ QEMU's boot wait)
             return
-        self.link = MavLink(mav_url, signing_key=self.signing_key)
+        # a board the user named: a robot radio's address is fine here (and only here)
+        self.link = MavLink(mav_url, signing_key=self.signing_key, remote_ok=True)
         self.bus = opener(can_channel)
 
     def _configure(self) -> None:
@@ -235,7 +256,11 @@ class RealtimeRun(LockstepRun):
         events = sorted(self.drive.events, key=lambda e: e.t_s)
         jumps = list(self.drive.jump_times_s)
         n_ticks = round(self.drive.duration_s * self.physics_hz) + 1
-        with gc_paused():  # a collection in the loop is a late tick
+        # a collection in the loop is a late tick; SCHED_FIFO keeps a busy machine out
+        with gc_paused(), realtime(self.rt) as self.sched:
+            firmware_sched(self.sched, self.target.sched(), self.rt,
+                           f"the firmware ({self.target.name})")
+            self.sched.warn_refused()
             self._run_ticks(rt, n_ticks, period_s, joy_every, truth_every, odom_every,
                             hb_every, events, jumps)
         self._restamp()
@@ -271,7 +296,8 @@ class RealtimeRun(LockstepRun):
         link, plant, rec = self.link, self.plant, self.record
         assert link is not None
         ei = ji = 0
-        t0 = time.monotonic()
+        pacer = Pacer(period_s)
+        t0 = pacer.t0
         fw_us, seen_at = self._status_at
         self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)
         self._t0 = t0
@@ -281,12 +307,7 @@ class RealtimeRun(LockstepRun):
             if self._stop.is_set():
                 self.interrupted = True
                 break
-            due = t0 + n * period_s
-            now = time.monotonic()
-            if now < due:
-                time.sleep(due - now)
-                now = time.monotonic()
-            late_us = int((now - due) * 1e6)
+            now, late_us = pacer.wait(n)
             self.lateness.samples_us.append(late_us)
             if late_us > period_s * 1e6:
                 self.lateness.missed += 1
@@ -342,20 +363,23 @@ class RealtimeRun(LockstepRun):
         s = self.lateness.summary()
         s["bound_p99_us"] = self.lateness_bound_us
         s["valid"] = bool(s["p99_us"] <= self.lateness_bound_us)
+        s["sched"] = self.sched.as_dict()
         return s
 
 
 def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = True,
                           signing_key: bytes | None = None,
                           stop_event: threading.Event | None = None,
-                          profile: dict[str, Any] | None = None) -> tuple[RunResult, dict]:
-    """A scenario in real time against target (SITL --realtime, QEMU, a board)."""
+                          profile: dict[str, Any] | None = None,
+                          rt: RtConfig | None = None) -> tuple[RunResult, dict]:
+    """A scenario in real time against target (SITL --realtime, QEMU, a board); rt is
+    what the tick loop asks for (default SCHED_FIFO 20, NO_RT for ``--no-rt``)."""
     from . import report
     from .runner import DriveInput, write_outputs
 
     run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name, signing_key=signing_key,
-                      on_firmware_loss="abort", profile=profile)
+                      on_firmware_loss="abort", profile=profile, rt=rt)
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
 

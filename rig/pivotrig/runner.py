@@ -32,6 +32,7 @@ from .plant import Plant
 from .protocol import MODES, codec, mav
 from .qemu import QemuProcess
 from .record import RunRecord
+from .rtsched import RtConfig
 from .scenario import Event, Joystick, Scenario
 from .sitl import SitlProcess
 
@@ -106,6 +107,10 @@ class ProcessTarget:
     def stop(self) -> None:
         self.proc.stop()
 
+    def sched(self) -> dict[str, Any]:
+        """The firmware process's scheduling policy, as the kernel reports it."""
+        return self.proc.sched()
+
 
 class FirmwareTarget(ProcessTarget):
     """Where the firmware runs: a pivot-sitl process (lockstep).
@@ -119,10 +124,12 @@ class FirmwareTarget(ProcessTarget):
 
     def __init__(self, rate_hz: int, binary: str | None = None,
                  params_file: str | os.PathLike[str] | None = None,
-                 signing_key: bytes | None = None, lockstep: bool = True) -> None:
+                 signing_key: bytes | None = None, lockstep: bool = True,
+                 rt: RtConfig | None = None) -> None:
         self.rate_hz = rate_hz
         self.binary = binary
         self.lockstep = lockstep
+        self.rt = rt
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         if params_file is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="pivot-params-")
@@ -133,7 +140,7 @@ class FirmwareTarget(ProcessTarget):
 
     def _new_proc(self) -> SitlProcess:
         return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=self.lockstep,
-                           params_file=self.params_file, extra_args=self.extra)
+                           params_file=self.params_file, extra_args=self.extra, rt=self.rt)
 
     def stop(self) -> None:
         self.proc.stop()
@@ -158,14 +165,17 @@ class QemuTarget(ProcessTarget):
     telemetry_hz_max = 50
     pot_hz_max = 200  # real time: POT_FEEDBACK at 1 kHz would fill the ~10 kB/s UART
 
-    def __init__(self, rate_hz: int, image: str | None = None, lockstep: bool = True) -> None:
+    def __init__(self, rate_hz: int, image: str | None = None, lockstep: bool = True,
+                 rt: RtConfig | None = None) -> None:
         self.rate_hz = rate_hz
         self.image = image
         self.lockstep = lockstep
+        self.rt = rt
         self.proc = self._new_proc()
 
     def _new_proc(self) -> QemuProcess:
-        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=self.lockstep)
+        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=self.lockstep,
+                           rt=self.rt)
 
     def wait_ready(self, link: MavLink) -> list[Any]:
         """After both links are connected: the boot messages (see qemu.py)."""

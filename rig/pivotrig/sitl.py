@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from .errors import FirmwareError
 from .protocol import REPO_DIR
+from .rtsched import NO_RT, RtConfig, apply_to_process, policy_of
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -36,6 +37,12 @@ class ManagedProcess:
     exit_label = ""
     proc: subprocess.Popen[bytes] | None
     _threads: list[threading.Thread]
+    rt: RtConfig = NO_RT  # real time: SCHED_FIFO for the process (lockstep never)
+    rt_refused: str | None = None  # why SCHED_FIFO was refused, if it was
+
+    def sched(self) -> dict[str, object]:
+        """The scheduling policy the kernel reports for the process ({} when not running)."""
+        return policy_of(self.proc.pid) if self.alive() and self.proc is not None else {}
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -86,8 +93,11 @@ class SitlProcess(ManagedProcess):
 
     def __init__(self, binary: str | os.PathLike[str] | None = None, rate_hz: int = 200,
                  lockstep: bool = True, params_file: str | os.PathLike[str] | None = None,
-                 mavlink_port: int = 0, can_port: int = 0, extra_args: list[str] | None = None):
+                 mavlink_port: int = 0, can_port: int = 0, extra_args: list[str] | None = None,
+                 rt: RtConfig | None = None):
         self.binary = find_binary(binary)
+        # real time asks for SCHED_FIFO unless told not to; lockstep never does
+        self.rt = NO_RT if lockstep else (rt if rt is not None else RtConfig())
         self.args = [str(self.binary), "--mavlink-port", str(mavlink_port),
                      "--can", f"tcp:127.0.0.1:{can_port}",
                      "--lockstep" if lockstep else "--realtime", "--rate-hz", str(rate_hz)]
@@ -134,6 +144,7 @@ class SitlProcess(ManagedProcess):
                              daemon=True)
         t.start()
         self._threads.append(t)
+        self.rt_refused = apply_to_process(self.proc.pid, self.rt)
         return self
 
     def _fail_start(self, what: str) -> None:
