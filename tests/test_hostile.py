@@ -128,3 +128,37 @@ def test_signing_unsigned_client_cannot_drive_or_set_params(sitl_binary, param_d
         finally:
             for o in intruders:
                 o.close()
+
+
+def test_signing_replayed_signed_messages_never_move_a_motor(sitl_binary):
+    """A signed MANUAL_CONTROL recorded off the wire and sent again, later, on the same
+    or another connection, is rejected (its timestamp is not newer than the stream's)
+    and counted; drive and pivots keep what the live, signed stick says."""
+    with Stepper(binary=str(sitl_binary), signing_key=KEY) as st:
+        st.link.manual_control(0.0, 0.0, 0.0)
+        st.tick(5)
+        # forward at 0.8: recorded as the bytes the rig put on the wire
+        fwd = mav.MAVLink_manual_control_message(1, 800, 0, 0, 0, 0)
+        recorded = fwd.pack(st.link.mav)
+        st.link.mav.seq = (st.link.mav.seq + 1) % 256
+        st.link.write(recorded)
+        st.tick(20)
+        assert [round(d, 2) for d in st.status().drive_cmd] == [0.8, -0.8, -0.8, 0.8]
+        st.link.manual_control(0.0, 0.0, 0.0)
+        st.tick(20)
+        assert max(abs(d) for d in st.status().drive_cmd) == 0.0
+        before = st.counters().mav_unsigned
+        other = MavLink(st.proc.mavlink_url)
+        try:
+            other.write(recorded)  # a replay from another connection ...
+            st.link.write(recorded)  # ... and on the rig's own
+            deadline = time.monotonic() + 5.0
+            while st.counters().mav_unsigned < before + 2 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert st.counters().mav_unsigned == before + 2, "both replays counted"
+            st.tick(20)
+            s = st.status()
+            assert max(abs(d) for d in s.drive_cmd) == 0.0, f"a replay drove: {s.drive_cmd}"
+            assert max(abs(_deg(a)) for a in s.setpoint_rad) < 0.01
+        finally:
+            other.close()

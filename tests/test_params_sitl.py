@@ -243,14 +243,15 @@ def test_storage_survives_restart_reload_save_and_faults(sitl_binary, tmp_path, 
 # ---------------------------------------------------------------- MAVProxy
 
 @contextmanager
-def mavproxy(url: str, cwd: Path) -> Iterator[tuple[subprocess.Popen, queue.Queue]]:
+def mavproxy(url: str, cwd: Path, modules: str = "param") -> Iterator[tuple[subprocess.Popen,
+                                                                         queue.Queue]]:
     exe = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) or shutil.which(
         "mavproxy.py")
     if exe is None:
         pytest.fail("mavproxy.py not found: install the test extras (pip install -e .[test])")
     port = url.rsplit(":", 1)[1]
     proc = subprocess.Popen([sys.executable, exe, "--master", f"tcp:127.0.0.1:{port}",
-                             "--no-state", "--default-modules=param", "--mav20"],
+                             "--no-state", f"--default-modules={modules}", "--mav20"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, cwd=cwd, bufsize=1)
     lines: queue.Queue = queue.Queue()

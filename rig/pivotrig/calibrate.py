@@ -121,6 +121,7 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
               progress: Callable[[float, str], None] | None = None,
               timeout_s: float | None = None) -> CalibrationResult:
     """Run the firmware's pot-offset calibration; the wheels must already be straight.
+    Stall faults are cleared first (see below); a jammed pivot fails the polarity check.
 
     cal_time_ms: set CAL_TIME_MS first (else the firmware's value is used).
     progress(fraction, last_message) is called a few times a second.
@@ -136,6 +137,10 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
     deadline_s = timeout_s if timeout_s is not None else expected_s + 10.0
 
     messages: list[str] = []
+    # wheels held straight by hand or a jig while the firmware steered may have been
+    # judged stalled (that steering motor off until cleared); the calibration's own
+    # polarity move then proves each pivot turns, so start from cleared faults
+    link.command_long(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)
     link.command_long(mav.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, CAL_PARAM5, 0, 0)
     t0 = time.monotonic()
     ack = None

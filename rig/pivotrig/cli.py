@@ -30,12 +30,15 @@ def _print_report(rep: dict, out: Path) -> None:
     print(f"  plot:   {out / 'report.png'}")
 
 
-def _signing_key(text: str | None) -> bytes | None:
+def signing_key_arg(text: str | None) -> bytes | None:
     """A MAVLink 2 signing key: 64 hex digits, or @FILE holding them."""
     if not text:
         return None
     if text.startswith("@"):
-        text = Path(text[1:]).read_text().strip()
+        try:
+            text = Path(text[1:]).read_text().strip()
+        except (OSError, UnicodeError) as e:
+            raise RigError(f"--signing-key {text}: cannot read the key file: {e}") from None
     try:
         key = bytes.fromhex(text)
     except ValueError:
@@ -43,6 +46,56 @@ def _signing_key(text: str | None) -> bytes | None:
     if len(key) != 32:
         raise RigError("--signing-key: expected 64 hex digits (a 32-byte key) or @FILE")
     return key
+
+
+class Progress:
+    """Progress that fits where it goes: a bar redrawn in place on a terminal; elsewhere
+    (a log file, a pipe, CI) one line each time the phase (the message) changes."""
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self._shown: tuple[int, str] | None = None
+        self._drawn = False
+
+    def __call__(self, frac: float, msg: str) -> None:
+        now = (int(frac * 100), msg)
+        if now == self._shown or (not self.tty and self._shown and self._shown[1] == msg):
+            return
+        self._shown = now
+        if self.tty:
+            bar = "#" * int(frac * 30)
+            self.stream.write(f"\r  [{bar:<30}] {now[0]:3d}%  {msg[:50]:<50}")
+            self._drawn = True
+        else:
+            self.stream.write(f"  {now[0]:3d}%  {msg}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def add_rt_args(p: argparse.ArgumentParser) -> None:
+    """--no-rt and --rt-priority, for every subcommand with a real-time loop."""
+    p.add_argument("--no-rt", action="store_true",
+                   help="real time: do not ask for SCHED_FIFO and locked memory")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="real time: the SCHED_FIFO priority of the plant loop and the "
+                   "firmware process (1..99, default 20)")
+
+
+def rt_config(args: argparse.Namespace):  # -> rtsched.RtConfig
+    from .rtsched import DEFAULT_PRIORITY, NO_RT, RtConfig
+
+    if args.no_rt:
+        return NO_RT
+    try:
+        return RtConfig(priority=DEFAULT_PRIORITY if args.rt_priority is None
+                        else args.rt_priority)
+    except ValueError as e:
+        raise RigError(str(e)) from None
 
 
 def _confirm(what: str, yes: bool) -> None:
@@ -62,6 +115,7 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     from .realtime import BoardTarget, load_profile, run_scenario_realtime
     from .runner import FirmwareTarget
 
+    rt = rt_config(args)
     profile = load_profile(args.profile) if args.profile else {}
     if args.target == "board":
         mav_url = args.mavlink or profile.get("mavlink")
@@ -69,29 +123,31 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
         if not mav_url or not can_spec:
             raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
                            "[@BITRATE] (or a --profile with mavlink and can)")
-        key = key or _signing_key(profile.get("signing_key"))
+        key = key or signing_key_arg(profile.get("signing_key"))
         target: object = BoardTarget(mav_url, can_spec)
         _confirm(f"About to drive the board on {mav_url} (CAN {can_spec}) in real time for "
                  f"{scn.duration_s:g} s with scenario {scn.name}: pivots and wheels WILL move. "
                  "Robot on blocks, area clear?", args.yes)
     elif args.target == "sitl":
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
-                                lockstep=False)
+                                lockstep=False, rt=rt)
     else:
         from .runner import QemuTarget
 
-        target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False)
+        target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False, rt=rt)
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         _result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
-                                             signing_key=key, stop_event=stop, profile=profile)
+                                             signing_key=key, stop_event=stop, profile=profile,
+                                             rt=rt)
     finally:
         signal.signal(signal.SIGINT, prev)
     _print_report(rep, out)
     t = rep["timing"]
     print(f"  timing: tick lateness p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, "
           f"max {t['max_us']:.0f} us, missed {t['missed']} ({'valid' if t['valid'] else 'INVALID'})")
+    print(f"  {sched_summary(t['sched'])}")
     if rep.get("verdict") == "timing invalid":
         print(f"{scn.name}: TIMING INVALID (p99 lateness above {t['bound_p99_us']:.0f} us): "
               "no verdict")
@@ -102,13 +158,19 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     return 0 if rep.get("passed") else EXIT_FAIL
 
 
+def sched_summary(sched: dict) -> str:
+    from .rtsched import Obtained
+
+    return Obtained(**sched).summary()
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
     from .scenario import load_scenario
 
     scn = load_scenario(args.scenario)
     out = Path(args.out)
-    key = _signing_key(args.signing_key)
+    key = signing_key_arg(args.signing_key)
     if args.realtime or args.target == "board":
         return cmd_run_realtime(args, scn, out, key)
     result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware,
@@ -134,8 +196,11 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         scn = load_scenario(args.scenario)
         fw, plant_cfg = scn.firmware, scn.plant
     lft = plant_cfg.lft if plant_cfg.lft is not None else fw.lft
+    rt_cfg = rt_config(args)
+    key = signing_key_arg(args.signing_key)
     proc = SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
-                       mavlink_port=args.mavlink_port, params_file=args.params)
+                       mavlink_port=args.mavlink_port, params_file=args.params, rt=rt_cfg,
+                       extra_args=["--signing-key", key.hex()] if key else None)
     with proc:
         bus = PivotTcpBus(channel=proc.can_channel)
         if args.jig:
@@ -144,10 +209,14 @@ def cmd_sitl(args: argparse.Namespace) -> int:
             plant = JigPlant(plant_cfg, lft)  # pivots held at 0 until a calibration starts
         else:
             plant = Plant(plant_cfg, lft)
-        rt = RealtimePlant(plant, bus)
+        rt = RealtimePlant(plant, bus, rt=rt_cfg)
         print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
               f"plant on CAN {proc.can_channel}")
         print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
+        if key:
+            print("  MAVLink 2 signing on: MANUAL_CONTROL, COMMAND_LONG and PARAM_SET must be "
+                  "signed with the key (MAVProxy: `signing key PASSPHRASE`, where the key is "
+                  "sha256(PASSPHRASE))")
         print("  Ctrl-C stops")
         sys.stdout.flush()
         stop = threading.Event()
@@ -159,10 +228,18 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, _stop)
         signal.signal(signal.SIGTERM, _stop)
         try:
-            rt.run(duration_s=args.duration)
+            rt.run(duration_s=args.duration, on_start=lambda got: announce_sched(got, proc, rt_cfg))
         finally:
             bus.shutdown()
     return 0
+
+
+def announce_sched(got, proc, cfg) -> None:
+    """The plant loop's and the firmware's scheduling, one line, once known."""
+    from .rtsched import firmware_sched
+
+    firmware_sched(got, proc.sched(), cfg, "the firmware (pivot-sitl)")
+    print(f"  {got.summary()}", flush=True)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -175,23 +252,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         except EOFError:
             raise RigError("calibrate: no operator input (stdin closed): use --yes to skip "
                            "the prompt") from None
-    link = MavLink(args.url)
+    link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
+    progress = None if args.no_progress else Progress(sys.stdout)
     try:
-        shown: list[tuple[int, str]] = []
-
-        def _progress(frac: float, msg: str) -> None:
-            now = (int(frac * 100), msg)
-            if shown and shown[-1] == now:
-                return
-            shown[:] = [now]
-            bar = "#" * int(frac * 30)
-            print(f"\r  [{bar:<30}] {now[0]:3d}%  {msg[:50]:<50}", end="", flush=True)
-
-        res = calibrate(link, cal_time_ms=args.cal_time_ms,
-                        progress=None if args.no_progress else _progress)
+        res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
     finally:
-        if not args.no_progress:
-            print()
+        if progress is not None:
+            progress.close()
         link.close()
     print(format_result(res))
     return 0 if res.stored else EXIT_FAIL
@@ -224,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: the scenario's on_firmware_loss, else abort)")
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE); "
                    "the firmware is started with it and the rig signs")
+    add_rt_args(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sitl", help="firmware + plant in real time for a ground station")
@@ -235,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jig", action="store_true",
                    help="an alignment jig holds the pivots at true 0 until the firmware goes "
                         "limp for a calibration (rehearse `pivotrig calibrate`)")
+    s.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE): "
+                   "the firmware accepts only signed MANUAL_CONTROL, COMMAND_LONG, PARAM_SET")
+    add_rt_args(s)
     s.set_defaults(func=cmd_sitl)
 
     from .replay import add_subcommands  # replay, record
@@ -247,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--yes", action="store_true", help="skip the alignment prompt (automation)")
     c.add_argument("--cal-time-ms", type=int, help="set CAL_TIME_MS (sampling time) first")
     c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware (64 hex digits "
+                   "or @FILE): the rig signs what it sends")
     c.set_defaults(func=cmd_calibrate)
     return p
 

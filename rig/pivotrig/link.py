@@ -1,8 +1,11 @@
 """The MAVLink link to the firmware (pymavlink, the generated pivot dialect).
 
 A link is one URL, as with pymavlink's ``mavlink_connection()``:
-``tcp:127.0.0.1:5760`` (SITL, QEMU) or ``serial:/dev/ttyACM0:115200`` (bench).
-Only loopback addresses are accepted for TCP.
+``tcp:127.0.0.1:5760`` (SITL, QEMU), ``serial:/dev/ttyACM0:115200`` (bench), and for
+a board behind a robot radio ``tcp:HOST:PORT``, ``udpin:HOST:PORT`` (listen there; the
+board's packets name the peer) or ``udpout:HOST:PORT`` (send there). Only loopback
+addresses are accepted unless the caller says the user named a board
+(``remote_ok=True``, ``--target board`` and ``calibrate --url``).
 """
 
 from __future__ import annotations
@@ -27,25 +30,68 @@ def _axis(v: float) -> int:
     return max(-1000, min(1000, round(v * 1000.0)))
 
 
+def _host_port(url: str, rest: str, remote_ok: bool) -> tuple[str, int]:
+    """HOST:PORT of a network URL, checked: a port in 1..65535, a host, and loopback
+    unless remote_ok. LinkError naming the URL otherwise."""
+    host, sep, port_s = rest.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host:
+        raise LinkError(f"{url}: expected HOST:PORT after {url.split(':', 1)[0]}:")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise LinkError(f"{url}: bad port {port_s!r}") from None
+    if not 1 <= port <= 65535:
+        raise LinkError(f"{url}: bad port {port}: expected 1..65535")
+    if not remote_ok and host not in LOOPBACK:
+        raise LinkError(f"{url}: only loopback addresses (127.0.0.1, ::1) are allowed here; "
+                        "a board on a robot network is reached with --target board")
+    return host, port
+
+
+def _resolve(url: str, host: str, port: int, kind: int) -> tuple[int, Any]:
+    """(family, sockaddr) of host:port; LinkError naming the URL when it does not resolve."""
+    if host == "localhost":
+        host = "127.0.0.1"
+    try:
+        info = socket.getaddrinfo(host, port, type=kind)
+    except (socket.gaierror, UnicodeError) as e:
+        raise LinkError(f"{url}: cannot resolve host {host!r}: {e}") from None
+    return info[0][0], info[0][4]
+
+
 class MavLink:
-    """MAVLink 2 over TCP (loopback) or a serial port."""
+    """MAVLink 2 over TCP, UDP (udpin/udpout) or a serial port."""
 
     def __init__(self, url: str, connect_timeout: float = 5.0, signing_key: bytes | None = None,
-                 sysid: int = RIG_SYSID, compid: int = RIG_COMPID) -> None:
+                 sysid: int = RIG_SYSID, compid: int = RIG_COMPID,
+                 remote_ok: bool = False) -> None:
         self.url = url
         self._sock: socket.socket | None = None
+        self._udp_peer: Any = None  # UDP: where sends go (udpin: learned from the board)
+        self._udp = False
+        self._stash = b""  # udpin: the first packet, read while waiting for the board
         self._serial: Any = None
         kind, _, rest = url.partition(":")
         if kind == "tcp":
-            host, _, port_s = rest.rpartition(":")
-            host = host.strip("[]")
-            if host not in LOOPBACK:
-                raise LinkError(f"{url}: only loopback addresses (127.0.0.1, ::1) are allowed")
+            host, port = _host_port(url, rest, remote_ok)
+            self._sock = self._connect(url, host, port, connect_timeout)
+        elif kind in ("udpin", "udpout"):
+            host, port = _host_port(url, rest, remote_ok)
+            family, addr = _resolve(url, host, port, socket.SOCK_DGRAM)
+            self._udp = True
+            self._sock = socket.socket(family, socket.SOCK_DGRAM)
             try:
-                port = int(port_s)
-            except ValueError:
-                raise LinkError(f"{url}: bad port {port_s!r}") from None
-            self._sock = self._connect(host, port, connect_timeout)
+                if kind == "udpin":
+                    self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                    self._sock.bind(addr)
+                else:
+                    self._udp_peer = addr
+            except OSError as e:
+                self._sock.close()
+                raise LinkError(f"{url}: cannot listen there: {e.strerror or e}") from None
+            if kind == "udpin":
+                self._udp_wait_peer(connect_timeout)
         elif kind == "serial":
             dev, _, baud_s = rest.rpartition(":")
             if not dev:
@@ -57,7 +103,8 @@ class MavLink:
             except (OSError, ValueError) as e:
                 raise LinkError(f"{url}: cannot open serial port: {e}") from e
         else:
-            raise LinkError(f"{url}: expected tcp:HOST:PORT or serial:DEVICE:BAUD")
+            raise LinkError(f"{url}: expected tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT "
+                            "or serial:DEVICE:BAUD")
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -69,20 +116,34 @@ class MavLink:
         self._last_rx_seq: int | None = None
 
     @staticmethod
-    def _connect(host: str, port: int, timeout: float) -> socket.socket:
+    def _connect(url: str, host: str, port: int, timeout: float) -> socket.socket:
         deadline = time.monotonic() + timeout
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        family, addr = _resolve(url, host, port, socket.SOCK_STREAM)
         while True:
             s = socket.socket(family, socket.SOCK_STREAM)
             try:
-                s.connect((host, port))
+                s.settimeout(max(0.1, deadline - time.monotonic()))
+                s.connect(addr)
+                s.settimeout(None)
                 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 return s
             except OSError as e:
                 s.close()
                 if time.monotonic() > deadline:
-                    raise LinkError(f"tcp:{host}:{port}: cannot connect: {e.strerror or e}") from e
+                    raise LinkError(f"{url}: cannot connect: {e.strerror or e}") from None
                 time.sleep(0.01)
+
+    def _udp_wait_peer(self, timeout: float) -> None:
+        """udpin: the board's first packet names where to answer (until then a send
+        would go nowhere), so "connected" means heard from."""
+        assert self._sock is not None
+        r, _, _ = select.select([self._sock], [], [], timeout)
+        if not r:
+            self._sock.close()
+            raise LinkError(f"{self.url}: nothing heard from the board within {timeout:.0f} s "
+                            "(is it sending to this address and port?)")
+        data, self._udp_peer = self._sock.recvfrom(65536)
+        self._stash = data
 
     def setup_signing(self, key: bytes, link_id: int = 0) -> None:
         if len(key) != 32:
@@ -108,7 +169,10 @@ class MavLink:
 
     def write(self, buf: bytes) -> None:
         try:
-            if self._sock is not None:
+            if self._udp:
+                if self._udp_peer is not None:  # udpin: nothing heard yet, nobody to send to
+                    self._sock.sendto(buf, self._udp_peer)
+            elif self._sock is not None:
                 self._sock.sendall(buf)
             else:
                 self._serial.write(buf)
@@ -141,11 +205,19 @@ class MavLink:
 
     # -- receiving ----------------------------------------------------------
     def _read_bytes(self, timeout: float) -> bytes:
+        if self._stash:
+            data, self._stash = self._stash, b""
+            return data
         if self._sock is not None:
             r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
             if not r:
                 return b""
             try:
+                if self._udp:
+                    data, peer = self._sock.recvfrom(65536)
+                    if self.url.startswith("udpin:"):
+                        self._udp_peer = peer  # answer the board where it sends from
+                    return data
                 data = self._sock.recv(262144)
             except OSError as e:
                 raise LinkError(f"{self.url}: receive failed: {e}") from e

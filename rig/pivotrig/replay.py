@@ -739,6 +739,7 @@ def cmd_record(args: Any) -> int:
     import threading
 
     from .canbus import PivotTcpBus
+    from .cli import announce_sched, rt_config, signing_key_arg
     from .plant import Plant
     from .realtime import RealtimePlant
     from .scenario import FirmwareConfig, load_scenario
@@ -755,11 +756,14 @@ def cmd_record(args: Any) -> int:
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.record-", dir=out.parent))
     try:
         tlog = staging / "session.tlog"
+        rt_cfg = rt_config(args)
+        key = signing_key_arg(args.signing_key)
         with SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
-                         params_file=args.params) as proc, \
+                         params_file=args.params, rt=rt_cfg,
+                         extra_args=["--signing-key", key.hex()] if key else None) as proc, \
                 TlogRecorder(proc.mavlink_url, tlog, args.mavlink_port) as rec:
             bus = PivotTcpBus(channel=proc.can_channel)
-            rt = RealtimePlant(Plant(plant_cfg, lft), bus)
+            rt = RealtimePlant(Plant(plant_cfg, lft), bus, rt=rt_cfg)
             print(f"pivotrig record: ground station on tcp:127.0.0.1:{rec.port} "
                   f"(firmware {proc.mavlink_url}, real time, {fw.rate_hz} Hz)")
             print(f"  connect a ground station: mavproxy.py --master tcp:127.0.0.1:{rec.port}")
@@ -773,7 +777,8 @@ def cmd_record(args: Any) -> int:
 
             old = [signal.signal(signal.SIGINT, _stop), signal.signal(signal.SIGTERM, _stop)]
             try:
-                rt.run(duration_s=args.duration)
+                rt.run(duration_s=args.duration,
+                       on_start=lambda got: announce_sched(got, proc, rt_cfg))
             finally:
                 signal.signal(signal.SIGINT, old[0])
                 signal.signal(signal.SIGTERM, old[1])
@@ -831,4 +836,9 @@ def add_subcommands(sub: Any) -> None:
     r.add_argument("--params", help="parameter storage file")
     r.add_argument("--firmware", help="pivot-sitl binary")
     r.add_argument("--duration", type=float, help="stop after this many seconds")
+    r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE) the "
+                   "firmware is started with: the ground station must sign")
+    from .cli import add_rt_args
+
+    add_rt_args(r)
     r.set_defaults(func=cmd_record)
