@@ -6,12 +6,11 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
 from pivotrig.errors import FirmwareError
-from pivotrig.runner import FirmwareTarget, run_scenario
+from pivotrig.runner import FirmwareTarget, LockstepRun, run_scenario
 from pivotrig.scenario import load_scenario
 from pivotrig.sitl import SitlProcess
 
@@ -58,16 +57,24 @@ def test_port_in_use_says_which(sitl_binary):
 
 
 def test_firmware_crash_is_reported_and_nothing_is_left(tmp_path, sitl_binary, monkeypatch):
+    """SIGKILL once the run is 1 s in (sim time, so it does not depend on how fast the
+    machine starts the run): the error names the signal and the last STATUSTEXT."""
     procs = []
     real_start = FirmwareTarget.start
+    real_send_joy = LockstepRun._send_joy
 
-    def start_then_crash(self):
+    def start_and_note(self):
         urls = real_start(self)
         procs.append(self.proc.proc)
-        threading.Timer(0.5, self.proc.kill).start()
         return urls
 
-    monkeypatch.setattr(FirmwareTarget, "start", start_then_crash)
+    def send_joy_then_crash(self, t_us):
+        if t_us >= 1_000_000 and self.target.alive():
+            self.target.kill()
+        return real_send_joy(self, t_us)
+
+    monkeypatch.setattr(LockstepRun, "_send_joy", send_joy_then_crash)
+    monkeypatch.setattr(FirmwareTarget, "start", start_and_note)
     scn = load_scenario(REPO / "scenarios" / "crab_sweep_60s.yaml")
     with pytest.raises(FirmwareError) as e:
         run_scenario(scn, tmp_path / "out", progress=False, binary=str(sitl_binary))
