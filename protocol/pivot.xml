@@ -31,11 +31,19 @@
       <entry value="8192" name="PIVOT_FLAG_GCS_LOST"><description>No ground-station heartbeat.</description></entry>
       <entry value="16384" name="PIVOT_FLAG_THROTTLE_WAIT"><description>Link back, waiting for the sticks near zero.</description></entry>
       <entry value="32768" name="PIVOT_FLAG_CALIBRATING"><description>Pot-offset calibration running.</description></entry>
+      <entry value="65536" name="PIVOT_FLAG_STEER_TEST"><description>A steer test (MAV_CMD_PIVOT_STEER_TEST) is driving one pivot; the others are limp, the drive held at 0.</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="31100" name="MAV_CMD_PIVOT_CLEAR_FAULTS" hasLocation="false" isDestination="false">
         <description>Clear latched drive faults (pivot stalls). Answered by COMMAND_ACK.</description>
         <param index="1">Reserved (0)</param>
+      </entry>
+      <entry value="31101" name="MAV_CMD_PIVOT_STEER_TEST" hasLocation="false" isDestination="false">
+        <description>Steer test with the wheels off the ground (the check drive after a calibration): one pivot follows param3, the other three steering motors are off, every drive motor is held at 0. Rejected (TEMPORARILY_REJECTED) while calibrating, under a failsafe or pot fault, or with the sticks away from zero; ends when the hold time runs out, on param1 = 0, or when the sticks move. Answered by COMMAND_ACK.</description>
+        <param index="1">Wheel 1..4 (0 ends the test)</param>
+        <param index="2">0: param3 is the pivot angle in degrees (closed loop, within ARC_LIM_DEG); 1: param3 is an open-loop steering command in [-1, 1]</param>
+        <param index="3">Angle (deg) or command</param>
+        <param index="4">Hold time in ms (1..10000): the test ends by itself after it</param>
       </entry>
     </enum>
     <enum name="PIVOT_STEERING">

@@ -134,7 +134,22 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
     float speed[PIVOT_WHEELS];
     bool limited = false;
-    if (!freeze) {
+    const steer_test_t *t = &in->test;
+    /* a steer test is a bench job: it runs without a joystick link (drive stays 0) */
+    const bool testing = (flags & (FLAG_POT_FAULT_ANY | FLAG_CAN_LOSS)) == 0u &&
+                         t->kind != STEER_TEST_OFF && t->wheel < PIVOT_WHEELS;
+    if (testing) {
+        /* one pivot to the test angle, the limp ones' setpoints follow them; the
+         * drive logic restarts from where the pivots are when the test ends */
+        drive_reset(&c->drive, est);
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            const bool mine = k == (int)t->wheel && t->kind == STEER_TEST_ANGLE;
+            c->setpoint_rad[k] = mine ? arc_clamp(t->angle_rad, c->drive_cfg.lim_rad, &limited)
+                                      : est[k];
+            speed[k] = 0.0f;
+        }
+        flags |= FLAG_STEER_TEST;
+    } else if (!freeze) {
         drive_out_t d;
         drive_compute(&c->drive, &c->drive_cfg, &in->js, est, &d);
         for (int k = 0; k < PIVOT_WHEELS; k++) {
@@ -175,6 +190,10 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     bool at_limit = false;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         float u = pid_update_step(&c->pid[k], &pk, c->setpoint_rad[k], est[k], &at_limit);
+        if (testing && (k != (int)t->wheel || t->kind == STEER_TEST_OPEN)) {
+            u = k == (int)t->wheel ? clamp1(t->cmd) : 0.0f; /* open loop, or limp */
+            pid_reset(&c->pid[k]);
+        }
         if ((flags & ((0x101u << k) | FLAG_CAN_LOSS)) != 0u) { /* POT_FAULT(k), STALL(k) */
             u = 0.0f;
             pid_reset(&c->pid[k]);

@@ -26,12 +26,29 @@
 #define FLAG_GCS_LOST (1u << 13)
 #define FLAG_THROTTLE_WAIT (1u << 14)
 #define FLAG_CALIBRATING (1u << 15)
+#define FLAG_STEER_TEST (1u << 16)
+
+/* A steer test (MAV_CMD_PIVOT_STEER_TEST): wheel (0-based) follows angle_rad
+ * (closed loop, arc-clamped) or, open loop, the command cmd; the other
+ * steering motors are off and every drive command is 0. It runs under the
+ * joystick link-loss failsafe (a bench has no joystick), not under a pot
+ * fault or CAN loss; the app starts, times and ends it. */
+#define STEER_TEST_OFF 0u
+#define STEER_TEST_ANGLE 1u
+#define STEER_TEST_OPEN 2u
+typedef struct {
+    uint8_t kind; /* STEER_TEST_OFF / _ANGLE / _OPEN */
+    uint8_t wheel;
+    float angle_rad;
+    float cmd;
+} steer_test_t;
 
 typedef struct {
     joystick_t js;
     uint16_t pot_counts[PIVOT_WHEELS];
     bool pots_fresh;      /* a new pot frame since the last step */
     uint32_t inhibit;     /* failsafe flags from the app: LINK_LOSS, CAN_LOSS, STALL(k)... */
+    steer_test_t test;    /* kind STEER_TEST_OFF: normal driving */
 } control_in_t;
 
 typedef struct {

@@ -204,7 +204,7 @@ static void test_frozen_setpoint_respects_a_lowered_limit(void)
     params_defaults(&p);
     control_t c;
     control_init(&c, &p);
-    control_in_t in = {{-1.0f, 0.0f, 0.0f}, {512, 512, 512, 512}, true, 0u}; /* full left */
+    control_in_t in = {{-1.0f, 0.0f, 0.0f}, {512, 512, 512, 512}, true, 0u, {STEER_TEST_OFF, 0u, 0.0f, 0.0f}}; /* full left */
     control_out_t out;
     uint64_t now = 0;
     for (int i = 0; i < 3; i++, now += 5000) {

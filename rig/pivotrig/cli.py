@@ -243,25 +243,15 @@ def announce_sched(got, proc, cfg) -> None:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate, format_result
-    from .link import MavLink
+    from .calcli import calibrate_command
 
-    if not args.yes:
-        try:
-            input("align all four wheels straight, then press Enter (Ctrl-C cancels) ")
-        except EOFError:
-            raise RigError("calibrate: no operator input (stdin closed): use --yes to skip "
-                           "the prompt") from None
-    link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
-    progress = None if args.no_progress else Progress(sys.stdout)
-    try:
-        res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
-    finally:
-        if progress is not None:
-            progress.close()
-        link.close()
-    print(format_result(res))
-    return 0 if res.stored else EXIT_FAIL
+    return calibrate_command(args)
+
+
+def cmd_params_load(args: argparse.Namespace) -> int:
+    from .calcli import params_load_command
+
+    return params_load_command(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -312,15 +302,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_subcommands(sub)
 
-    c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
-    c.add_argument("--url", default="tcp:127.0.0.1:5760",
-                   help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")
-    c.add_argument("--yes", action="store_true", help="skip the alignment prompt (automation)")
-    c.add_argument("--cal-time-ms", type=int, help="set CAL_TIME_MS (sampling time) first")
-    c.add_argument("--no-progress", action="store_true", help="no progress bar")
-    c.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware (64 hex digits "
-                   "or @FILE): the rig signs what it sends")
+    from .calcli import add_calibrate_args, add_params_args
+
+    c = sub.add_parser("calibrate", help="calibrate the pot offsets (guided, per wheel, "
+                       "verified, kept on record)")
+    add_calibrate_args(c)
     c.set_defaults(func=cmd_calibrate)
+
+    pa = sub.add_parser("params", help="firmware parameters: load an offsets file")
+    psub = pa.add_subparsers(dest="params_command", required=True)
+    pl = psub.add_parser("load", help="restore offsets saved by `pivotrig calibrate --save` "
+                         "(PARAM_SET, then read back)")
+    add_params_args(pl)
+    pl.set_defaults(func=cmd_params_load)
     return p
 
 

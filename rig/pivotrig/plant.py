@@ -24,6 +24,7 @@ POT_MAX = 1023
 WIRING = (1, -1, -1, 1)
 IN_TO_M = 0.0254
 PLANT_FAULTS = {"pot_open": 0, "pot_short": POT_MAX, "pivot_stall": None}  # rail read
+WIRING_FAULTS = ("pot_reversed", "pot_swap")  # a pot mounted the other way; two pots' wires crossed
 
 _FOREVER_US = 1 << 62
 _NOISE_BLOCK = 2048  # pot samples generated per block (x4 wheels)
@@ -108,6 +109,7 @@ class Plant:
             (d.wheel - 1, round(d.t_s * 1e6), round((d.t_s + d.duration_s) * 1e6), d.counts)
             for d in cfg.pot_dropouts]
         self._stalls: list[tuple[int, int, int]] = []
+        self._wiring: list[tuple[str, int, int, int, int]] = []  # kind, k, other, t0, t1
         self._rng = np.random.default_rng(cfg.seed)
         self._noisy = cfg.pot_noise_counts > 0.0 or cfg.pot_spike_prob > 0.0
         self._noise: list[float] = []
@@ -168,23 +170,41 @@ class Plant:
     # ---------------------------------------------------------------- faults
 
     def inject_fault(self, kind: str, wheel: int, t_s: float,
-                     duration_s: float | None = None) -> None:
-        """pot_open (pot reads 0), pot_short (reads 1023), pivot_stall (pivot frozen).
+                     duration_s: float | None = None, other: int | None = None) -> None:
+        """pot_open (pot reads 0), pot_short (reads 1023), pivot_stall (pivot frozen),
+        pot_reversed (the pot turns the other way round its centre: 512 + offset), pot_swap
+        (wheel's and other's pot wires crossed: each input reads the other pivot's pot).
 
         Active on [t_s, t_s + duration_s); duration None = for the rest of the run.
         """
-        if kind not in PLANT_FAULTS:
-            raise ValueError(f"plant fault must be one of {', '.join(PLANT_FAULTS)}, "
-                             f"got {kind!r}")
+        if kind not in PLANT_FAULTS and kind not in WIRING_FAULTS:
+            raise ValueError(f"plant fault must be one of "
+                             f"{', '.join((*PLANT_FAULTS, *WIRING_FAULTS))}, got {kind!r}")
         if wheel not in (1, 2, 3, 4):
             raise ValueError(f"fault {kind}: wheel must be 1..4, got {wheel!r}")
+        if kind == "pot_swap" and (other not in (1, 2, 3, 4) or other == wheel):
+            raise ValueError(f"fault pot_swap: other must be a wheel 1..4 besides {wheel}, "
+                             f"got {other!r}")
         t0 = round(t_s * 1e6)
         t1 = _FOREVER_US if duration_s is None else round((t_s + duration_s) * 1e6)
+        if kind in WIRING_FAULTS:
+            self._wiring.append((kind, wheel - 1, (other or wheel) - 1, t0, t1))
+            return
         rail = PLANT_FAULTS[kind]
         if rail is None:
             self._stalls.append((wheel - 1, t0, t1))
         else:
             self._rails.append((wheel - 1, t0, t1, rail))
+
+    def _rewire(self, t: int, c: list[float]) -> list[float]:
+        """The wiring faults active at t applied to the pot readings c (in place)."""
+        for kind, k, j, start, end in self._wiring:
+            if start <= t < end:
+                if kind == "pot_reversed":
+                    c[k] = 2.0 * self._offset[k] - c[k]
+                else:
+                    c[k], c[j] = c[j], c[k]
+        return c
 
     # ---------------------------------------------------------------- physics
 
@@ -363,8 +383,8 @@ class Plant:
                 cnt[1] += sp[i + 1]
                 cnt[2] += sp[i + 2]
                 cnt[3] += sp[i + 3]
-        counts = [0 if c < 0.5 else POT_MAX if c >= POT_MAX else int(c + 0.5)
-                  for c in (c1, c2, c3, c4)]
+        cs = (c1, c2, c3, c4) if not self._wiring else self._rewire(t, [c1, c2, c3, c4])
+        counts = [0 if c < 0.5 else POT_MAX if c >= POT_MAX else int(c + 0.5) for c in cs]
         railed = False
         for k, start, end, rail in self._rails:
             if start <= t < end:
