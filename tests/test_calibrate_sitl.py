@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from pivotrig.calibrate import JigPlant, read_param, set_param
 from pivotrig.canbus import PivotTcpBus
 from pivotrig.cli import main as cli_main
@@ -55,7 +56,10 @@ def true_offsets(seed: int) -> tuple[float, ...]:
 
 @contextmanager
 def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool, seed: int = 0,
-                 reversed_wheel: int | None = None) -> Iterator[tuple[SitlProcess, RealtimePlant]]:
+                 reversed_wheel: int | None = None, plant_cls: type[JigPlant] = JigPlant,
+                 faults: tuple[tuple[str, int, int | None], ...] = (),
+                 ) -> Iterator[tuple[SitlProcess, RealtimePlant]]:
+    """faults: plant faults (kind, wheel, other) active from the start."""
     gain = [0.0] * 4
     if reversed_wheel is not None:
         gain[reversed_wheel - 1] = -2.0  # K_C * (1 + g): a pot mounted the other way round
@@ -64,7 +68,10 @@ def realtime_rig(binary: Path, params_file: Path, offsets, jig: bool, seed: int 
     proc = SitlProcess(binary=binary, lockstep=False, params_file=params_file)
     with proc:
         bus = PivotTcpBus(channel=proc.can_channel)
-        rt = RealtimePlant(JigPlant(cfg, 1, jig=jig), bus)
+        plant = plant_cls(cfg, 1, jig=jig)
+        for kind, wheel, other in faults:
+            plant.inject_fault(kind, wheel, 0.0, other=other)
+        rt = RealtimePlant(plant, bus)
         th = threading.Thread(target=rt.run, daemon=True)
         th.start()
         try:
@@ -217,3 +224,205 @@ def test_reversed_pot_is_rejected_by_name(sitl_binary, tmp_path):
             assert any(ln.strip().startswith(f"{k} ") and ln.rstrip().endswith("ok")
                        for ln in out.splitlines()), f"wheel {k} should be ok:\n{out}"
         assert read_offsets(proc.mavlink_url) == [0.0, 0.0, 0.0, 0.0]  # nothing stored
+
+
+# ---------------------------------------------------------------- issue 20: as pit crews do it
+
+
+def run_cli(*args: str, timeout: float = 120.0) -> tuple[int, str]:
+    """`pivotrig ARGS` as a separate process; (exit code, stdout + stderr)."""
+    r = subprocess.run([sys.executable, "-m", "pivotrig.cli", *args], check=False,
+                       capture_output=True, text=True, timeout=timeout)
+    return r.returncode, r.stdout + r.stderr
+
+
+def cal_args(url: str, tmp_path: Path, *extra: str) -> list[str]:
+    return ["calibrate", "--yes", "--no-verify", "--url", url, "--cal-time-ms", str(CAL_TIME_MS),
+            "--history-file", str(tmp_path / "history.csv"), "--robot", "test-bot", *extra]
+
+
+def set_offsets(url: str, values: dict[str, float]) -> None:
+    link = MavLink(url)
+    try:
+        for name, v in values.items():
+            assert set_param(link, name, v) == pytest.approx(v, abs=1e-4), name
+    finally:
+        link.close()
+
+
+def test_per_wheel_recalibration_keeps_the_other_offsets(sitl_binary, tmp_path):
+    truth = (14.0, -27.0, 33.0, -9.0)
+    kept = {"POT1_OFS": 5.5, "POT3_OFS": 7.25, "POT4_OFS": -3.0}  # an earlier calibration's
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
+        set_offsets(proc.mavlink_url, kept)
+        rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path, "--wheel", "2"))
+        assert rc == 0, out
+        assert not rt.plant.jig, "the firmware never went limp"
+        got = read_offsets(proc.mavlink_url)
+    assert got[0] == kept["POT1_OFS"] and got[2] == kept["POT3_OFS"] and got[3] == kept[
+        "POT4_OFS"], f"untouched wheels changed: {got}\n{out}"
+    assert abs(got[1] - truth[1]) <= 1.0, f"POT2_OFS {got[1]:.2f}, truth {truth[1]}\n{out}"
+    assert "stored: yes (POT2_OFS = " in out and "(not named: kept +7.25)" in out, out
+    rows = (tmp_path / "history.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].split(",")[3] == "2", rows  # header + wheel 2 only
+
+
+def test_save_load_and_read_back_after_restart(sitl_binary, tmp_path):
+    truth = (-22.0, 8.0, 17.0, -35.0)
+    saved = tmp_path / "offsets.yaml"
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, _):
+        rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path, "--save", str(saved)))
+        assert rc == 0, out
+        stored = read_offsets(proc.mavlink_url)
+    doc = yaml.safe_load(saved.read_text())
+    assert doc["robot"] == "test-bot" and doc["firmware_version"].count(".") == 2
+    assert [doc["offsets"][f"POT{k}_OFS"] for k in range(1, 5)] == pytest.approx(stored,
+                                                                                 abs=1e-4)
+    for w in doc["wheels"]:
+        assert abs(w["offset_counts"] - truth[w["wheel"] - 1]) <= 1.0, doc
+        assert 0.12 < w["sigma_counts"] < 0.3 and 2.0 < w["noise_counts"] < 4.0, doc
+
+    # a fresh firmware (defaults), the file loaded, then the firmware restarted
+    fresh = tmp_path / "fresh.bin"
+    with SitlProcess(binary=sitl_binary, lockstep=False, params_file=fresh) as proc:
+        assert read_offsets(proc.mavlink_url) == [0.0] * 4
+        rc, out = run_cli("params", "load", str(saved), "--url", proc.mavlink_url)
+        assert rc == 0, out
+        assert "read back" in out, out
+        assert read_offsets(proc.mavlink_url) == pytest.approx(stored, abs=1e-4)
+    with SitlProcess(binary=sitl_binary, lockstep=False, params_file=fresh) as again:
+        assert read_offsets(again.mavlink_url) == pytest.approx(stored, abs=1e-4)
+
+        # truncated and foreign files: a clear error each, nothing written to the firmware
+        set_offsets(again.mavlink_url, {"POT1_OFS": 1.0, "POT2_OFS": 2.0, "POT3_OFS": 3.0,
+                                        "POT4_OFS": 4.0})
+        text = saved.read_text()
+        cut = tmp_path / "cut.yaml"
+        cut.write_text(text[: text.index("wheels:")])  # cut after the offsets
+        foreign = SCENARIO_FOREIGN
+        bad_value = tmp_path / "bad.yaml"
+        bad_value.write_text(text.replace(f"POT3_OFS: {doc['offsets']['POT3_OFS']}",
+                                          "POT3_OFS: 900"))
+        for path, why in ((cut, "cut short"), (foreign, "not a pivotrig offsets file"),
+                          (bad_value, "offsets.POT3_OFS: 900 is outside")):
+            rc, out = run_cli("params", "load", str(path), "--url", again.mavlink_url)
+            assert rc == 2, f"{path.name}: exit {rc}\n{out}"
+            assert f"{path}: " in out and why in out, out
+            assert read_offsets(again.mavlink_url) == [1.0, 2.0, 3.0, 4.0], path.name
+
+
+SCENARIO_FOREIGN = Path(__file__).resolve().parent.parent / "scenarios" / "kf_noise.yaml"
+
+
+def test_history_appends_and_plots(sitl_binary, tmp_path):
+    truth = (10.0, -12.0, 6.0, 25.0)
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, _):
+        for extra in ((), ("--wheel", "4")):
+            rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path, *extra))
+            assert rc == 0, out
+    png = tmp_path / "h.png"
+    rc, out = run_cli("calibrate", "--history", "--history-file", str(tmp_path / "history.csv"),
+                      "--plot", str(png))
+    assert rc == 0, out
+    rows = [ln for ln in out.splitlines() if "test-bot" in ln]
+    assert [int(ln.split()[3]) for ln in rows] == [1, 2, 3, 4, 4], out
+    assert "(5 stored offsets)" in out, out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_offset_moved_beyond_cal_warn_delta_is_flagged(sitl_binary, tmp_path):
+    truth = (10.0, -12.0, 6.0, 25.0)
+    hist = tmp_path / "history.csv"
+    hist.write_text("time,robot,firmware_version,wheel,offset_counts,sigma_counts,noise_counts,"
+                    "verdict,stored\n2026-03-01T10:00:00+00:00,test-bot,0.1.0,4,-6.0,0.2,3.0,"
+                    "ok,1\n")
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
+        set_offsets(proc.mavlink_url, {"POT4_OFS": -6.0})
+        # no --yes: the operator is asked and (stdin closed) does not confirm
+        r = subprocess.run([sys.executable, "-m", "pivotrig.cli", *[
+            a for a in cal_args(proc.mavlink_url, tmp_path, "--wheel", "4") if a != "--yes"]],
+            input="\n", capture_output=True, text=True, timeout=120, check=False)
+        out = r.stdout + r.stderr
+        assert r.returncode == 1, out
+        assert re.search(r"wheel 4 moved 3[0-2] counts since 2026-03-01T10:00:00\+00:00", out), out
+        assert "check the pot coupling" in out and "stored: no" in out, out
+        assert read_offsets(proc.mavlink_url)[3] == -6.0, "a declined offset was stored"
+        plant = rt.plant
+        plant.jig, plant._zeros = True, 0  # the operator aligns the wheels again
+        rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path, "--wheel", "4"))  # --yes
+        assert rc == 0 and "wheel 4 moved" in out and "stored: yes" in out, out
+        assert abs(read_offsets(proc.mavlink_url)[3] - truth[3]) <= 1.0
+
+
+class AligningJig(JigPlant):
+    """The operator still turning wheel 3 straight: it sweeps from 20 deg to 0 over
+    ALIGN_S of plant time, then the jig holds it at 0 like the others."""
+
+    ALIGN_S = 3.0
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.released_t_s: float | None = None
+
+    def set_commands(self, steer, drive, t_s=None) -> None:
+        was = self.jig
+        super().set_commands(steer, drive, t_s)
+        if was and not self.jig:
+            self.released_t_s = self.t_s
+
+    def step(self, steer_cmd, drive_cmd, dt_s) -> None:
+        super().step(steer_cmd, drive_cmd, dt_s)
+        if self.jig:
+            left = max(0.0, 1.0 - self.t_s / self.ALIGN_S)
+            self.angle_rad[2] = math.radians(20.0) * left
+
+
+def test_sampling_waits_until_the_pots_are_still(sitl_binary, tmp_path):
+    truth = (10.0, -12.0, 6.0, 25.0)
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True,
+                      plant_cls=AligningJig) as (proc, rt):
+        t_start = rt.plant.t_s
+        args = [a for a in cal_args(proc.mavlink_url, tmp_path) if a != "--no-progress"]
+        rc, out = run_cli(*args)
+        assert rc == 0, out
+        released = rt.plant.released_t_s
+    assert released is not None, "the firmware never went limp"
+    assert t_start < AligningJig.ALIGN_S, "the rig was too slow to start for this test"
+    # the firmware's calibration (it goes limp at its start) began after the wheel stopped
+    assert released > AligningJig.ALIGN_S, (
+        f"sampling started at plant t = {released:.2f} s, wheel 3 moved until "
+        f"{AligningJig.ALIGN_S} s\n{out}")
+    # the readout, off a terminal: lines of four wheels' counts and estimates
+    lines = [ln for ln in out.splitlines() if ln.startswith("w1 ")]
+    assert len(lines) >= 2, out
+    assert all(re.search(r"w4 +\d+ +[+-]\d+\.\d°", ln) for ln in lines), lines
+    first_w3 = float(re.search(r"w3 +\d+ +([+-]\d+\.\d)°", lines[0])[1])
+    assert first_w3 > 3.0, f"wheel 3 should read its misalignment first: {lines[0]}"
+
+
+def test_refuses_while_driving(sitl_binary, tmp_path):
+    truth = (10.0, -12.0, 6.0, 25.0)
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
+        stop = threading.Event()
+        driver = MavLink(proc.mavlink_url)
+
+        def drive() -> None:
+            while not stop.is_set():
+                driver.heartbeat()
+                driver.manual_control(0.0, 0.5, 0.0)
+                driver.poll(0.02)
+
+        th = threading.Thread(target=drive, daemon=True)
+        th.start()
+        try:
+            time.sleep(0.5)
+            rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path))
+        finally:
+            stop.set()
+            th.join(timeout=5.0)
+            driver.close()
+        assert rc == 2, out
+        assert "refused: the robot is driving (drive command" in out, out
+        assert rt.plant.jig, "a calibration started while driving"
+        assert read_offsets(proc.mavlink_url) == [0.0] * 4
+    assert not (tmp_path / "history.csv").exists()
