@@ -201,7 +201,9 @@ def test_board_over_udp_through_a_radio(kind, tmp_path, sitl_binary):
                                timeout=120, check=False)
         finally:
             relay.close()
-    assert r.returncode in (0, 1), r.stdout + r.stderr
+    # the link is what is tested here: a verdict, or "timing invalid" (exit 3) when the host
+    # itself stalls this machine's vCPUs (the rig's timing guard doing its job)
+    assert r.returncode in (0, 1, 3), r.stdout + r.stderr
     assert relay.to_rig > 50 and relay.from_rig > 50, (relay.to_rig, relay.from_rig)
     assert "max_abs_angle_deg" in r.stdout
     # the stick went full left: the pivots were commanded to +90 deg over the radio
