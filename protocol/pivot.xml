@@ -72,6 +72,9 @@
       <field type="uint32_t" name="axis_clamped">MANUAL_CONTROL axes clamped into [-1000, 1000].</field>
       <field type="uint32_t" name="mav_msgs_rx">MAVLink messages received.</field>
       <field type="uint32_t" name="mav_seq_gaps">Gaps seen in the ground station's MAVLink sequence numbers.</field>
+      <extensions/>
+      <field type="uint32_t" name="can_tx_dropped">CAN frames the firmware could not send: the HAL refused them (HAL_EFULL, e.g. every bxCAN mailbox busy) or the port dropped them after queueing (pivot-sitl: the CAN socket would block).</field>
+      <field type="uint32_t" name="mav_tx_dropped">MAVLink messages the firmware could not send (the HAL's transmit buffer was full).</field>
     </message>
     <message id="55002" name="PIVOT_CAL_RESULT">
       <description>Result of a pot-offset calibration, one message per wheel.</description>

@@ -17,6 +17,7 @@
 
 #include "calibrate.h"
 #include "control.h"
+#include "failsafe.h"
 #include "params.h"
 #include "pcf.h"
 #include "storage.h"
@@ -42,8 +43,57 @@ typedef struct {
     uint32_t axis_clamped;
     uint32_t mav_msgs_rx;
     uint32_t mav_seq_gaps;
+    uint32_t can_tx_dropped; /* CAN frames the HAL or the port could not send */
+    uint32_t mav_tx_dropped; /* MAVLink messages hal_mavlink_write could not take */
 } app_counters_t;
 
+/* links: what came in since the last step, and the MAVLink channels */
+typedef struct {
+    bool manual_fresh; /* a MANUAL_CONTROL since the last step */
+    bool gcs_fresh;    /* a ground-station HEARTBEAT since the last step */
+    /* MAVLink 2 signing (a key set: MANUAL_CONTROL, COMMAND_LONG, PARAM_SET must be signed) */
+    bool signing;
+    uint8_t last_seq[APP_MAV_CHANNELS];
+    bool seq_seen[APP_MAV_CHANNELS];
+} app_links_t;
+
+/* lockstep: the pending SIM_TICK and the plant's 32-bit clock unwrapped */
+typedef struct {
+    bool pending;
+    uint32_t tick;
+    uint8_t mav_seq;
+    uint64_t time_us;
+    uint32_t last_time32;
+    uint64_t time_hi;
+    bool time_seen;
+} app_lockstep_t;
+
+/* real time: the next step on the port's clock (app_realtime_due) */
+typedef struct {
+    uint64_t period_us;
+    uint64_t next_step_us;
+} app_realtime_t;
+
+/* telemetry: when each periodic message is due, the last flags reported */
+typedef struct {
+    int64_t status_interval_us; /* < 0: off */
+    uint64_t next_status_us;
+    uint64_t next_hb_us;
+    uint64_t next_counters_us;
+    uint32_t last_flags;
+} app_telemetry_t;
+
+/* parameter storage */
+typedef struct {
+    storage_state_t storage;
+    bool fault;          /* running on defaults: storage empty, corrupt or failing */
+    bool fault_told;     /* the fault's STATUSTEXT reached a ground station */
+    int8_t fault_rc;     /* STORAGE_E* of the fault */
+    int16_t fault_index; /* STORAGE_EVALUE: the first param reset to default */
+} app_param_store_t;
+
+/* The app's state. Private to the core: a port calls the functions below and
+ * never writes a field (it may read out, params and counters). */
 typedef struct {
     params_t params;
     control_t ctl;
@@ -55,52 +105,14 @@ typedef struct {
     uint32_t steps;
     uint32_t rate_hz;
 
-    /* links */
-    bool manual_fresh; /* a MANUAL_CONTROL since the last step */
-    bool manual_seen;
-    uint64_t last_manual_us;
-    bool link_lost;
-    bool throttle_wait;
-    bool pot_seen;
-    uint64_t last_pot_us;
-    uint64_t last_gcs_hb_us;
-    bool gcs_seen;
-    bool gcs_lost;
-    bool gcs_fresh;
+    app_links_t links;
+    failsafe_state_t fs;
+    app_lockstep_t lockstep;
+    app_realtime_t realtime;
+    app_telemetry_t telemetry;
+    app_param_store_t store;
 
-    /* stall detection, per pivot */
-    uint64_t stall_since_us[PIVOT_WHEELS];
-    float stall_ref_rad[PIVOT_WHEELS];
-    bool stall_watch[PIVOT_WHEELS];
-    bool stalled[PIVOT_WHEELS];
-
-    /* MAVLink 2 signing (a key set: MANUAL_CONTROL, COMMAND_LONG, PARAM_SET must be signed) */
-    bool signing;
-    uint8_t last_seq[APP_MAV_CHANNELS];
-    bool seq_seen[APP_MAV_CHANNELS];
-
-    /* lockstep */
-    bool tick_pending;
-    uint32_t tick;
-    uint8_t tick_mav_seq;
-    uint64_t tick_time_us;
-    uint32_t last_time32;
-    uint64_t time_hi;
-    bool time_seen;
-
-    /* telemetry */
-    int64_t status_interval_us; /* < 0: off */
-    uint64_t next_status_us;
-    uint64_t next_hb_us;
-    uint64_t next_counters_us;
-    uint32_t last_flags;
-
-    /* parameter storage and calibration */
-    storage_state_t storage;
-    bool param_fault;          /* running on defaults: storage empty, corrupt or failing */
-    bool param_fault_told;     /* the fault's STATUSTEXT reached a ground station */
-    int8_t param_fault_rc;     /* STORAGE_E* of the fault */
-    int16_t param_fault_index; /* STORAGE_EVALUE: the first param reset to default */
+    /* calibration */
     cal_t cal;
     uint8_t cal_phase_told;
 } app_t;
@@ -143,5 +155,28 @@ void app_clear_faults(app_t *a);
 
 /* Send a STATUSTEXT (severity MAV_SEVERITY_*). */
 void app_statustext(app_t *a, uint8_t severity, const char *text);
+
+/* ---- for the ports ------------------------------------------------------- */
+
+/* n CAN frames the port's link dropped as malformed (framing, CRC, overrun). */
+void app_count_can_bad(app_t *a, uint32_t n);
+
+/* n CAN frames the port queued (hal_can_send returned HAL_OK) and then could
+ * not deliver, e.g. a socket that would block. Failed hal_can_send calls are
+ * counted by the app itself. Both end up in PIVOT_COUNTERS.can_tx_dropped. */
+void app_count_can_tx_dropped(app_t *a, uint32_t n);
+
+/* A new connection on MAVLink channel chan: forget its sequence numbers. */
+void app_mavlink_channel_reset(app_t *a, uint8_t chan);
+
+/* Real time: call as the port's clock runs (it also sets the app's time).
+ * True when a control step is due at now_us; the caller then runs
+ * app_step(a, now_us). Owns the next-step time: steps every 1/rate_hz, and
+ * when more than 10 periods behind skips ahead instead of bursting. A SIM_TICK
+ * seen in real time is discarded (no tick stays pending). */
+bool app_realtime_due(app_t *a, uint64_t now_us);
+
+/* Real time: microseconds from now_us until the next step is due (0: due). */
+uint64_t app_realtime_wait_us(const app_t *a, uint64_t now_us);
 
 #endif

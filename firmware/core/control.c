@@ -175,7 +175,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     bool at_limit = false;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         float u = pid_update_step(&c->pid[k], &pk, c->setpoint_rad[k], est[k], &at_limit);
-        if ((flags & ((0x101u << k) | FLAG_CAN_LOSS)) != 0u) { /* POT_FAULT(k), STALL(k) */
+        if ((flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
             u = 0.0f;
             pid_reset(&c->pid[k]);
         }

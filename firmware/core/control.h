@@ -10,22 +10,37 @@
 
 #include "drive.h"
 #include "filter.h"
+#include "mav.h"
 #include "params.h"
 #include "pid.h"
 
-/* Status flag bits (PIVOT_STATUS.flags, see protocol/pivot.xml). */
-#define FLAG_POT_FAULT(k) (1u << (k))
-#define FLAG_POT_FAULT_ANY 0x0Fu
-#define FLAG_ARC_LIMIT (1u << 4)
-#define FLAG_DRIVE_INTERLOCK (1u << 5)
-#define FLAG_LINK_LOSS (1u << 6)
-#define FLAG_CAN_LOSS (1u << 7)
-#define FLAG_STALL(k) (1u << (8 + (k)))
-#define FLAG_STALL_ANY 0xF00u
-#define FLAG_PARAM_FAULT (1u << 12)
-#define FLAG_GCS_LOST (1u << 13)
-#define FLAG_THROTTLE_WAIT (1u << 14)
-#define FLAG_CALIBRATING (1u << 15)
+/* Status flag bits (PIVOT_STATUS.flags): the generated PIVOT_STATUS_FLAG of
+ * protocol/pivot.xml, as unsigned values. */
+#define FLAG_POT_FAULT(k) ((uint32_t)PIVOT_FLAG_POT_FAULT_1 << (k))
+#define FLAG_POT_FAULT_ANY                                                            \
+    ((uint32_t)(PIVOT_FLAG_POT_FAULT_1 | PIVOT_FLAG_POT_FAULT_2 | PIVOT_FLAG_POT_FAULT_3 | \
+                PIVOT_FLAG_POT_FAULT_4))
+#define FLAG_ARC_LIMIT ((uint32_t)PIVOT_FLAG_ARC_LIMIT)
+#define FLAG_DRIVE_INTERLOCK ((uint32_t)PIVOT_FLAG_DRIVE_INTERLOCK)
+#define FLAG_LINK_LOSS ((uint32_t)PIVOT_FLAG_LINK_LOSS)
+#define FLAG_CAN_LOSS ((uint32_t)PIVOT_FLAG_CAN_LOSS)
+#define FLAG_STALL(k) ((uint32_t)PIVOT_FLAG_STALL_1 << (k))
+#define FLAG_STALL_ANY \
+    ((uint32_t)(PIVOT_FLAG_STALL_1 | PIVOT_FLAG_STALL_2 | PIVOT_FLAG_STALL_3 | PIVOT_FLAG_STALL_4))
+#define FLAG_PARAM_FAULT ((uint32_t)PIVOT_FLAG_PARAM_FAULT)
+#define FLAG_GCS_LOST ((uint32_t)PIVOT_FLAG_GCS_LOST)
+#define FLAG_THROTTLE_WAIT ((uint32_t)PIVOT_FLAG_THROTTLE_WAIT)
+#define FLAG_CALIBRATING ((uint32_t)PIVOT_FLAG_CALIBRATING)
+
+/* The per-wheel bits are consecutive (FLAG_POT_FAULT(k), FLAG_STALL(k)). */
+_Static_assert(PIVOT_FLAG_POT_FAULT_2 == PIVOT_FLAG_POT_FAULT_1 << 1 &&
+                   PIVOT_FLAG_POT_FAULT_3 == PIVOT_FLAG_POT_FAULT_1 << 2 &&
+                   PIVOT_FLAG_POT_FAULT_4 == PIVOT_FLAG_POT_FAULT_1 << 3,
+               "pot-fault flags of wheels 1..4 consecutive");
+_Static_assert(PIVOT_FLAG_STALL_2 == PIVOT_FLAG_STALL_1 << 1 &&
+                   PIVOT_FLAG_STALL_3 == PIVOT_FLAG_STALL_1 << 2 &&
+                   PIVOT_FLAG_STALL_4 == PIVOT_FLAG_STALL_1 << 3,
+               "stall flags of wheels 1..4 consecutive");
 
 typedef struct {
     joystick_t js;

@@ -26,18 +26,23 @@
 
 #include "arc.h"
 #include "geometry.h"
+#include "mav.h"
 
-#define DRIVE_MODE_CRAB 1u
-#define DRIVE_MODE_SNAKE 2u
-#define DRIVE_MODE_AUTO 3u
-#define DRIVE_MODE_TANK 4u
-#define DRIVE_MODE_SWERVE 5u
+/* Drive modes and steering laws: the generated PIVOT_DRIVE_MODE and
+ * PIVOT_STEERING of protocol/pivot.xml, as unsigned values. */
+#define DRIVE_MODE_CRAB ((uint8_t)PIVOT_DRIVE_MODE_CRAB)
+#define DRIVE_MODE_SNAKE ((uint8_t)PIVOT_DRIVE_MODE_SNAKE)
+#define DRIVE_MODE_AUTO ((uint8_t)PIVOT_DRIVE_MODE_AUTO)
+#define DRIVE_MODE_TANK ((uint8_t)PIVOT_DRIVE_MODE_TANK)
+#define DRIVE_MODE_SWERVE ((uint8_t)PIVOT_DRIVE_MODE_SWERVE)
 
-#define STEERING_TABLE 0u
-#define STEERING_CONTINUOUS 1u
+#define STEERING_TABLE ((uint8_t)PIVOT_STEERING_TABLE)
+#define STEERING_CONTINUOUS ((uint8_t)PIVOT_STEERING_CONTINUOUS)
 /* Benchmark baseline only (not a STEER_TABLE value): snake and automobile
  * evaluated per wheel from the ICR with tanf/atan2f/sqrtf. */
 #define STEERING_DIRECT 2u
+_Static_assert(STEERING_DIRECT != PIVOT_STEERING_TABLE && STEERING_DIRECT != PIVOT_STEERING_CONTINUOUS,
+               "the benchmark baseline is no steering law of the dialect");
 
 #define DRIVE_BIAS_X 0u
 #define DRIVE_BIAS_Y 1u

@@ -11,6 +11,7 @@ static const param_def_t k_defs[] = {
 };
 
 _Static_assert(sizeof(params_t) / sizeof(float) <= 64u, "too many params for a storage slot");
+_Static_assert(sizeof(params_t) / sizeof(float) == (size_t)PARAM_I_COUNT, "one index per param");
 
 static float *field_ptr(params_t *p, uint16_t i)
 {

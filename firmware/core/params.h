@@ -71,6 +71,14 @@ typedef struct {
 
 #define PARAM_COUNT ((uint16_t)(sizeof(params_t) / sizeof(float)))
 
+/* Param indices, from the same list: PARAM_I_pot1_ofs, ..., PARAM_I_COUNT. */
+typedef enum {
+#define PARAM_INDEX(field, name, kind, min, max, def) PARAM_I_##field,
+    PARAM_LIST(PARAM_INDEX)
+#undef PARAM_INDEX
+    PARAM_I_COUNT
+} param_index_t;
+
 /* Defaults into *p. Cannot fail. */
 void params_defaults(params_t *p);
 

@@ -377,7 +377,7 @@ static void test_app_load(void)
     stub_reset();
     app_init(&app, 200);
     CHECK(app_load_params(&app) == STORAGE_EEMPTY);
-    CHECK(app.param_fault);
+    CHECK(app.store.fault);
     app_step(&app, 1000);
     CHECK((app.out.flags & FLAG_PARAM_FAULT) != 0u);
 
@@ -388,7 +388,7 @@ static void test_app_load(void)
     CHECK(storage_save(&storage_hal_io, &p, &st) == STORAGE_OK);
     app_init(&app, 200);
     CHECK(app_load_params(&app) == STORAGE_OK);
-    CHECK(!app.param_fault);
+    CHECK(!app.store.fault);
     CHECK_NEAR(2.5, app.params.steer_kp, 0.0);
     app_step(&app, 1000);
     CHECK((app.out.flags & FLAG_PARAM_FAULT) == 0u);

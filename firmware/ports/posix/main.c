@@ -42,7 +42,12 @@ static uint8_t g_mav_tx[TX_CAP];
 static size_t g_mav_tx_len;
 static uint8_t g_can_tx[TX_CAP];
 static size_t g_can_tx_len;
-static uint32_t g_tx_dropped;
+/* where each queued CAN frame ends in g_can_tx: a write that stops short
+ * drops the frames not sent completely, and the app counts them */
+#define CAN_TX_FRAMES 64u
+static size_t g_can_tx_end[CAN_TX_FRAMES];
+static size_t g_can_tx_frames;
+static uint32_t g_tx_dropped; /* MAVLink bytes a ground station could not take */
 
 /* ---- HAL ---------------------------------------------------------------- */
 
@@ -57,10 +62,10 @@ int hal_mavlink_write(const uint8_t *buf, size_t len)
     return HAL_OK;
 }
 
+/* HAL_EFULL (counted by the app) when the queue cannot take the frame. */
 int hal_can_send(uint16_t id, const uint8_t *data, uint8_t dlc)
 {
-    if (g_can_tx_len + PCF_MAX_FRAME > TX_CAP) {
-        g_tx_dropped++;
+    if (g_can_tx_len + PCF_MAX_FRAME > TX_CAP || g_can_tx_frames >= CAN_TX_FRAMES) {
         return HAL_EFULL;
     }
     const size_t n = pcf_encode(id, data, dlc, &g_can_tx[g_can_tx_len]);
@@ -68,6 +73,7 @@ int hal_can_send(uint16_t id, const uint8_t *data, uint8_t dlc)
         return HAL_ERANGE;
     }
     g_can_tx_len += n;
+    g_can_tx_end[g_can_tx_frames++] = g_can_tx_len;
     return HAL_OK;
 }
 
@@ -82,42 +88,67 @@ static void close_fd(int *fd)
 }
 
 /* Blocking write of all bytes (lockstep: nothing may be lost); in real time a
- * client that cannot take them is dropped from this write. */
-static int write_all(int fd, const uint8_t *p, size_t n)
+ * peer that cannot take them misses the rest of this write. Returns the bytes
+ * written, or -1 when the connection failed. */
+static ssize_t write_all(int fd, const uint8_t *p, size_t n)
 {
-    while (n > 0u) {
-        const ssize_t w = send(fd, p, n, MSG_NOSIGNAL | (g_lockstep ? 0 : MSG_DONTWAIT));
+    size_t sent = 0;
+    while (sent < n) {
+        const ssize_t w = send(fd, p + sent, n - sent, MSG_NOSIGNAL | (g_lockstep ? 0 : MSG_DONTWAIT));
         if (w < 0) {
             if (errno == EINTR) {
                 continue;
             }
             if (errno == EAGAIN || errno == EWOULDBLOCK) {
-                g_tx_dropped++;
-                return 0;
+                break;
             }
             return -1;
         }
-        p += w;
-        n -= (size_t)w;
+        sent += (size_t)w;
     }
-    return 0;
+    return (ssize_t)sent;
+}
+
+/* The queued CAN frames that did not leave completely (sent bytes of them). */
+static uint32_t can_frames_unsent(size_t sent)
+{
+    uint32_t n = 0;
+    for (size_t i = 0; i < g_can_tx_frames; i++) {
+        if (g_can_tx_end[i] > sent) {
+            n++;
+        }
+    }
+    return n;
 }
 
 static void flush_tx(void)
 {
     if (g_mav_tx_len > 0u) {
         for (unsigned c = 0; c < APP_MAV_CHANNELS; c++) {
-            if (g_mav[c].fd >= 0 && write_all(g_mav[c].fd, g_mav_tx, g_mav_tx_len) != 0) {
+            if (g_mav[c].fd < 0) {
+                continue;
+            }
+            const ssize_t w = write_all(g_mav[c].fd, g_mav_tx, g_mav_tx_len);
+            if (w < 0) {
                 close_fd(&g_mav[c].fd);
+            } else if ((size_t)w < g_mav_tx_len) {
+                g_tx_dropped++;
             }
         }
         g_mav_tx_len = 0;
     }
     if (g_can_tx_len > 0u) {
-        if (g_can_fd >= 0 && write_all(g_can_fd, g_can_tx, g_can_tx_len) != 0) {
-            close_fd(&g_can_fd);
+        /* no peer: the frames go nowhere, as on a bus with no other node */
+        if (g_can_fd >= 0) {
+            const ssize_t w = write_all(g_can_fd, g_can_tx, g_can_tx_len);
+            if (w < 0) {
+                close_fd(&g_can_fd);
+            } else {
+                app_count_can_tx_dropped(&g_app, can_frames_unsent((size_t)w));
+            }
         }
         g_can_tx_len = 0;
+        g_can_tx_frames = 0;
     }
 }
 
@@ -188,7 +219,7 @@ static void feed_can(void)
             app_on_can_frame(&g_app, f.id, f.data, f.dlc);
         }
     }
-    g_app.counters.can_bad_frame += g_pcf.bad_frames;
+    app_count_can_bad(&g_app, g_pcf.bad_frames);
     g_pcf.bad_frames = 0;
 }
 
@@ -339,9 +370,7 @@ int main(int argc, char **argv)
     printf("pivot-sitl: ready\n");
     fflush(stdout);
 
-    const uint64_t period_us = 1000000u / (uint64_t)rate_hz;
     const uint64_t t0 = mono_us();
-    uint64_t next_step = 0;
 
     while (!g_stop) {
         struct pollfd pfd[2 + APP_MAV_CHANNELS];
@@ -364,8 +393,8 @@ int main(int argc, char **argv)
         }
         int timeout_ms = -1;
         if (!g_lockstep) {
-            const uint64_t now = mono_us() - t0;
-            timeout_ms = (next_step > now) ? (int)((next_step - now + 999u) / 1000u) : 0;
+            const uint64_t wait_us = app_realtime_wait_us(&g_app, mono_us() - t0);
+            timeout_ms = (int)((wait_us + 999u) / 1000u);
         }
         const int pr = poll(pfd, (nfds_t)n, timeout_ms);
         if (pr < 0 && errno != EINTR) {
@@ -384,7 +413,7 @@ int main(int argc, char **argv)
                 }
                 if (fd >= 0 && c < APP_MAV_CHANNELS) {
                     g_mav[c].fd = fd;
-                    g_app.seq_seen[c] = false;
+                    app_mavlink_channel_reset(&g_app, (uint8_t)c);
                 } else if (fd >= 0) {
                     close(fd);
                 }
@@ -431,14 +460,9 @@ int main(int argc, char **argv)
             }
         } else {
             feed_can();
-            g_app.tick_pending = false;
             const uint64_t now = mono_us() - t0;
-            if (now >= next_step) {
+            if (app_realtime_due(&g_app, now)) {
                 app_step(&g_app, now);
-                next_step += period_us;
-                if (next_step + 10u * period_us < now) {
-                    next_step = now + period_us; /* fell far behind: skip, don't burst */
-                }
             }
         }
         flush_tx();

@@ -170,7 +170,7 @@ static uint64_t bench_app(uint8_t mode, uint8_t steering, float instr_per_count)
     app_init(&g_app, 200u);
     set_mode(&g_app.params, mode, steering);
     control_apply_params(&g_app.ctl, &g_app.params);
-    g_app.status_interval_us = -1; /* no PIVOT_STATUS */
+    g_app.telemetry.status_interval_us = -1; /* no PIVOT_STATUS */
     uint64_t total = 0u;
     uint64_t now_us = 0u;
     for (uint32_t i = 0; i < BENCH_STEPS + 16u; i++) {
@@ -179,8 +179,8 @@ static uint64_t bench_app(uint8_t mode, uint8_t steering, float instr_per_count)
         g_app.in.js.y = g_js[j][1];
         g_app.in.js.r = g_js[j][2];
         g_app.in.pots_fresh = true;
-        g_app.manual_seen = g_app.pot_seen = g_app.gcs_seen = true;
-        g_app.last_manual_us = g_app.last_pot_us = g_app.last_gcs_hb_us = now_us;
+        g_app.fs.manual_seen = g_app.fs.pot_seen = g_app.fs.gcs_seen = true;
+        g_app.fs.last_manual_us = g_app.fs.last_pot_us = g_app.fs.last_gcs_hb_us = now_us;
         const uint64_t t0 = clock_cycles();
         app_step(&g_app, now_us);
         const uint64_t t1 = clock_cycles();

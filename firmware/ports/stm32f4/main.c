@@ -74,7 +74,7 @@ static void feed_can(bool lockstep)
         }
         app_on_can_frame(&g_app, f.id, f.data, f.dlc);
     }
-    g_app.counters.can_bad_frame += canlink_take_bad();
+    app_count_can_bad(&g_app, canlink_take_bad());
 }
 
 static void flush(bool block)
@@ -132,8 +132,6 @@ int main(void)
     banner(can_rc);
     flush(true);
 
-    const uint64_t period_us = 1000000u / g_boot.rate_hz;
-    uint64_t next_step_us = 0u;
     for (;;) {
         feed_mavlink();
         if (lockstep) {
@@ -146,15 +144,9 @@ int main(void)
             }
         } else {
             feed_can(false);
-            g_app.tick_pending = false;
             const uint64_t now_us = clock_us();
-            app_set_time(&g_app, now_us);
-            if (now_us >= next_step_us) {
+            if (app_realtime_due(&g_app, now_us)) {
                 app_step(&g_app, now_us);
-                next_step_us += period_us;
-                if (next_step_us + 10u * period_us < now_us) {
-                    next_step_us = now_us + period_us; /* fell far behind: skip, don't burst */
-                }
             }
             flush(false);
         }

@@ -1,0 +1,79 @@
+/*
+ * failsafe.h - the failsafes and the stall watch: a pure function of the
+ * inputs and the time. No I/O: the app turns the events into STATUSTEXT.
+ *
+ *   link loss    no MANUAL_CONTROL for FS_LINK_MS: FLAG_LINK_LOSS (drive
+ *                stopped). When it comes back, FLAG_THROTTLE_WAIT until every
+ *                stick axis is within FAILSAFE_NEAR_ZERO_AXIS.
+ *   CAN loss     no pot frame for FS_CAN_MS (or none yet): FLAG_CAN_LOSS.
+ *   GCS loss     no ground-station HEARTBEAT for FS_GCS_MS (or none yet):
+ *                FLAG_GCS_LOST (reported; it stops nothing).
+ *   stall        a pivot commanded with |steer| >= STALL_CMD for STALL_MS
+ *                without moving FAILSAFE_STALL_MOVE_RAD: FLAG_STALL(k),
+ *                latched until failsafe_clear_stalls().
+ * Pot faults are the control step's (FLAG_POT_FAULT, control.c).
+ */
+#ifndef PIVOT_FAILSAFE_H
+#define PIVOT_FAILSAFE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "control.h"
+#include "geometry.h"
+#include "params.h"
+
+#define FAILSAFE_NEAR_ZERO_AXIS 0.05f
+#define FAILSAFE_STALL_MOVE_RAD (2.0f * PIVOT_DEG2RAD)
+
+/* Events of one update (a mask): each is reported once, when it happens. */
+#define FS_EV_LINK_LOST (1u << 0)  /* the joystick link was lost */
+#define FS_EV_LINK_BACK (1u << 1)  /* link back and sticks near zero: drive again */
+#define FS_EV_GCS_LOST (1u << 2)   /* the ground station's heartbeat stopped */
+#define FS_EV_STALL(k) (1u << (4 + (k))) /* pivot k (0-based) stalled */
+
+typedef struct {
+    bool manual_seen;
+    uint64_t last_manual_us;
+    bool link_lost;
+    bool throttle_wait;
+    bool pot_seen;
+    uint64_t last_pot_us;
+    bool gcs_seen;
+    uint64_t last_gcs_hb_us;
+    bool gcs_lost;
+    /* stall watch, per pivot */
+    uint64_t stall_since_us[PIVOT_WHEELS];
+    float stall_ref_rad[PIVOT_WHEELS];
+    bool stall_watch[PIVOT_WHEELS];
+    bool stalled[PIVOT_WHEELS];
+} failsafe_state_t;
+
+/* What arrived since the last step. */
+typedef struct {
+    bool manual_fresh; /* a MANUAL_CONTROL */
+    bool pots_fresh;   /* a pot frame */
+    bool gcs_fresh;    /* a ground-station HEARTBEAT */
+    joystick_t js;     /* the sticks now */
+} failsafe_in_t;
+
+/* All clear: nothing seen yet (so LINK_LOSS, CAN_LOSS, GCS_LOST until it is). */
+void failsafe_init(failsafe_state_t *s);
+
+/* Before the control step: returns the inhibit flags (FLAG_LINK_LOSS,
+ * FLAG_THROTTLE_WAIT, FLAG_CAN_LOSS, FLAG_GCS_LOST, FLAG_STALL(k)); *events
+ * gets FS_EV_LINK_LOST, FS_EV_LINK_BACK, FS_EV_GCS_LOST. Cannot fail. */
+uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_in_t *in,
+                         uint64_t now_us, uint32_t *events);
+
+/* After the control step, on its steering commands and the raw pots: *events
+ * gets FS_EV_STALL(k) for a pivot that stalled now (inhibited from the next
+ * update on). Cannot fail. */
+void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
+                           const uint16_t pot_counts[PIVOT_WHEELS],
+                           const float steer_cmd[PIVOT_WHEELS], uint64_t now_us, uint32_t *events);
+
+/* Clear the latched stalls (MAV_CMD_PIVOT_CLEAR_FAULTS). */
+void failsafe_clear_stalls(failsafe_state_t *s);
+
+#endif
