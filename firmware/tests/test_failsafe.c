@@ -1,0 +1,215 @@
+/* test_failsafe.c - each failsafe engages and recovers at the stated times
+ * (defaults: FS_LINK_MS 250, FS_CAN_MS 50, FS_GCS_MS 3000, STALL_MS 500,
+ * STALL_CMD 0.5), with its event once; pot faults through the control step;
+ * and a CAN frame the HAL refuses is counted in PIVOT_COUNTERS. */
+#include <stdint.h>
+#include <string.h>
+
+#include "app.h"
+#include "control.h"
+#include "failsafe.h"
+#include "hal_stub.h"
+#include "mav.h"
+#include "unit.h"
+
+#define MS 1000u
+
+static params_t g_p;
+
+static failsafe_in_t fresh(bool manual, bool pots, bool gcs, float x)
+{
+    failsafe_in_t in;
+    memset(&in, 0, sizeof in);
+    in.manual_fresh = manual;
+    in.pots_fresh = pots;
+    in.gcs_fresh = gcs;
+    in.js.x = x;
+    return in;
+}
+
+/* Nothing seen yet: the link, CAN and GCS failsafes are all on, no events. */
+static void test_boot(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 99u;
+    const failsafe_in_t none = fresh(false, false, false, 0.0f);
+    const uint32_t f = failsafe_update(&s, &g_p, &none, 0u, &ev);
+    CHECK(f == (FLAG_LINK_LOSS | FLAG_CAN_LOSS | FLAG_GCS_LOST));
+    CHECK(ev == 0u);
+}
+
+/* Link loss after 250 ms without MANUAL_CONTROL (251 ms: lost; 250 ms: not
+ * yet); back with the stick at 0.3: throttle wait until |x| <= 0.05. */
+static void test_link_loss_and_throttle_wait(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    const failsafe_in_t joy = fresh(true, true, true, 0.3f);
+    CHECK((failsafe_update(&s, &g_p, &joy, 0u, &ev) & FLAG_LINK_LOSS) == 0u);
+    const failsafe_in_t pots = fresh(false, true, true, 0.3f);
+    CHECK((failsafe_update(&s, &g_p, &pots, 250u * MS, &ev) & FLAG_LINK_LOSS) == 0u);
+    CHECK(ev == 0u);
+    uint32_t f = failsafe_update(&s, &g_p, &pots, 251u * MS, &ev);
+    CHECK((f & FLAG_LINK_LOSS) != 0u);
+    CHECK(ev == FS_EV_LINK_LOST);
+    f = failsafe_update(&s, &g_p, &pots, 260u * MS, &ev);
+    CHECK((f & FLAG_LINK_LOSS) != 0u);
+    CHECK(ev == 0u); /* told once */
+    /* back, stick still at 0.3: no drive yet */
+    f = failsafe_update(&s, &g_p, &joy, 300u * MS, &ev);
+    CHECK((f & FLAG_LINK_LOSS) == 0u);
+    CHECK((f & FLAG_THROTTLE_WAIT) != 0u);
+    CHECK(ev == 0u);
+    const failsafe_in_t near = fresh(true, true, true, 0.05f);
+    f = failsafe_update(&s, &g_p, &near, 305u * MS, &ev);
+    CHECK((f & (FLAG_THROTTLE_WAIT | FLAG_LINK_LOSS)) == 0u);
+    CHECK(ev == FS_EV_LINK_BACK);
+}
+
+/* CAN loss 50 ms after the last pot frame (51 ms: on), off with the next frame. */
+static void test_can_loss(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    const failsafe_in_t pots = fresh(true, true, true, 0.0f);
+    const failsafe_in_t joy = fresh(true, false, true, 0.0f);
+    CHECK((failsafe_update(&s, &g_p, &pots, 1000u * MS, &ev) & FLAG_CAN_LOSS) == 0u);
+    CHECK((failsafe_update(&s, &g_p, &joy, 1050u * MS, &ev) & FLAG_CAN_LOSS) == 0u);
+    CHECK((failsafe_update(&s, &g_p, &joy, 1051u * MS, &ev) & FLAG_CAN_LOSS) != 0u);
+    CHECK((failsafe_update(&s, &g_p, &pots, 1060u * MS, &ev) & FLAG_CAN_LOSS) == 0u);
+    CHECK(ev == 0u); /* the app tells CAN loss from the flag's rising edge */
+}
+
+/* GCS lost 3000 ms after the last heartbeat (3001 ms), once; back on the next. */
+static void test_gcs_loss(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    const failsafe_in_t hb = fresh(true, true, true, 0.0f);
+    const failsafe_in_t no_hb = fresh(true, true, false, 0.0f);
+    CHECK((failsafe_update(&s, &g_p, &hb, 0u, &ev) & FLAG_GCS_LOST) == 0u);
+    CHECK((failsafe_update(&s, &g_p, &no_hb, 3000u * MS, &ev) & FLAG_GCS_LOST) == 0u);
+    uint32_t f = failsafe_update(&s, &g_p, &no_hb, 3001u * MS, &ev);
+    CHECK((f & FLAG_GCS_LOST) != 0u);
+    CHECK(ev == FS_EV_GCS_LOST);
+    CHECK((f & (FLAG_LINK_LOSS | FLAG_CAN_LOSS)) == 0u); /* it stops nothing */
+    (void)failsafe_update(&s, &g_p, &no_hb, 3010u * MS, &ev);
+    CHECK(ev == 0u);
+    f = failsafe_update(&s, &g_p, &hb, 3020u * MS, &ev);
+    CHECK((f & FLAG_GCS_LOST) == 0u);
+}
+
+/* A pivot pushed at |steer| 0.6 that stays put stalls 500 ms after the watch
+ * starts; one that moves 3 degrees restarts the window; clear releases it. */
+static void test_stall(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    const uint16_t pots[PIVOT_WHEELS] = {512u, 512u, 512u, 512u};
+    const float push[PIVOT_WHEELS] = {0.6f, 0.0f, 0.4f, -0.6f};
+    failsafe_watch_stalls(&s, &g_p, pots, push, 0u, &ev); /* the window starts */
+    CHECK(ev == 0u);
+    failsafe_watch_stalls(&s, &g_p, pots, push, 499u * MS, &ev);
+    CHECK(ev == 0u);
+    failsafe_watch_stalls(&s, &g_p, pots, push, 500u * MS, &ev);
+    CHECK(ev == (FS_EV_STALL(0) | FS_EV_STALL(3))); /* 0.4 < STALL_CMD: wheel 3 is not pushed */
+    const failsafe_in_t in = fresh(true, true, true, 0.0f);
+    uint32_t f = failsafe_update(&s, &g_p, &in, 505u * MS, &ev);
+    CHECK((f & FLAG_STALL_ANY) == (FLAG_STALL(0) | FLAG_STALL(3)));
+    failsafe_watch_stalls(&s, &g_p, pots, push, 2000u * MS, &ev);
+    CHECK(ev == 0u); /* latched, told once */
+
+    /* moving: 12 counts (3.2 degrees) every 400 ms never stalls */
+    failsafe_clear_stalls(&s);
+    f = failsafe_update(&s, &g_p, &in, 2005u * MS, &ev);
+    CHECK((f & FLAG_STALL_ANY) == 0u);
+    uint16_t moving[PIVOT_WHEELS] = {512u, 512u, 512u, 512u};
+    uint32_t all = 0u;
+    for (uint32_t t = 0; t <= 2000u; t += 400u) {
+        moving[0] = (uint16_t)(512u - 12u * (t / 400u));
+        failsafe_watch_stalls(&s, &g_p, moving, push, (3000u + t) * MS, &ev);
+        all |= ev;
+    }
+    CHECK((all & FS_EV_STALL(0)) == 0u);
+    CHECK((all & FS_EV_STALL(3)) != 0u); /* wheel 4 stayed put */
+}
+
+/* Pot fault: a reading above POT_MAX (1019) raises FLAG_POT_FAULT(k) in the
+ * control step and freezes the setpoints; back in band it clears. */
+static void test_pot_fault(void)
+{
+    control_t c;
+    control_init(&c, &g_p);
+    control_in_t in;
+    memset(&in, 0, sizeof in);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        in.pot_counts[k] = 512u;
+    }
+    in.pots_fresh = true;
+    control_out_t out;
+    control_step(&c, &g_p, &in, 0u, &out);
+    CHECK((out.flags & FLAG_POT_FAULT_ANY) == 0u);
+    in.pot_counts[1] = 1020u;
+    control_step(&c, &g_p, &in, 5u * MS, &out);
+    CHECK((out.flags & FLAG_POT_FAULT_ANY) == FLAG_POT_FAULT(1));
+    CHECK_NEAR(0.0, out.drive_cmd[1], 0.0);
+    in.pot_counts[1] = 1019u;
+    control_step(&c, &g_p, &in, 10u * MS, &out);
+    CHECK((out.flags & FLAG_POT_FAULT_ANY) == 0u);
+}
+
+/* The app end to end: a CAN command the HAL refuses (the stub's queue of 256
+ * frames full, as a bxCAN with every mailbox busy) is counted, and the count
+ * goes out in PIVOT_COUNTERS.can_tx_dropped. */
+static void test_can_tx_dropped_counted(void)
+{
+    static app_t app;
+    stub_reset();
+    app_init(&app, 200);
+    const uint32_t steps = 130u; /* 2 frames a step: 128 fill the stub */
+    for (uint32_t i = 0; i < steps; i++) {
+        app_step(&app, (uint64_t)i * 5000u);
+    }
+    CHECK(g_stub_can_count == 256u);
+    CHECK(app.counters.can_tx_dropped == 2u * (steps - 128u));
+    app_count_can_tx_dropped(&app, 3u); /* the port's own drops add up */
+    CHECK(app.counters.can_tx_dropped == 2u * (steps - 128u) + 3u);
+
+    /* the counters message on the wire: request it and decode the stub's bytes */
+    g_stub_mav_len = 0;
+    app_step(&app, 1000u * MS); /* due at 1 s */
+    mavlink_status_t st;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx, msg;
+    memset(&rx, 0, sizeof rx);
+    bool found = false;
+    uint32_t dropped = 0u;
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        mavlink_status_t r;
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &msg, &r) == MAVLINK_FRAMING_OK &&
+            msg.msgid == MAVLINK_MSG_ID_PIVOT_COUNTERS) {
+            found = true;
+            dropped = mavlink_msg_pivot_counters_get_can_tx_dropped(&msg);
+        }
+    }
+    CHECK(found);
+    CHECK(dropped == 2u * (steps - 128u) + 3u + 2u); /* and this step's two */
+}
+
+int main(void)
+{
+    params_defaults(&g_p);
+    test_boot();
+    test_link_loss_and_throttle_wait();
+    test_can_loss();
+    test_gcs_loss();
+    test_stall();
+    test_pot_fault();
+    test_can_tx_dropped_counted();
+    return unit_report("test_failsafe");
+}
