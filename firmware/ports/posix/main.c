@@ -27,6 +27,7 @@
 #include "posix_storage.h"
 
 #define TX_CAP (256u * 1024u)
+#define CAN_RT_SNDBUF (16 * 1024) /* real time: the CAN socket's send buffer (the kernel doubles it) */
 
 typedef struct {
     int fd;
@@ -420,6 +421,13 @@ int main(int argc, char **argv)
             }
             if (pfd[1].revents & POLLIN) {
                 const int fd = accept_client(can_lfd);
+                if (fd >= 0 && !g_lockstep) {
+                    /* a bus holds no backlog: frames a slow peer cannot take
+                     * are dropped (and counted) within ~CAN_RT_SNDBUF bytes,
+                     * not queued for seconds in an autotuned socket buffer */
+                    const int sndbuf = CAN_RT_SNDBUF;
+                    (void)setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf);
+                }
                 if (fd >= 0) {
                     close_fd(&g_can_fd);
                     g_can_fd = fd;
