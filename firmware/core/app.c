@@ -16,7 +16,6 @@ void app_init(app_t *a, uint32_t rate_hz)
     control_init(&a->ctl, &a->params);
     failsafe_init(&a->fs);
     a->rate_hz = rate_hz > 0u ? rate_hz : 200u;
-    a->realtime.period_us = 1000000u / a->rate_hz;
     a->telemetry.status_interval_us = APP_STATUS_DEFAULT_US;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         a->in.pot_counts[k] = (uint16_t)POT_CENTER_COUNTS;
@@ -36,9 +35,10 @@ bool app_realtime_due(app_t *a, uint64_t now_us)
     if (now_us < rt->next_step_us) {
         return false;
     }
-    rt->next_step_us += rt->period_us;
-    if (rt->next_step_us + 10u * rt->period_us < now_us) {
-        rt->next_step_us = now_us + rt->period_us; /* fell far behind: skip, don't burst */
+    const uint64_t period_us = 1000000u / a->rate_hz;
+    rt->next_step_us += period_us;
+    if (rt->next_step_us + 10u * period_us < now_us) {
+        rt->next_step_us = now_us + period_us; /* fell far behind: skip, don't burst */
     }
     return true;
 }
@@ -171,7 +171,7 @@ static void send_commands(app_t *a)
 static uint32_t failsafes(app_t *a)
 {
     const failsafe_in_t fin = {a->links.manual_fresh, a->in.pots_fresh, a->links.gcs_fresh,
-                               a->in.js};
+                               &a->in.js};
     a->links.manual_fresh = false;
     a->links.gcs_fresh = false;
     uint32_t events = 0u;

@@ -59,18 +59,17 @@ typedef struct {
 
 /* lockstep: the pending SIM_TICK and the plant's 32-bit clock unwrapped */
 typedef struct {
-    bool pending;
-    uint32_t tick;
-    uint8_t mav_seq;
     uint64_t time_us;
-    uint32_t last_time32;
     uint64_t time_hi;
+    uint32_t tick;
+    uint32_t last_time32;
+    uint8_t mav_seq;
+    bool pending;
     bool time_seen;
 } app_lockstep_t;
 
 /* real time: the next step on the port's clock (app_realtime_due) */
 typedef struct {
-    uint64_t period_us;
     uint64_t next_step_us;
 } app_realtime_t;
 

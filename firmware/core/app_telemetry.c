@@ -145,6 +145,9 @@ void app_send_cal_result(app_t *a, int k, bool stored)
 
 void app_report_failsafe_events(app_t *a, uint32_t events)
 {
+    if (events == 0u) {
+        return; /* the common case, every step */
+    }
     if ((events & FS_EV_LINK_LOST) != 0u) {
         app_statustext(a, MAV_SEVERITY_CRITICAL, "failsafe: joystick link lost, drive stopped");
     }
@@ -169,6 +172,10 @@ void app_report_failsafe_events(app_t *a, uint32_t events)
 void app_report_flag_changes(app_t *a, uint32_t flags)
 {
     const uint32_t rising = flags & ~a->telemetry.last_flags;
+    a->telemetry.last_flags = flags;
+    if (rising == 0u) {
+        return; /* the common case, every step */
+    }
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         if ((rising & FLAG_POT_FAULT(k)) != 0u) {
             app_text_t t;
@@ -184,7 +191,6 @@ void app_report_flag_changes(app_t *a, uint32_t flags)
     if ((rising & FLAG_CAN_LOSS) != 0u && a->fs.pot_seen) {
         app_statustext(a, MAV_SEVERITY_CRITICAL, "failsafe: CAN lost, all motors off");
     }
-    a->telemetry.last_flags = flags;
 }
 
 /* The one periodic schedule: due at now_us, the next time moves to the next

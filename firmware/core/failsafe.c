@@ -82,7 +82,7 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
             inhibit |= FLAG_STALL(k);
         }
     }
-    inhibit |= link_failsafe(s, p, &in->js, now_us, events);
+    inhibit |= link_failsafe(s, p, in->js, now_us, events);
     if (!s->pot_seen || (now_us - s->last_pot_us) > ms_to_us(p->fs_can_ms)) {
         inhibit |= FLAG_CAN_LOSS;
     }

@@ -33,20 +33,19 @@
 #define FS_EV_STALL(k) (1u << (4 + (k))) /* pivot k (0-based) stalled */
 
 typedef struct {
-    bool manual_seen;
     uint64_t last_manual_us;
-    bool link_lost;
-    bool throttle_wait;
-    bool pot_seen;
     uint64_t last_pot_us;
-    bool gcs_seen;
     uint64_t last_gcs_hb_us;
-    bool gcs_lost;
-    /* stall watch, per pivot */
-    uint64_t stall_since_us[PIVOT_WHEELS];
+    uint64_t stall_since_us[PIVOT_WHEELS]; /* stall watch, per pivot */
     float stall_ref_rad[PIVOT_WHEELS];
     bool stall_watch[PIVOT_WHEELS];
     bool stalled[PIVOT_WHEELS];
+    bool manual_seen;
+    bool link_lost;
+    bool throttle_wait;
+    bool pot_seen;
+    bool gcs_seen;
+    bool gcs_lost;
 } failsafe_state_t;
 
 /* What arrived since the last step. */
@@ -54,7 +53,7 @@ typedef struct {
     bool manual_fresh; /* a MANUAL_CONTROL */
     bool pots_fresh;   /* a pot frame */
     bool gcs_fresh;    /* a ground-station HEARTBEAT */
-    joystick_t js;     /* the sticks now */
+    const joystick_t *js; /* the sticks now */
 } failsafe_in_t;
 
 /* All clear: nothing seen yet (so LINK_LOSS, CAN_LOSS, GCS_LOST until it is). */

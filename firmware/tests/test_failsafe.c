@@ -16,14 +16,16 @@
 
 static params_t g_p;
 
+/* The sticks of each input; x only (y = r = 0). */
+static joystick_t g_js[32];
+static unsigned g_js_n;
+
 static failsafe_in_t fresh(bool manual, bool pots, bool gcs, float x)
 {
-    failsafe_in_t in;
-    memset(&in, 0, sizeof in);
-    in.manual_fresh = manual;
-    in.pots_fresh = pots;
-    in.gcs_fresh = gcs;
-    in.js.x = x;
+    joystick_t *js = &g_js[g_js_n++ % 32u];
+    memset(js, 0, sizeof *js);
+    js->x = x;
+    const failsafe_in_t in = {manual, pots, gcs, js};
     return in;
 }
 

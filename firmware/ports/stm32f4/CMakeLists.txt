@@ -12,13 +12,23 @@ set(M4_DIR ${CMAKE_CURRENT_LIST_DIR})
 set(M4_CPU -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard)
 set(PIVOT_M4_OPT "-Os" CACHE STRING "Optimisation level of the M4 images (the issue: -Os)")
 set(M4_OPT ${M4_CPU} ${PIVOT_M4_OPT} -ffunction-sections -fdata-sections -fno-common -fno-math-errno)
-set(M4_LINK ${M4_CPU} -nostartfiles --specs=nano.specs -T${M4_DIR}/stm32f405.ld -Wl,--gc-sections
+# (-flto, -Os and the section flags at link time: LTO code generation runs there.)
+set(M4_LINK ${M4_CPU} -flto ${PIVOT_M4_OPT} -ffunction-sections -fdata-sections -nostartfiles --specs=nano.specs -T${M4_DIR}/stm32f405.ld -Wl,--gc-sections
             -Wl,--print-memory-usage)
 
 # The core, compiled for the M4 (newlib's MAVLink default on a bare-metal
 # target: MAVLINK_COMM_NUM_BUFFERS 4 = APP_MAV_CHANNELS).
 pivot_core_library(pivot_core_m4 STATIC ${GEN_DIR}/can/pivot_can.c)
 target_compile_options(pivot_core_m4 PRIVATE ${M4_OPT})
+# The app's files (split by job, app_internal.h) get link-time optimisation
+# on the M4: -Os inlines their one-caller functions into app_step again, as it
+# did when they were one app.c, so the split costs neither flash nor cycles.
+# The control code is compiled as before (its step cost stays exactly as it
+# was; LTO over it changes its inlining and costs ~8 % in control_step).
+set(M4_LTO -flto -ffat-lto-objects)
+set_source_files_properties(core/app.c core/app_calibrate.c core/app_mavlink.c core/app_params.c
+                            core/app_telemetry.c core/failsafe.c
+                            PROPERTIES COMPILE_OPTIONS "${M4_LTO}")
 
 function(pivot_m4_image name)
   add_executable(${name} ${ARGN})
