@@ -15,7 +15,8 @@
  * m4_instr_per_step: control_step() alone (mean); m4_instr_max: its worst
  * step; app_instr_per_step: app_step() with PIVOT_STATUS telemetry off
  * (failsafes, control step, STEER_CMD/DRIVE_CMD packed and queued, the 1 Hz
- * HEARTBEAT and PIVOT_COUNTERS amortised).
+ * HEARTBEAT and PIVOT_COUNTERS amortised), the app driven as a port drives
+ * it: MANUAL_CONTROL, a GCS HEARTBEAT and POT_FEEDBACK before every step.
  * Then the parts a step is made of ("part=cosf m4_instr=N": libm calls, one
  * wheel's filter_update, filter_command, pid_update; mean over the sweep,
  * call overhead included).
@@ -34,6 +35,8 @@
 #include "filter.h"
 #include "hal.h"
 #include "pid.h"
+#include "pivot_can.h"
+#include "pivot/mavlink.h"
 #include "semihost.h"
 
 #define BENCH_STEPS 1024u
@@ -165,28 +168,72 @@ static void bench_control(uint8_t mode, uint8_t steering, float instr_per_count,
     out->max = (uint64_t)((float)out->max * instr_per_count + 0.5f);
 }
 
+/* The app as a port drives it: a ground station's MAVLink bytes on channel 0
+ * (packed on channel 1, whose transmit sequence the app never uses) and CAN
+ * frames, all outside the measured app_step(). */
+static void feed_mavlink(const mavlink_message_t *m)
+{
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, m);
+    for (uint16_t i = 0; i < n; i++) {
+        app_on_mavlink_byte(&g_app, 0u, buf[i]);
+    }
+}
+
+static void feed_command(uint16_t command, float p1, float p2, float p3)
+{
+    mavlink_message_t m;
+    mavlink_msg_command_long_pack_chan(255u, 190u, MAVLINK_COMM_1, &m, 1u, 1u, command, 0u, p1, p2,
+                                       p3, 0.0f, 0.0f, 0.0f, 0.0f);
+    feed_mavlink(&m);
+}
+
+static int16_t axis_raw(float v)
+{
+    return (int16_t)lroundf(v * 1000.0f);
+}
+
+/* One step's inputs: the sticks (MAVLink x forward = the note's y), a GCS
+ * heartbeat, the pots. */
+static void feed_inputs(const float js[3], const uint16_t pots[PIVOT_WHEELS])
+{
+    mavlink_message_t m;
+    mavlink_msg_manual_control_pack_chan(255u, 190u, MAVLINK_COMM_1, &m, 1u, axis_raw(js[1]),
+                                         axis_raw(js[0]), 0, axis_raw(js[2]), 0u, 0u, 0, 0, 0,
+                                         0, 0, 0, 0, 0, 0);
+    feed_mavlink(&m);
+    mavlink_msg_heartbeat_pack_chan(255u, 190u, MAVLINK_COMM_1, &m, MAV_TYPE_GCS,
+                                    MAV_AUTOPILOT_INVALID, 0u, 0u, MAV_STATE_ACTIVE);
+    feed_mavlink(&m);
+    const struct pivot_can_pot_feedback_t pf = {pots[0], pots[1], pots[2], pots[3]};
+    uint8_t frame[8];
+    if (pivot_can_pot_feedback_pack(frame, &pf, sizeof frame) == (int)PIVOT_CAN_POT_FEEDBACK_LENGTH) {
+        app_on_can_frame(&g_app, PIVOT_CAN_POT_FEEDBACK_FRAME_ID, frame,
+                         PIVOT_CAN_POT_FEEDBACK_LENGTH);
+    }
+}
+
 static uint64_t bench_app(uint8_t mode, uint8_t steering, float instr_per_count)
 {
     app_init(&g_app, 200u);
-    set_mode(&g_app.params, mode, steering);
-    control_apply_params(&g_app.ctl, &g_app.params);
-    g_app.telemetry.status_interval_us = -1; /* no PIVOT_STATUS */
+    feed_command(MAV_CMD_DO_SET_MODE, 1.0f, (float)mode, 0.0f);
+    mavlink_message_t m;
+    char id[MAVLINK_MSG_PARAM_SET_FIELD_PARAM_ID_LEN] = "STEER_TABLE";
+    mavlink_msg_param_set_pack_chan(255u, 190u, MAVLINK_COMM_1, &m, 1u, 1u, id, (float)steering,
+                                    MAV_PARAM_TYPE_REAL32);
+    feed_mavlink(&m);
+    feed_command(MAV_CMD_SET_MESSAGE_INTERVAL, (float)MAVLINK_MSG_ID_PIVOT_STATUS, -1.0f, 0.0f);
+    uint16_t pots[PIVOT_WHEELS] = {512u, 512u, 512u, 512u};
     uint64_t total = 0u;
     uint64_t now_us = 0u;
     for (uint32_t i = 0; i < BENCH_STEPS + 16u; i++) {
-        const uint32_t j = (i / 8u) % SWEEP;
-        g_app.in.js.x = g_js[j][0];
-        g_app.in.js.y = g_js[j][1];
-        g_app.in.js.r = g_js[j][2];
-        g_app.in.pots_fresh = true;
-        g_app.fs.manual_seen = g_app.fs.pot_seen = g_app.fs.gcs_seen = true;
-        g_app.fs.last_manual_us = g_app.fs.last_pot_us = g_app.fs.last_gcs_hb_us = now_us;
+        feed_inputs(g_js[(i / 8u) % SWEEP], pots);
         const uint64_t t0 = clock_cycles();
         app_step(&g_app, now_us);
         const uint64_t t1 = clock_cycles();
         now_us += 5000u;
         for (int k = 0; k < PIVOT_WHEELS; k++) {
-            g_app.in.pot_counts[k] = counts_of(g_app.out.setpoint_rad[k]);
+            pots[k] = counts_of(g_app.out.setpoint_rad[k]);
         }
         if (i >= 16u) {
             total += (t1 - t0 > g_empty_counts) ? t1 - t0 - g_empty_counts : 0u;
