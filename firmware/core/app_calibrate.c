@@ -17,9 +17,7 @@ static void tell_cal_wheel(app_t *a, int k)
 {
     const cal_wheel_t *w = &a->cal.wheel[k];
     app_text_t t;
-    fmt_t *f = app_text_begin(&t);
-    fmt_str(f, "cal wheel ");
-    fmt_int(f, k + 1);
+    fmt_t *f = app_text_wheel(&t, "cal wheel ", k);
     fmt_str(f, " ");
     fmt_str(f, cal_verdict_text(w->verdict));
     switch (w->verdict) {

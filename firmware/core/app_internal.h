@@ -37,6 +37,8 @@ typedef struct {
     char buf[APP_TEXT_LEN + 1];
 } app_text_t;
 fmt_t *app_text_begin(app_text_t *t);
+/* A text about wheel k (0-based): "<prefix>K" with K = k + 1. */
+fmt_t *app_text_wheel(app_text_t *t, const char *prefix, int k);
 void app_text_send(app_t *a, uint8_t severity, const app_text_t *t);
 
 void app_send_heartbeat(app_t *a);

@@ -35,6 +35,14 @@ fmt_t *app_text_begin(app_text_t *t)
     return &t->f;
 }
 
+fmt_t *app_text_wheel(app_text_t *t, const char *prefix, int k)
+{
+    fmt_t *f = app_text_begin(t);
+    fmt_str(f, prefix);
+    fmt_int(f, k + 1);
+    return f;
+}
+
 void app_text_send(app_t *a, uint8_t severity, const app_text_t *t)
 {
     app_statustext(a, severity, t->buf);
@@ -160,10 +168,7 @@ void app_report_failsafe_events(app_t *a, uint32_t events)
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         if ((events & FS_EV_STALL(k)) != 0u) {
             app_text_t t;
-            fmt_t *f = app_text_begin(&t);
-            fmt_str(f, "pivot stall: wheel ");
-            fmt_int(f, k + 1);
-            fmt_str(f, " steering motor off, clear to retry");
+            fmt_str(app_text_wheel(&t, "pivot stall: wheel ", k), " steering motor off, clear to retry");
             app_text_send(a, MAV_SEVERITY_CRITICAL, &t);
         }
     }
@@ -179,9 +184,7 @@ void app_report_flag_changes(app_t *a, uint32_t flags)
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         if ((rising & FLAG_POT_FAULT(k)) != 0u) {
             app_text_t t;
-            fmt_t *f = app_text_begin(&t);
-            fmt_str(f, "pot fault: wheel ");
-            fmt_int(f, k + 1);
+            fmt_t *f = app_text_wheel(&t, "pot fault: wheel ", k);
             fmt_str(f, " reads ");
             fmt_int(f, a->in.pot_counts[k]);
             fmt_str(f, ", pivot and drive stopped");

@@ -19,11 +19,13 @@
 #define HAL_ERANGE (-3)   /* offset or length outside the device */
 
 /* MAVLink link: queue len bytes for every connected ground station.
- * HAL_EFULL when the port's buffer cannot take them (nothing is queued). */
+ * HAL_EFULL when the port's buffer cannot take them (nothing is queued; the
+ * app counts it in PIVOT_COUNTERS.mav_tx_dropped). */
 int hal_mavlink_write(const uint8_t *buf, size_t len);
 
 /* CAN: queue one classic frame, 11-bit id, dlc 0..8.
- * HAL_EFULL when the transmit queue is full (the frame is dropped). */
+ * HAL_EFULL when the transmit queue is full (the frame is dropped; the app
+ * counts it in PIVOT_COUNTERS.can_tx_dropped). */
 int hal_can_send(uint16_t id, const uint8_t *data, uint8_t dlc);
 
 /* Parameter storage: a region of HAL_STORAGE_SLOT_SIZE bytes per slot, two
