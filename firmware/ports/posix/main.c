@@ -48,7 +48,7 @@ static size_t g_can_tx_len;
 #define CAN_TX_FRAMES 64u
 static size_t g_can_tx_end[CAN_TX_FRAMES];
 static size_t g_can_tx_frames;
-static uint32_t g_tx_dropped; /* MAVLink bytes a ground station could not take */
+static uint32_t g_tx_dropped; /* MAVLink writes a ground station did not take in full */
 
 /* ---- HAL ---------------------------------------------------------------- */
 
@@ -378,7 +378,7 @@ int main(int argc, char **argv)
         int n = 0;
         pfd[n++] = (struct pollfd){mav_lfd, POLLIN, 0};
         pfd[n++] = (struct pollfd){can_lfd, POLLIN, 0};
-        const int can_idx = (g_can_fd >= 0) ? n : -1;
+        int can_idx = (g_can_fd >= 0) ? n : -1;
         if (g_can_fd >= 0) {
             /* in lockstep with a tick waiting, only MAVLink may be read */
             const bool hold_can = g_lockstep && app_tick_pending(&g_app);
@@ -431,6 +431,10 @@ int main(int argc, char **argv)
                 if (fd >= 0) {
                     close_fd(&g_can_fd);
                     g_can_fd = fd;
+                    /* the revents polled were the old connection's (it may have
+                     * hung up, and the new one can have its fd number): a recv
+                     * on them would block on the new one */
+                    can_idx = -1;
                     g_can_rx_len = g_can_rx_pos = 0;
                     pcf_decoder_init(&g_pcf);
                 }
