@@ -70,7 +70,9 @@ const char *app_param_error_text(int rc);
 
 /* ---- app_calibrate.c ---- */
 uint8_t app_calibration_command(app_t *a, const mavlink_command_long_t *c);
-/* One calibration step after control_step: override steering, hold drive. */
-void app_step_calibration(app_t *a, uint64_t now_us);
+/* One calibration step after control_step: override steering, hold drive.
+ * Kept out of app_step (noinline): a rare path that would crowd the step's
+ * registers when LTO inlines it (M4). */
+__attribute__((noinline)) void app_step_calibration(app_t *a, uint64_t now_us);
 
 #endif
