@@ -194,7 +194,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             u = k == (int)t->wheel ? clamp1(t->cmd) : 0.0f; /* open loop, or limp */
             pid_reset(&c->pid[k]);
         }
-        if ((flags & ((0x101u << k) | FLAG_CAN_LOSS)) != 0u) { /* POT_FAULT(k), STALL(k) */
+        if ((flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
             u = 0.0f;
             pid_reset(&c->pid[k]);
         }
