@@ -25,7 +25,7 @@ set(PIVOT_STRICT -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion
                  -Wdouble-promotion -Wfloat-equal -Wshadow -Wstrict-prototypes)
 
 set(CORE_SOURCES
-  core/app.c core/app_calibrate.c core/app_mavlink.c core/app_params.c core/app_telemetry.c
+  core/app.c core/app_calibrate.c core/app_steertest.c core/app_mavlink.c core/app_params.c core/app_telemetry.c
   core/failsafe.c core/arc.c core/control.c core/drive.c core/drive_tables.c core/filter.c core/fmt.c
   core/params.c core/pcf.c core/pid.c core/storage.c core/calibrate.c)
 

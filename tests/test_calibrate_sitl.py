@@ -426,3 +426,57 @@ def test_refuses_while_driving(sitl_binary, tmp_path):
         assert rt.plant.jig, "a calibration started while driving"
         assert read_offsets(proc.mavlink_url) == [0.0] * 4
     assert not (tmp_path / "history.csv").exists()
+
+
+def test_verify_drive_catches_a_swapped_pot_pair(sitl_binary, tmp_path):
+    """Pots of wheels 2 and 3 wired to each other's inputs: the calibration passes (all
+    four move together), the check drive names both wheels and says swapped."""
+    truth = (10.0, -12.0, 6.0, 25.0)
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True,
+                      faults=(("pot_swap", 2, 3),)) as (proc, _):
+        args = [a if a != "--no-verify" else "--verify"
+                for a in cal_args(proc.mavlink_url, tmp_path)]
+        rc, out = run_cli(*args)
+    assert "stored: yes" in out, out
+    assert rc == 1, f"a failed check drive must exit 1, got {rc}:\n{out}"
+    assert "pots of wheels 2 and 3 swapped" in out, out
+    assert re.search(r"^\s+2\s+FAIL: wheel 2 ", out, re.MULTILINE), out
+    assert re.search(r"^\s+3\s+FAIL: wheel 3 ", out, re.MULTILINE), out
+    for k in (1, 4):
+        assert re.search(rf"^\s+{k}\s+(\S+\s+){{6}}\s*ok", out, re.MULTILINE), out
+    assert "verify: FAILED (wheel 2, wheel 3)" in out, out
+
+
+def test_verify_drive_reports_errors_and_catches_a_reversed_pot(sitl_binary, tmp_path):
+    """A healthy robot passes the check drive, each pivot settling at its targets (the
+    truth too); a pot then remounted the other way round on wheel 4 fails it by name."""
+    from pivotrig.calverify import ANGLES_DEG, verify_drive
+
+    truth = (-18.0, 22.0, 9.0, -30.0)
+    with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
+        rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path))
+        assert rc == 0, out
+        link = MavLink(proc.mavlink_url)
+        try:
+            truth_at: list[list[float]] = []
+            rep = verify_drive(link, wheels=(2,), progress=None,
+                               on_settled=lambda: truth_at.append(
+                                   [math.degrees(a) for a in rt.plant.angle_rad]))
+            assert rep.ok, rep
+            (chk,) = rep.wheels
+            assert [s.target_deg for s in chk.steps] == list(ANGLES_DEG)
+            for s, t in zip(chk.steps, truth_at):
+                assert abs(s.error_deg) <= 2.0 and s.direction_ok, chk
+                # calibrated: the true angle is where the firmware believes it is
+                assert abs(t[1] - s.target_deg) < 1.0, (s, t)
+                assert all(abs(t[j]) < 1.0 for j in (0, 2, 3)), t  # the others stayed
+            assert chk.response_deg[1] > 3.0 and all(
+                abs(chk.response_deg[j]) < 1.0 for j in (0, 2, 3)), chk.response_deg
+            rt.plant.inject_fault("pot_reversed", 4, rt.plant.t_s)
+            rep = verify_drive(link, wheels=(1, 4), progress=None)
+        finally:
+            link.close()
+    one, four = rep.wheels
+    assert one.ok, one
+    assert not rep.ok and not four.ok
+    assert "reversed pot" in four.problem and four.steps == [], four

@@ -196,6 +196,7 @@ void app_step(app_t *a, uint64_t now_us)
         app_statustext(a, MAV_SEVERITY_INFO, FIRMWARE_VERSION_STR " started");
     }
     a->in.inhibit = failsafes(a);
+    app_steer_test_update(a, now_us);
     control_step(&a->ctl, &a->params, &a->in, now_us, &a->out);
     if (cal_running(&a->cal)) {
         app_step_calibration(a, now_us);

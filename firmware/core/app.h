@@ -114,6 +114,7 @@ typedef struct {
     /* calibration */
     cal_t cal;
     uint8_t cal_phase_told;
+    uint64_t steer_test_until_us; /* the steer test (in.test) ends then */
 } app_t;
 
 /* Initialise with defaults, then load stored params when the port has storage.

@@ -8,6 +8,7 @@
  *   app_mavlink.c    MAVLink input, signing, one function per command
  *   app_params.c     param checks, set_param, storage glue
  *   app_calibrate.c  pot-offset calibration glue
+ *   app_steertest.c  the steer test (check drive) glue
  *   failsafe.c       the failsafes (pure; failsafe.h)
  */
 #ifndef PIVOT_APP_INTERNAL_H
@@ -74,5 +75,12 @@ uint8_t app_calibration_command(app_t *a, const mavlink_command_long_t *c);
  * Kept out of app_step (noinline): a rare path that would crowd the step's
  * registers when LTO inlines it (M4). */
 __attribute__((noinline)) void app_step_calibration(app_t *a, uint64_t now_us);
+
+/* ---- app_steertest.c ---- */
+/* MAV_CMD_PIVOT_STEER_TEST (protocol/pivot.xml): start, replace or end a test. */
+uint8_t app_steer_test_command(app_t *a, const mavlink_command_long_t *c);
+/* Before control_step: end the test when its time is up, the sticks moved or a
+ * calibration runs (a->in.test is what control_step applies). */
+void app_steer_test_update(app_t *a, uint64_t now_us);
 
 #endif

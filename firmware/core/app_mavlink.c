@@ -164,6 +164,8 @@ static uint8_t run_command(app_t *a, const mavlink_command_long_t *c)
         return app_storage_command(a, c->param1);
     case MAV_CMD_PREFLIGHT_CALIBRATION:
         return app_calibration_command(a, c);
+    case MAV_CMD_PIVOT_STEER_TEST:
+        return app_steer_test_command(a, c);
     case MAV_CMD_REQUEST_MESSAGE:
         return cmd_request_message(a, c);
     default:

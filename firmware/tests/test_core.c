@@ -204,7 +204,8 @@ static void test_frozen_setpoint_respects_a_lowered_limit(void)
     params_defaults(&p);
     control_t c;
     control_init(&c, &p);
-    control_in_t in = {{-1.0f, 0.0f, 0.0f}, {512, 512, 512, 512}, true, 0u, {STEER_TEST_OFF, 0u, 0.0f, 0.0f}}; /* full left */
+    control_in_t in = {{-1.0f, 0.0f, 0.0f}, {512, 512, 512, 512}, true, 0u,
+                       {STEER_TEST_OFF, 0u, 0.0f, 0.0f}}; /* full left */
     control_out_t out;
     uint64_t now = 0;
     for (int i = 0; i < 3; i++, now += 5000) {
@@ -224,6 +225,44 @@ static void test_frozen_setpoint_respects_a_lowered_limit(void)
     }
     CHECK((out.flags & FLAG_ARC_LIMIT) != 0u);
     CHECK((out.flags & FLAG_LINK_LOSS) != 0u);
+}
+
+/* The steer test: one pivot to its angle (or open loop), the others limp,
+ * drive 0, under the joystick link-loss failsafe; a pot fault stops it. */
+static void test_steer_test(void)
+{
+    params_t p;
+    params_defaults(&p);
+    control_t c;
+    control_init(&c, &p);
+    control_in_t in = {{0.0f, 0.6f, 0.0f}, {512, 512, 512, 512}, true, FLAG_LINK_LOSS,
+                       {STEER_TEST_ANGLE, 2u, 45.0f * DEG, 0.0f}};
+    control_out_t out;
+    uint64_t now = 0;
+    for (int i = 0; i < 3; i++, now += 5000) {
+        control_step(&c, &p, &in, now, &out);
+    }
+    CHECK_NEAR(45.0, out.setpoint_rad[2] / DEG, 1e-4);
+    CHECK(out.steer_cmd[2] > 0.5f); /* 45 deg short: pushing counter-clockwise */
+    for (int k = 0; k < 4; k++) {
+        CHECK_NEAR(0.0, out.drive_cmd[k], 0.0);
+        if (k != 2) {
+            CHECK_NEAR(0.0, out.steer_cmd[k], 0.0);
+            CHECK_NEAR(0.0, out.setpoint_rad[k] - out.estimate_rad[k], 0.0);
+        }
+    }
+    CHECK((out.flags & FLAG_STEER_TEST) != 0u);
+    in.test = (steer_test_t){STEER_TEST_OPEN, 0u, 0.0f, -0.3f};
+    control_step(&c, &p, &in, now += 5000, &out);
+    CHECK_NEAR(-0.3, out.steer_cmd[0], 1e-6);
+    CHECK_NEAR(0.0, out.steer_cmd[2], 0.0);
+    in.test.cmd = 7.0f; /* clamped to the motor's range */
+    control_step(&c, &p, &in, now += 5000, &out);
+    CHECK_NEAR(1.0, out.steer_cmd[0], 0.0);
+    in.pot_counts[1] = 0; /* a pot fault: no test, every steering motor of a faulted pot off */
+    control_step(&c, &p, &in, now += 5000, &out);
+    CHECK((out.flags & FLAG_STEER_TEST) == 0u);
+    CHECK_NEAR(0.0, out.steer_cmd[1], 0.0);
 }
 
 static void test_fastmath(void)
@@ -262,5 +301,6 @@ int main(void)
     test_params();
     test_crab();
     test_frozen_setpoint_respects_a_lowered_limit();
+    test_steer_test();
     return unit_report("test_core");
 }

@@ -35,7 +35,11 @@ FLAG_STEER_TEST = 1 << 16
 
 
 class VerifyError(RigError):
-    """The firmware refused or did not run the steer test."""
+    """The firmware did not answer the steer test."""
+
+
+class SteerTestRefused(VerifyError):
+    """The firmware refused a steer test (the reason is its STATUSTEXT)."""
 
 
 @dataclass
@@ -126,8 +130,7 @@ def _steer_test(link: MavLink, wheel: int, mode: int, value: float, hold_ms: flo
                               str(t)).rstrip("\x00"))
             elif m.get_type() == "COMMAND_ACK" and m.command == mav.MAV_CMD_PIVOT_STEER_TEST:
                 if m.result != mav.MAV_RESULT_ACCEPTED:
-                    raise VerifyError(f"the firmware refused the steer test of wheel {wheel}: "
-                                      f"{texts[-1] if texts else 'no reason given'}")
+                    raise SteerTestRefused(texts[-1] if texts else "no reason given")
                 return
     raise VerifyError(f"{link.url}: no COMMAND_ACK to MAV_CMD_PIVOT_STEER_TEST within 2 s")
 
@@ -139,7 +142,9 @@ def _wiring(link: MavLink, tel: _Tel, k: int) -> WheelCheck:
     for sign in (1.0, -1.0):
         before = tel.current()
         _steer_test(link, k, 1, sign * NUDGE_CMD, NUDGE_S * 1000.0)
-        tel.collect(NUDGE_S + 0.15)  # the nudge and the pivot coasting to rest
+        tel.collect(NUDGE_S)
+        _steer_test(link, k, 1, 0.0, 1000.0)  # limp, still under test, while it coasts
+        tel.collect(0.15)
         after = tel.current()
         for j in range(4):
             response[j] += sign * (after[j] - before[j])
@@ -157,7 +162,8 @@ def _wiring(link: MavLink, tel: _Tel, k: int) -> WheelCheck:
     return chk
 
 
-def _angles(link: MavLink, tel: _Tel, chk: WheelCheck) -> None:
+def _angles(link: MavLink, tel: _Tel, chk: WheelCheck,
+            on_settled: Callable[[], None] | None) -> None:
     k = chk.wheel
     rest = tel.current()
     prev = rest[k - 1]
@@ -179,6 +185,8 @@ def _angles(link: MavLink, tel: _Tel, chk: WheelCheck) -> None:
         win = [e[k - 1] for t, e in samples if t >= time.monotonic() - SETTLE_WINDOW_S] or [
             float("nan")]
         mean = sum(win) / len(win)
+        if on_settled is not None:
+            on_settled()
         want = target - prev
         moved = mean - prev
         direction_ok = abs(want) < 1.0 or (moved * want > 0)
@@ -188,8 +196,10 @@ def _angles(link: MavLink, tel: _Tel, chk: WheelCheck) -> None:
 
 
 def verify_drive(link: MavLink, wheels: Sequence[int] = (1, 2, 3, 4),
-                 progress: Callable[[str], None] | None = None) -> VerifyReport:
-    """Run the check drive; the firmware ends each test by itself if the rig goes away."""
+                 progress: Callable[[str], None] | None = None,
+                 on_settled: Callable[[], None] | None = None) -> VerifyReport:
+    """Run the check drive; the firmware ends each test by itself if the rig goes away.
+    on_settled() is called as each angle step is measured (a test looks at the truth)."""
     tel = _Tel(link)
     link.heartbeat()
     link.command_long(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)
@@ -199,9 +209,12 @@ def verify_drive(link: MavLink, wheels: Sequence[int] = (1, 2, 3, 4),
         for k in wheels:
             if progress is not None:
                 progress(f"  verify wheel {k}: wiring, then 0, +-45, +-90 deg")
-            chk = _wiring(link, tel, k)
-            if not chk.problem:
-                _angles(link, tel, chk)
+            try:
+                chk = _wiring(link, tel, k)
+                if not chk.problem:
+                    _angles(link, tel, chk, on_settled)
+            except SteerTestRefused as e:
+                chk = WheelCheck(k, problem=f"the firmware refused its steer test: {e}")
             checks.append(chk)
     finally:
         link.command_long(mav.MAV_CMD_PIVOT_STEER_TEST, 0.0, 0.0, 0.0, 0.0)
@@ -227,7 +240,8 @@ def format_verify(rep: VerifyReport) -> str:
             why.append(f"error beyond {SETTLE_TOL_DEG:g} deg")
         if w.cross_deg > CROSS_TOL_DEG:
             why.append(f"another pivot moved {w.cross_deg:.1f} deg with it")
-        verdict = "ok" if w.ok else f"FAIL: wheel {w.wheel} " + "; ".join(why)
+        verdict = "ok, every move the right way" if w.ok else (
+            f"FAIL: wheel {w.wheel} " + "; ".join(why))
         lines.append(f"  {w.wheel}    {cells}   {verdict}")
     lines.append("verify: " + ("ok, every pivot went where it was sent" if rep.ok else
                                "FAILED (" + ", ".join(f"wheel {w.wheel}" for w in rep.wheels

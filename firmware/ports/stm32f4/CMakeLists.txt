@@ -26,7 +26,7 @@ target_compile_options(pivot_core_m4 PRIVATE ${M4_OPT})
 # The control code is compiled as before (its step cost stays exactly as it
 # was; LTO over it changes its inlining and costs ~8 % in control_step).
 set(M4_LTO -flto -ffat-lto-objects)
-set_source_files_properties(core/app.c core/app_calibrate.c core/app_mavlink.c core/app_params.c
+set_source_files_properties(core/app.c core/app_calibrate.c core/app_steertest.c core/app_mavlink.c core/app_params.c
                             core/app_telemetry.c core/failsafe.c
                             PROPERTIES COMPILE_OPTIONS "${M4_LTO}")
 
