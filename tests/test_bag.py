@@ -8,24 +8,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.bag import (
+from pivotrig.io.bag import TOPICS, BagWriter, write_run
+from pivotrig.io.bag_read import read_bag
+from pivotrig.io.cdr import (
     DIAGNOSTIC_ARRAY,
     DRIVE_NAMES,
     JOINT_STATE,
     JOY,
     ODOMETRY,
     PIVOT_NAMES,
-    TOPICS,
     TYPESTORE,
-    BagWriter,
     encode_joint_state,
     encode_joy,
     encode_odometry,
-    read_bag,
-    write_run,
 )
 from pivotrig.errors import BagError
-from pivotrig.record import RunRecord
+from pivotrig.io.record import RunRecord
 
 T = TYPESTORE.types
 

@@ -27,14 +27,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.calibrate import JigPlant, read_param, set_param
-from pivotrig.canbus import PivotTcpBus
+from pivotrig.io.mavlink import read_param, set_param
+from pivotrig.run.calibrate import JigPlant
+from pivotrig.io.can import PivotTcpBus
 from pivotrig.cli import main as cli_main
-from pivotrig.link import MavLink
-from pivotrig.plant import K_C
-from pivotrig.realtime import RealtimePlant
-from pivotrig.scenario import PlantConfig
-from pivotrig.sitl import SitlProcess
+from pivotrig.io.mavlink import MavLink
+from pivotrig.sim.plant import K_C
+from pivotrig.run.realtime import RealtimePlant
+from pivotrig.io.scenario import PlantConfig
+from pivotrig.run.sitl import SitlProcess
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]  # a real-time plant: run alone (make test-realtime)
 

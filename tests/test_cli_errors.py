@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 from pivotrig.errors import FirmwareError
-from pivotrig.runner import FirmwareTarget, run_scenario
-from pivotrig.scenario import load_scenario
-from pivotrig.sitl import SitlProcess
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.run.targets import FirmwareTarget
+from pivotrig.io.scenario import load_scenario
+from pivotrig.run.sitl import SitlProcess
 
 REPO = Path(__file__).resolve().parent.parent
 PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig import bag
+from pivotrig.io import bag_read
 from pivotrig.protocol import MOTOR_WIRING
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import load_scenario
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -123,7 +123,7 @@ def test_report_and_outputs(crab_run):
     _, _, rep, out = crab_run
     assert rep["passed"], [e for e in rep["expectations"] if not e["passed"]]
     assert (out / "report.png").stat().st_size > 10_000
-    msgs = bag.read_bag(out / "bag")
+    msgs = bag_read.read_bag(out / "bag")
     for topic in ("/joy", "/pivot/setpoint", "/pivot/estimate", "/pivot/truth", "/drive/command",
                   "/robot/odom", "/diagnostics"):
         assert msgs.get(topic), f"topic {topic} missing or empty in the bag"
@@ -139,7 +139,7 @@ def test_lockstep_is_deterministic(tmp_path, sitl_binary):
     outs = []
     for i in range(2):
         run_scenario(scn, tmp_path / f"r{i}", progress=False, binary=str(sitl_binary))
-        outs.append(bag.read_bag(tmp_path / f"r{i}" / "bag"))
+        outs.append(bag_read.read_bag(tmp_path / f"r{i}" / "bag"))
     for topic in ("/pivot/setpoint", "/pivot/truth", "/drive/command", "/joy", "/robot/odom"):
         a, b = outs
         assert len(a[topic]) == len(b[topic]) > 0, topic
@@ -167,7 +167,7 @@ def test_gc_paused_nests_and_restores():
     none), the collector on again after it, also when the block raises."""
     import gc
 
-    from pivotrig.runner import gc_paused
+    from pivotrig.run.host import gc_paused
 
     assert gc.isenabled()
     seen, cb = _collections()
@@ -193,7 +193,7 @@ def test_a_run_and_its_outputs_make_one_collection(tmp_path, sitl_binary, monkey
     (one full collection before it, none in it) and turns it back on afterwards."""
     import gc
 
-    from pivotrig import runner
+    from pivotrig.run import lockstep as runner
 
     scn = load_scenario(SCENARIOS / "crab_steps.yaml")
     seen, cb = _collections()
@@ -225,7 +225,7 @@ def test_side_by_side_lockstep_runs_take_different_cpus(tmp_path, monkeypatch):
     With every CPU held, a run shares its preferred one; a released CPU is free again."""
     import os
 
-    from pivotrig.runner import CpuPin
+    from pivotrig.run.host import CpuPin
 
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pivotrig.errors import FirmwareError
 from pivotrig.protocol import FLAG_BITS
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import load_scenario
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import load_scenario
 
 pytestmark = pytest.mark.sitl
 FAULTS = Path(__file__).resolve().parent.parent / "scenarios" / "faults"

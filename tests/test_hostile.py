@@ -8,10 +8,10 @@ import math
 import time
 
 import pytest
-from pivotrig.canbus import encode_frame
-from pivotrig.link import MavLink
+from pivotrig.io.can import encode_frame
+from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav
-from pivotrig.stepper import Stepper
+from pivotrig.run.stepper import Stepper
 
 pytestmark = pytest.mark.sitl
 KEY = bytes(range(32))

@@ -102,7 +102,7 @@ def test_filter_smooths_sigma3(lib: ctypes.CDLL) -> None:
 def test_rig_estimator_defaults_are_the_firmwares(param_default):
     """The rig's filterpy estimator restates the firmware's filter and pot defaults
     (it also runs on bags of a board, with no host library): they must not drift."""
-    from pivotrig.estimator import KfConfig
+    from pivotrig.sim.estimator import KfConfig
 
     names = ["KF_Q_ANG", "KF_Q_RATE", "KF_R", "KF_GATE", "KF_U_RATE", "KF_U_TAU", "KF_U_DB",
              "POT_MIN", "POT_MAX", "POT1_OFS", "POT2_OFS", "POT3_OFS", "POT4_OFS"]

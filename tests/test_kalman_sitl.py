@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.plant import Plant
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import FLAGS, Scenario, load_scenario
+from pivotrig.sim.plant import Plant
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import FLAGS, Scenario, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig import report
+from pivotrig.report import evaluate as report
 from pivotrig.errors import ScenarioError
-from pivotrig.link import MavLink
+from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import FLAGS, load_scenario
-from pivotrig.sitl import SitlProcess
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import FLAGS, load_scenario
+from pivotrig.run.sitl import SitlProcess
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 MODE_SCENARIOS = ["snake_x", "snake_y", "auto_x", "auto_y", "tank_x", "tank_y", "swerve",

@@ -34,9 +34,9 @@ from typing import Any
 
 import pytest
 from pivotrig.errors import LinkError
-from pivotrig.link import MavLink
+from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav
-from pivotrig.sitl import SitlProcess
+from pivotrig.run.sitl import SitlProcess
 
 pytestmark = pytest.mark.sitl
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import random
 
 import pytest
-from pivotrig.canbus import FrameDecoder, crc8, encode_frame
+from pivotrig.io.can import FrameDecoder, crc8, encode_frame
 from pivotrig.errors import RigError
 from pivotrig.protocol import codec, dbc
 

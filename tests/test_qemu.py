@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pivotrig.errors import RigError
-from pivotrig.link import MavLink
+from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav
-from pivotrig.qemu import QemuProcess
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import FLAGS, load_scenario
+from pivotrig.run.qemu import QemuProcess
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import FLAGS, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default
@@ -149,7 +149,7 @@ def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
     with QemuProcess(image=qemu_target.binary, lockstep=False) as q:
         link = MavLink(q.mavlink_url)
         try:
-            from pivotrig.canbus import PivotTcpBus
+            from pivotrig.io.can import PivotTcpBus
 
             bus = PivotTcpBus(channel=q.can_channel)
             try:

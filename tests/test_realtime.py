@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 import pytest
-from pivotrig.link import MavLink
+from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import FLAG_BITS
-from pivotrig.realtime import run_scenario_realtime
-from pivotrig.runner import FirmwareTarget
-from pivotrig.scenario import load_scenario
-from pivotrig.sitl import SitlProcess
+from pivotrig.run.realtime import run_scenario_realtime
+from pivotrig.run.targets import FirmwareTarget
+from pivotrig.io.scenario import load_scenario
+from pivotrig.run.sitl import SitlProcess
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
 REPO = Path(__file__).resolve().parent.parent

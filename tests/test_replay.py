@@ -14,9 +14,10 @@ import pytest
 from pivotrig import cli
 from pivotrig.driver_model import Sample, write_session_tlog
 from pivotrig.errors import BagError, FirmwareError
-from pivotrig.replay import compare_runs, replay
-from pivotrig.runner import run_scenario
-from pivotrig.scenario import parse_scenario
+from pivotrig.replay import ReplayOptions, replay
+from pivotrig.report.compare import compare_runs
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.io.scenario import parse_scenario
 
 pytestmark = pytest.mark.sitl
 
@@ -47,7 +48,7 @@ def original(tmp_path_factory: pytest.TempPathFactory, sitl_binary: Path) -> Pat
 
 
 def test_rig_bag_replays_bit_for_bit(original: Path, tmp_path: Path, sitl_binary: Path) -> None:
-    res = replay(original, tmp_path / "r", baseline=original, binary=str(sitl_binary))
+    res = replay(original, tmp_path / "r", ReplayOptions(baseline=original, binary=str(sitl_binary)))
     a, b = _messages(original / "bag"), _messages(tmp_path / "r" / "bag")
     assert len(a) > 1000
     assert a == b  # every topic, stamp and byte
@@ -60,8 +61,8 @@ def test_rig_bag_replays_bit_for_bit(original: Path, tmp_path: Path, sitl_binary
 
 def test_changed_param_is_a_regression_naming_wheel_and_time(original: Path, tmp_path: Path,
                                                              sitl_binary: Path) -> None:
-    res = replay(original, tmp_path / "r", baseline=original, binary=str(sitl_binary),
-                 params={"STEER_KP": 0.5})
+    res = replay(original, tmp_path / "r", ReplayOptions(baseline=original, binary=str(sitl_binary),
+                                                       params={"STEER_KP": 0.5}))
     cmp = res.comparison
     assert res.regression and cmp["verdict"] == "REGRESSION"
     truth = [f for f in cmp["failures"] if f["topic"] == "/pivot/truth"]
@@ -82,13 +83,14 @@ def test_changed_param_is_a_regression_naming_wheel_and_time(original: Path, tmp
 def test_different_mode_is_a_regression(tmp_path: Path, sitl_binary: Path) -> None:
     samples = [Sample(i * 20_000, 0.3, 0.5, 0.6 if i > 50 else 0.0) for i in range(150)]
     write_session_tlog(tmp_path / "s.tlog", samples)  # no DO_SET_MODE: --mode decides
-    base = replay(tmp_path / "s.tlog", tmp_path / "base", mode="crab", binary=str(sitl_binary))
+    base = replay(tmp_path / "s.tlog", tmp_path / "base",
+                  ReplayOptions(mode="crab", binary=str(sitl_binary)))
     assert base.report["replay"]["start_mode"] == "crab"
-    same = replay(tmp_path / "s.tlog", tmp_path / "same", baseline=tmp_path / "base",
-                  mode="crab", binary=str(sitl_binary))
+    same = replay(tmp_path / "s.tlog", tmp_path / "same", ReplayOptions(
+        baseline=tmp_path / "base", mode="crab", binary=str(sitl_binary)))
     assert same.comparison["passed"]
-    other = replay(tmp_path / "s.tlog", tmp_path / "other", baseline=tmp_path / "base",
-                   mode="swerve", binary=str(sitl_binary))
+    other = replay(tmp_path / "s.tlog", tmp_path / "other", ReplayOptions(
+        baseline=tmp_path / "base", mode="swerve", binary=str(sitl_binary)))
     assert not other.comparison["passed"]
     first = other.comparison["failures"][0]
     assert first["t_s"] >= 1.0  # identical until the rotate axis moves at t = 1.02 s
@@ -99,7 +101,7 @@ def test_cli_exit_codes(original: Path, tmp_path: Path, sitl_binary: Path,
                         capsys: pytest.CaptureFixture[str]) -> None:
     # the baseline made with a weaker pivot gain: the replay (default gain) regresses
     weak = tmp_path / "weak"
-    replay(original, weak, binary=str(sitl_binary), params={"STEER_KP": 0.5})
+    replay(original, weak, ReplayOptions(binary=str(sitl_binary), params={"STEER_KP": 0.5}))
     rc = cli.main(["replay", str(original), "--out", str(tmp_path / "c"), "--baseline",
                    str(weak), "--firmware", str(sitl_binary), "--no-progress"])
     out = capsys.readouterr().out
@@ -122,15 +124,15 @@ def test_failed_replay_leaves_no_half_written_out(original: Path, tmp_path: Path
     with pytest.raises(BagError):
         replay(bad, out)
     with pytest.raises(FirmwareError):
-        replay(original, out, binary=str(tmp_path / "no-such-firmware"))
+        replay(original, out, ReplayOptions(binary=str(tmp_path / "no-such-firmware")))
     assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "out"]  # no temp leftovers
 
 
 def test_record_a_ground_station_session(tmp_path: Path, sitl_binary: Path) -> None:
-    from pivotrig.link import MavLink
+    from pivotrig.io.mavlink import MavLink
     from pivotrig.protocol import mav
-    from pivotrig.session import load_session
+    from pivotrig.io.session import load_session
 
     out = tmp_path / "rec"
     env = dict(os.environ, PIVOT_SITL=str(sitl_binary))
@@ -183,8 +185,8 @@ def test_plugin_collects_and_explains_failures(tmp_path: Path, original: Path,
     (root / "scenarios" / "quick.yaml").write_text(yaml.safe_dump(
         {**SCENARIO, "name": "quick", "duration_s": 2.5, "expect": {"max_abs_angle_deg": 1.0}}))
     shutil.copytree(original / "bag", sessions / "drive")  # a rig bag as the session
-    replay(original, sessions / "drive.baseline", binary=str(sitl_binary),
-           params={"STEER_KP": 0.5})
+    replay(original, sessions / "drive.baseline",
+           ReplayOptions(binary=str(sitl_binary), params={"STEER_KP": 0.5}))
     (root / "pytest.ini").write_text("[pytest]\n")
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                         "--rootdir", str(root), "--pivotrig-firmware", str(sitl_binary),

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.plant import WIRING
-from pivotrig.record import RunRecord
-from pivotrig.report import CHECKS, evaluate, plot
-from pivotrig.scenario import FLAGS, Scenario, parse_scenario
+from pivotrig.sim.plant import WIRING
+from pivotrig.io.record import RunRecord
+from pivotrig.report.evaluate import CHECKS, evaluate
+from pivotrig.report.plot import plot
+from pivotrig.io.scenario import FLAGS, Scenario, parse_scenario
 
 TICK_US, TEL_US = 5000, 20000  # 200 Hz truth, 50 Hz telemetry
 
@@ -74,7 +75,7 @@ def one(rep: dict, name: str) -> dict:
 
 
 def test_checkers_cover_every_expectation_key() -> None:
-    from pivotrig.scenario import EXPECT
+    from pivotrig.io.scenario import EXPECT
 
     assert set(CHECKS) == set(EXPECT)
 

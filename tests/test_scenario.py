@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from pivotrig.errors import ScenarioError
-from pivotrig.scenario import (
+from pivotrig.io.scenario import (
     EXPECT,
     FLAGS,
     MODES,
@@ -265,7 +265,7 @@ def test_missing_and_empty_files(tmp_path: Path) -> None:
 
 
 def test_expect_keys_match_the_report_checkers() -> None:
-    from pivotrig.report import CHECKS
+    from pivotrig.report.evaluate import CHECKS
 
     assert set(CHECKS) == set(EXPECT)
 

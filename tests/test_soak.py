@@ -10,8 +10,10 @@ import threading
 from pathlib import Path
 
 import pytest
-from pivotrig.runner import DriveInput, FirmwareTarget, LockstepRun
-from pivotrig.scenario import Event, FirmwareConfig, PlantConfig
+from pivotrig.io.scenario import DriveInput
+from pivotrig.run.lockstep import LockstepRun
+from pivotrig.run.targets import FirmwareTarget
+from pivotrig.io.scenario import Event, FirmwareConfig, PlantConfig
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SOAK_S = 600.0

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 from pathlib import Path
+from typing import Any
 
-from .errors import RigError
+from pivotrig.errors import RigError
 
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
@@ -59,8 +59,9 @@ def _confirm(what: str, yes: bool) -> None:
 def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None) -> int:
     import threading
 
-    from .realtime import BoardTarget, load_profile, run_scenario_realtime
-    from .runner import FirmwareTarget
+    from pivotrig.run.board import BoardTarget, load_profile
+    from pivotrig.run.realtime import run_scenario_realtime
+    from pivotrig.run.targets import FirmwareTarget, QemuTarget
 
     profile = load_profile(args.profile) if args.profile else {}
     if args.target == "board":
@@ -78,8 +79,6 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
                                 lockstep=False)
     else:
-        from .runner import QemuTarget
-
         target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False)
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -103,8 +102,8 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run_scenario
-    from .scenario import load_scenario
+    from pivotrig.run.lockstep import run_scenario
+    from pivotrig.io.scenario import load_scenario
 
     scn = load_scenario(args.scenario)
     out = Path(args.out)
@@ -123,51 +122,22 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    from .canbus import PivotTcpBus
-    from .plant import Plant
-    from .realtime import RealtimePlant
-    from .scenario import FirmwareConfig, PlantConfig, load_scenario
-    from .sitl import SitlProcess
+    from pivotrig.run.recorder import realtime_sitl, run_until_stopped
 
-    fw, plant_cfg = FirmwareConfig(), PlantConfig()
-    if args.scenario:
-        scn = load_scenario(args.scenario)
-        fw, plant_cfg = scn.firmware, scn.plant
-    lft = plant_cfg.lft if plant_cfg.lft is not None else fw.lft
-    proc = SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
-                       mavlink_port=args.mavlink_port, params_file=args.params)
-    with proc:
-        bus = PivotTcpBus(channel=proc.can_channel)
-        if args.jig:
-            from .calibrate import JigPlant
-
-            plant = JigPlant(plant_cfg, lft)  # pivots held at 0 until a calibration starts
-        else:
-            plant = Plant(plant_cfg, lft)
-        rt = RealtimePlant(plant, bus)
+    with realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
+                       jig=args.jig) as (proc, rt, fw):
         print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
               f"plant on CAN {proc.can_channel}")
         print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
         print("  Ctrl-C stops")
         sys.stdout.flush()
-        stop = threading.Event()
-
-        def _stop(*_: object) -> None:
-            stop.set()
-            rt.stop()
-
-        signal.signal(signal.SIGINT, _stop)
-        signal.signal(signal.SIGTERM, _stop)
-        try:
-            rt.run(duration_s=args.duration)
-        finally:
-            bus.shutdown()
+        run_until_stopped(rt, args.duration)
     return 0
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate, format_result
-    from .link import MavLink
+    from pivotrig.run.calibrate import calibrate, format_result
+    from pivotrig.io.mavlink import MavLink
 
     if not args.yes:
         try:
@@ -195,6 +165,109 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         link.close()
     print(format_result(res))
     return 0 if res.stored else EXIT_FAIL
+
+
+def _tolerance_args(items: list[str] | None) -> dict[str, float] | None:
+    out: dict[str, float] = {}
+    for item in items or []:
+        topic, _, value = item.partition("=")
+        try:
+            out[topic] = float(value)
+        except ValueError:
+            raise RigError(f"--tol: expected TOPIC=VALUE (e.g. /pivot/truth=1.0), got "
+                           f"{item!r}") from None
+    return out or None
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pivotrig.replay import ReplayOptions, replay
+
+    res = replay(args.session, args.out, ReplayOptions(
+        baseline=args.baseline, mode=args.mode, joy_map=args.joy_map, topic=args.topic,
+        binary=args.firmware, progress=not args.no_progress,
+        tolerances=_tolerance_args(args.tol)))
+    rep, out = res.report, res.out_dir
+    info = rep["replay"]
+    print(f"{rep.get('scenario')}: replay of {info['session']} ({info['kind']}, "
+          f"{info['joystick_messages']} joystick messages, {info['mode_events']} mode changes, "
+          f"start mode {info['start_mode']}): expectations "
+          f"{'PASS' if rep.get('passed') else 'FAIL'}")
+    for e in rep.get("expectations", []):
+        print(f"  {'ok  ' if e.get('passed') else 'FAIL'} {e.get('name')}: {e.get('detail', '')}")
+    if res.comparison is not None:
+        cmp = res.comparison
+        print(f"  baseline {cmp['baseline']}: {cmp['verdict']}")
+        for f in cmp["failures"][:12]:
+            print(f"    {f['detail']}")
+        if len(cmp["failures"]) > 12:
+            print(f"    ... {len(cmp['failures']) - 12} more in compare.json")
+    print(f"  bag:    {out / 'bag'}")
+    print(f"  report: {out / 'report.html'}")
+    if (out / "compare.png").exists():
+        print(f"  plot:   {out / 'compare.png'}")
+    else:
+        print(f"  plot:   {out / 'report.png'}")
+    print(f"  wall {res.wall_s:.2f} s")
+    return 1 if res.regression else 0
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from pivotrig.run.recorder import record
+
+    def ready(proc: Any, rec: Any, fw: Any) -> None:
+        print(f"pivotrig record: ground station on tcp:127.0.0.1:{rec.port} "
+              f"(firmware {proc.mavlink_url}, real time, {fw.rate_hz} Hz)")
+        print(f"  connect a ground station: mavproxy.py --master tcp:127.0.0.1:{rec.port}")
+        print(f"  recording to {Path(args.out) / 'session.tlog'}; Ctrl-C stops")
+        sys.stdout.flush()
+
+    res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
+                 args.duration, on_ready=ready)
+    out = res.out_dir
+    print(f"recorded {res.manual_control} MANUAL_CONTROL over {res.duration_s:.1f} s "
+          f"({res.frames['gcs']} frames from the ground station, {res.frames['firmware']} "
+          f"from the firmware)")
+    print(f"  session: {out / 'session.tlog'}")
+    print(f"  replay:  pivotrig replay {out / 'session.tlog'} --out DIR")
+    return 0
+
+
+def _add_replay_record(sub: Any) -> None:
+    """`pivotrig replay` and `pivotrig record`."""
+    from pivotrig.io.bag import COMPARED
+    from pivotrig.io.scenario import MODES
+    from pivotrig.io.session import PRESETS
+
+    p = sub.add_parser("replay", help="replay a recorded session in lockstep, optionally "
+                       "against a baseline run")
+    p.add_argument("session", help="rosbag2 folder (mcap/sqlite3), ROS 1 .bag, MAVLink .tlog, "
+                   "or a rig run folder / its bag/")
+    p.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png, "
+                   "report.html; with --baseline compare.json, compare.png)")
+    p.add_argument("--baseline", help="baseline run folder to compare with (exit 1 on a "
+                   "regression)")
+    p.add_argument("--mode", choices=list(MODES), help="start mode when the session records "
+                   "none (default crab)")
+    p.add_argument("--joy-map", help=f"sensor_msgs/Joy layout: a preset ({', '.join(PRESETS)}; "
+                   "default rig = axes [x, y, r]) or x=N,y=N,r=N[,invert=x+r][,btnN=MODE]")
+    p.add_argument("--topic", default="/joy", help="sensor_msgs/Joy topic (default /joy)")
+    p.add_argument("--tol", action="append", metavar="TOPIC=VALUE",
+                   help="comparison tolerance of a topic (deg for pivots, m for odom), "
+                   "repeatable; defaults: " + ", ".join(f"{t}={v[3]:g}" for t, v in
+                                                         COMPARED.items()))
+    p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+    r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
+                       "it sends as a session (DIR/session.tlog)")
+    r.add_argument("--out", required=True, help="output folder (session.tlog, session.json)")
+    r.add_argument("--mavlink-port", type=int, default=5760,
+                   help="port the ground station connects to (default 5760; 0 = any free)")
+    r.add_argument("--scenario", help="take firmware and plant settings from this scenario")
+    r.add_argument("--params", help="parameter storage file")
+    r.add_argument("--firmware", help="pivot-sitl binary")
+    r.add_argument("--duration", type=float, help="stop after this many seconds")
+    r.set_defaults(func=cmd_record)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -237,9 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "limp for a calibration (rehearse `pivotrig calibrate`)")
     s.set_defaults(func=cmd_sitl)
 
-    from .replay import add_subcommands  # replay, record
-
-    add_subcommands(sub)
+    _add_replay_record(sub)
 
     c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
     c.add_argument("--url", default="tcp:127.0.0.1:5760",
@@ -254,9 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command in ("run", "replay"):
-        from . import reportworker
+        from pivotrig.report import worker
 
-        reportworker.start()  # its imports run while this process loads and runs
+        worker.start()  # its imports run while this process loads and runs
     try:
         return int(args.func(args))
     except RigError as e:

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from .protocol import REPO_DIR
-from .scenario import MODES
+from pivotrig.protocol import REPO_DIR
+from pivotrig.io.scenario import MODES
 
 SESSIONS_DIR = REPO_DIR / "scenarios" / "sessions"
 XBOX_BUTTON = {"crab": 0, "snake": 1, "tank": 2, "swerve": 3, "auto": 4}
@@ -110,7 +110,7 @@ def write_joy_bag(path: str | Path, samples: list[Sample], layout: str = "xbox",
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from .bag import TYPESTORE, encode_joy
+    from pivotrig.io.cdr import TYPESTORE, encode_joy
 
     path = Path(path)
     if path.exists():
@@ -145,8 +145,8 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
                        t0_us: int = 1_700_000_000 * 10**6) -> None:
     """What a ground station sends: MANUAL_CONTROL per sample, DO_SET_MODE at presses, a
     HEARTBEAT every second."""
-    from .protocol import mav
-    from .session import write_tlog
+    from pivotrig.protocol import mav
+    from pivotrig.io.session import write_tlog
 
     msgs: list[tuple[int, Any]] = []
     next_hb = 0
@@ -171,8 +171,8 @@ def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from .bag import TYPESTORE
-    from .session import bag_custom_data
+    from pivotrig.io.cdr import TYPESTORE
+    from pivotrig.io.bag_read import bag_custom_data
 
     run_dir, dest = Path(run_dir), Path(dest)
     if dest.exists():
@@ -195,10 +195,11 @@ def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
 def make_baseline(session: str | Path, dest: str | Path, joy_map: str | None = None,
                   mode: str | None = None, binary: str | None = None) -> dict[str, Any]:
     """Replay the session and keep a slim copy of the result as its baseline."""
-    from .replay import replay
+    from pivotrig.replay import ReplayOptions, replay
 
     with tempfile.TemporaryDirectory(prefix="pivot-baseline-") as tmp:
-        res = replay(session, Path(tmp) / "run", joy_map=joy_map, mode=mode, binary=binary)
+        res = replay(session, Path(tmp) / "run",
+                     ReplayOptions(joy_map=joy_map, mode=mode, binary=binary))
         slim_copy(res.out_dir, dest)
         return res.report
 

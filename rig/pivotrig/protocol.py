@@ -17,7 +17,7 @@ from types import ModuleType
 
 import cantools
 
-from .errors import RigError
+from pivotrig.errors import RigError
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_DIR = PACKAGE_DIR.parent.parent

@@ -116,7 +116,7 @@ class PivotrigFailure(Exception):
 
 
 def _firmware(config: pytest.Config) -> str:
-    from .protocol import REPO_DIR
+    from pivotrig.protocol import REPO_DIR
 
     opt = config.getoption("--pivotrig-firmware")
     path = Path(opt or os.environ.get("PIVOT_SITL", REPO_DIR / "build" / "bin" / "pivot-sitl"))
@@ -147,7 +147,7 @@ class _Item(pytest.Item):
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
                      style: Any = None) -> str | Any:
-        from .errors import RigError
+        from pivotrig.errors import RigError
 
         if isinstance(excinfo.value, PivotrigFailure):
             return str(excinfo.value)
@@ -161,8 +161,8 @@ class _Item(pytest.Item):
 
 class ScenarioItem(_Item):
     def runtest(self) -> None:
-        from .runner import run_scenario
-        from .scenario import load_scenario
+        from pivotrig.run.lockstep import run_scenario
+        from pivotrig.io.scenario import load_scenario
 
         scn = load_scenario(self.target)
         out = _out_dir(self, self.name)
@@ -182,7 +182,7 @@ class SessionItem(_Item):
     kind = "session"
 
     def runtest(self) -> None:
-        from .replay import replay
+        from pivotrig.replay import ReplayOptions, replay
 
         baseline = _baseline_of(self.target)
         assert baseline is not None
@@ -194,8 +194,9 @@ class SessionItem(_Item):
         except (OSError, ValueError):
             pass  # a baseline without report.json: the defaults
         out = _out_dir(self, self.name)
-        res = replay(self.target, out, baseline=baseline, binary=_firmware(self.config),
-                     **{k: v for k, v in opts.items() if v is not None})
+        res = replay(self.target, out, ReplayOptions(
+            baseline=baseline, binary=_firmware(self.config),
+            **{k: v for k, v in opts.items() if v is not None}))
         cmp = res.comparison
         assert cmp is not None
         if not cmp["passed"]:

@@ -13,30 +13,38 @@ an empty sequence is not padded to its element alignment, as in rosbags/Fast-CDR
 from __future__ import annotations
 
 import heapq
+import json
 import math
-import struct
+from dataclasses import asdict
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
-from .errors import BagError
-from .record import RunRecord
-from .scenario import FLAGS
+from pivotrig.errors import BagError
+from pivotrig.io.record import RunRecord, json_default
+from pivotrig.io.scenario import FLAGS
+from pivotrig.protocol import MODE_NAMES
 
 if TYPE_CHECKING:
     from typing_extensions import Self
 
-TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+from pivotrig.io.cdr import (
+    DRIVE_NAMES,
+    PIVOT_NAMES,
+    DIAGNOSTIC_ARRAY,
+    JOINT_STATE,
+    JOY,
+    ODOMETRY,
+    TYPESTORE,
+    encode_diagnostics,
+    encode_joint_state,
+    encode_joy,
+    encode_odometry,
+)
 
-JOY = "sensor_msgs/msg/Joy"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-ODOMETRY = "nav_msgs/msg/Odometry"
-DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
 TOPICS: dict[str, str] = {
     "/joy": JOY,
@@ -47,173 +55,24 @@ TOPICS: dict[str, str] = {
     "/robot/odom": ODOMETRY,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
-PIVOT_NAMES = ("pivot_1", "pivot_2", "pivot_3", "pivot_4")
-DRIVE_NAMES = ("drive_1", "drive_2", "drive_3", "drive_4")
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
-HARDWARE_ID = "pivot_firmware"
+
+# The topics a comparison of two runs reads:
+# topic: (field, unit, scale to the unit, default tolerance in that unit, labels)
+COMPARED: dict[str, tuple[str, str, float, float, tuple[str, ...]]] = {
+    "/pivot/setpoint": ("position", "deg", 180.0 / math.pi, 0.5, ("1", "2", "3", "4")),
+    "/pivot/truth": ("position", "deg", 180.0 / math.pi, 0.5, ("1", "2", "3", "4")),
+    "/pivot/estimate": ("position", "deg", 180.0 / math.pi, 0.5, ("1", "2", "3", "4")),
+    "/drive/command": ("velocity", "", 1.0, 0.02, ("1", "2", "3", "4")),
+    "/joy": ("axes", "", 1.0, 1e-3, ("x", "y", "r")),
+    "/robot/odom": ("pose", "m|deg", 1.0, 0.05, ("x", "y", "yaw")),
+}
+# custom_data keys of a rig bag (the run metadata contract: io/session.py reads them back)
+RUN_KEY = "pivotrig.run"  # JSON of the run's configuration
+MODE_KEY = "pivotrig.mode"  # the mode of the first PIVOT_STATUS
 
 # diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR = 0, 1, 2
 
-_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian, no options
-
-
-# --------------------------------------------------------------------------- CDR encoder
-
-
-class _Layout:
-    """Accumulates one struct format for a CDR message of fixed shape.
-
-    ``pos`` is the offset in the payload (after the 4-byte encapsulation header), which
-    is what CDR alignment is relative to.
-    """
-
-    def __init__(self) -> None:
-        self.parts = ["<4s"]
-        self.pos = 0
-
-    def align(self, size: int) -> None:
-        pad = -self.pos % size
-        if pad:
-            self.parts.append(f"{pad}x")
-            self.pos += pad
-
-    def prim(self, code: str, size: int, count: int = 1) -> None:
-        if count:
-            self.align(size)
-            self.parts.append(f"{count}{code}")
-            self.pos += size * count
-
-    def string(self, nbytes: int) -> None:
-        """uint32 length (with NUL), then the bytes; the struct 's' field NUL-pads."""
-        self.prim("I", 4)
-        self.parts.append(f"{nbytes + 1}s")
-        self.pos += nbytes + 1
-
-    def sequence(self, code: str, size: int, count: int) -> None:
-        self.prim("I", 4)
-        self.prim(code, size, count)
-
-    def header(self, frame_id: bytes) -> None:
-        self.prim("i", 4)  # stamp.sec
-        self.prim("I", 4)  # stamp.nanosec
-        self.string(len(frame_id))
-
-    def compile(self) -> struct.Struct:
-        return struct.Struct("".join(self.parts))
-
-
-def _string_args(b: bytes) -> tuple[int, bytes]:
-    return (len(b) + 1, b)
-
-
-def _stamp(t_us: int) -> tuple[int, int]:
-    sec, rest = divmod(int(t_us), 1_000_000)
-    return sec, rest * 1000
-
-
-_joy_cache: dict[tuple[str, int, int], tuple[struct.Struct, tuple[Any, ...]]] = {}
-
-
-def encode_joy(t_us: int, axes: Sequence[float], buttons: Sequence[int] = (),
-               frame_id: str = "") -> bytes:
-    """sensor_msgs/msg/Joy as CDR bytes."""
-    key = (frame_id, len(axes), len(buttons))
-    try:
-        packer, mid = _joy_cache[key]
-    except KeyError:
-        fb = frame_id.encode()
-        lay = _Layout()
-        lay.header(fb)
-        lay.sequence("f", 4, len(axes))
-        lay.sequence("i", 4, len(buttons))
-        packer, mid = _joy_cache[key] = (lay.compile(), (*_string_args(fb), len(axes)))
-    sec, nsec = _stamp(t_us)
-    return packer.pack(_ENCAPSULATION, sec, nsec, *mid, *axes, len(buttons), *buttons)
-
-
-_js_cache: dict[tuple[Any, ...], tuple[struct.Struct, tuple[Any, ...]]] = {}
-
-
-def encode_joint_state(t_us: int, names: Sequence[str], position: Sequence[float] = (),
-                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
-                       frame_id: str = "") -> bytes:
-    """sensor_msgs/msg/JointState as CDR bytes."""
-    key = (frame_id, tuple(names), len(position), len(velocity), len(effort))
-    try:
-        packer, mid = _js_cache[key]
-    except KeyError:
-        fb = frame_id.encode()
-        encoded = [n.encode() for n in names]
-        lay = _Layout()
-        lay.header(fb)
-        lay.prim("I", 4)
-        for b in encoded:
-            lay.string(len(b))
-        lay.sequence("d", 8, len(position))
-        lay.sequence("d", 8, len(velocity))
-        lay.sequence("d", 8, len(effort))
-        mid_args: list[Any] = [*_string_args(fb), len(encoded)]
-        for b in encoded:
-            mid_args += _string_args(b)
-        mid_args.append(len(position))
-        packer, mid = _js_cache[key] = (lay.compile(), tuple(mid_args))
-    sec, nsec = _stamp(t_us)
-    return packer.pack(_ENCAPSULATION, sec, nsec, *mid, *position, len(velocity), *velocity,
-                       len(effort), *effort)
-
-
-_odom_cache: dict[tuple[str, str], tuple[bytes, int, int, int]] = {}
-_STAMP = struct.Struct("<iI")
-_POSE = struct.Struct("<7d")
-_TWIST = struct.Struct("<6d")
-
-
-def encode_odometry(t_us: int, x: float, y: float, yaw: float, vx: float, vy: float,
-                    wz: float, frame_id: str = ODOM_FRAME,
-                    child_frame_id: str = BASE_FRAME) -> bytes:
-    """nav_msgs/msg/Odometry (planar: z, roll, pitch = 0; covariances 0) as CDR bytes."""
-    key = (frame_id, child_frame_id)
-    try:
-        template, pose_at, twist_at, size = _odom_cache[key]
-    except KeyError:
-        fb, cb = frame_id.encode(), child_frame_id.encode()
-        lay = _Layout()
-        lay.header(fb)
-        lay.string(len(cb))
-        lay.align(8)
-        pose_at = lay.pos + 4
-        lay.prim("d", 8, 7 + 36)  # pose.pose (position, orientation), pose.covariance
-        twist_at = lay.pos + 4
-        lay.prim("d", 8, 6 + 36)  # twist.twist (linear, angular), twist.covariance
-        zeros = [0.0] * (7 + 36 + 6 + 36)
-        template = lay.compile().pack(_ENCAPSULATION, 0, 0, *_string_args(fb),
-                                      *_string_args(cb), *zeros)
-        size = len(template)
-        _odom_cache[key] = (template, pose_at, twist_at, size)
-    buf = bytearray(template)
-    _STAMP.pack_into(buf, 4, *_stamp(t_us))
-    half = 0.5 * yaw
-    _POSE.pack_into(buf, pose_at, x, y, 0.0, 0.0, 0.0, math.sin(half), math.cos(half))
-    _TWIST.pack_into(buf, twist_at, vx, vy, 0.0, 0.0, 0.0, wz)
-    return bytes(buf)
-
-
-def encode_diagnostics(t_us: int, statuses: Iterable[tuple[int, str, str, Mapping[str, str]]],
-                       hardware_id: str = HARDWARE_ID) -> bytes:
-    """diagnostic_msgs/msg/DiagnosticArray via rosbags (rare messages, not hot)."""
-    t = TYPESTORE.types
-    sec, nsec = _stamp(t_us)
-    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec,
-                                      nanosec=nsec), frame_id="")
-    kv = t["diagnostic_msgs/msg/KeyValue"]
-    status = [t["diagnostic_msgs/msg/DiagnosticStatus"](
-        level=int(level), name=name, message=message, hardware_id=hardware_id,
-        values=[kv(key=str(k), value=str(v)) for k, v in values.items()])
-        for level, name, message, values in statuses]
-    msg = t[DIAGNOSTIC_ARRAY](header=header, status=status)
-    return bytes(TYPESTORE.serialize_cdr(msg, DIAGNOSTIC_ARRAY))
 
 
 # --------------------------------------------------------------------------- writer
@@ -393,55 +252,20 @@ def write_run(path: str | Path, record: RunRecord, truth_stride: int | None = No
             write(topic, t, data)
 
 
-# --------------------------------------------------------------------------- reader
+# --------------------------------------------------------------------------- run metadata
 
 
-def read_bag(path: str | Path, topics: Iterable[str] | None = None
-             ) -> dict[str, list[tuple[int, Any]]]:
-    """{topic: [(t_ns, message), ...]} of a rosbag2 bag (any storage rosbags reads).
+def run_metadata(record: Any) -> dict[str, str]:
+    """custom_data for a rig bag: the run's configuration (RunRecord.metadata as JSON) and
+    the mode of the first PIVOT_STATUS."""
+    out = {RUN_KEY: json.dumps(record.metadata, default=json_default, sort_keys=True)}
+    if record.telemetry:
+        out[MODE_KEY] = MODE_NAMES.get(int(record.telemetry[0][7]), str(record.telemetry[0][7]))
+    return out
 
-    ``topics``: only these, each required (BagError if absent); default every topic.
-    Raises BagError naming the file (and topic) for a missing, unreadable, corrupt or
-    truncated bag, a rig topic of the wrong type, or a message that cannot be decoded.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such bag")
-    wanted = None if topics is None else list(topics)
-    try:
-        reader = AnyReader([path], default_typestore=TYPESTORE)
-        reader.open()
-    except Exception as e:  # AnyReaderError for bad/truncated files, and whatever else
-        raise BagError(f"{path}: cannot open bag: {e}") from e
-    try:
-        conns = list(reader.connections)
-        for c in conns:
-            expected = TOPICS.get(c.topic)
-            if expected and c.msgtype != expected and (wanted is None or c.topic in wanted):
-                raise BagError(f"{path}: topic {c.topic}: expected type {expected}, "
-                               f"found {c.msgtype}")
-        present = {c.topic for c in conns}
-        if wanted is not None:
-            missing = [t for t in wanted if t not in present]
-            if missing:
-                raise BagError(f"{path}: topic {', '.join(missing)} missing (bag has: "
-                               f"{', '.join(sorted(present)) or 'no topics'})")
-            conns = [c for c in conns if c.topic in wanted]
-        out: dict[str, list[tuple[int, Any]]] = {c.topic: [] for c in conns}
-        topic = "?"
-        try:
-            for conn, t_ns, raw in reader.messages(connections=conns):
-                topic = conn.topic
-                out[topic].append((t_ns, reader.deserialize(raw, conn.msgtype)))
-        except Exception as e:
-            raise BagError(f"{path}: topic {topic}: cannot decode messages: {e}") from e
-        listed: dict[str, int] = {}
-        for c in conns:
-            listed[c.topic] = listed.get(c.topic, 0) + c.msgcount
-        for name, count in listed.items():
-            if len(out[name]) < count:
-                raise BagError(f"{path}: topic {name}: metadata lists {count} messages, "
-                               f"read {len(out[name])} (truncated bag?)")
-        return out
-    finally:
-        reader.close()
+
+def run_config(firmware_cfg: Any, plant_cfg: Any, drive: Any) -> dict[str, Any]:
+    """What RunRecord.metadata keeps of a run so a rig bag replays it exactly."""
+    return {"firmware": asdict(firmware_cfg), "plant": asdict(plant_cfg),
+            "duration_s": drive.duration_s, "joy_hz": drive.joy_hz,
+            "events": [{"t_s": e.t_s, "kind": e.kind, "data": e.data} for e in drive.events]}

@@ -22,6 +22,8 @@ from typing import Any
 import can
 from can import BusABC, CanInitializationError, CanOperationError, Message
 
+from pivotrig.errors import RigError
+
 SYNC = 0xA5
 _HDR = struct.Struct("<H")
 
@@ -223,3 +225,22 @@ class PivotTcpBus(BusABC):
 
 
 __all__ = ["FrameDecoder", "PivotTcpBus", "can", "crc8", "encode_frame"]
+
+
+def open_can(spec: str) -> can.BusABC:
+    """``INTERFACE:CHANNEL[@BITRATE]`` -> a python-can bus, e.g. ``socketcan:can0@500000``,
+    ``pcan:PCAN_USBBUS1``, ``slcan:/dev/ttyACM1@500000``, ``pivot_tcp:127.0.0.1:5761``."""
+    iface, sep, rest = spec.partition(":")
+    if not sep or not rest:
+        raise RigError(f"--can {spec!r}: expected INTERFACE:CHANNEL[@BITRATE]")
+    channel, _, bitrate_s = rest.partition("@")
+    kw: dict[str, Any] = {}
+    if bitrate_s:
+        try:
+            kw["bitrate"] = int(bitrate_s)
+        except ValueError:
+            raise RigError(f"--can {spec!r}: bad bitrate {bitrate_s!r}") from None
+    try:
+        return can.Bus(interface=iface, channel=channel, **kw)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+        raise RigError(f"--can {spec}: cannot open CAN: {e}") from e

@@ -12,8 +12,8 @@ import socket
 import time
 from typing import Any
 
-from .errors import LinkError
-from .protocol import mav
+from pivotrig.errors import LinkError
+from pivotrig.protocol import mav
 
 INT16_MAX = 32767
 RIG_SYSID = 255
@@ -136,6 +136,11 @@ class MavLink:
         return self.send(mav.MAVLink_param_set_message(
             FW_SYSID, FW_COMPID, name.encode("ascii"), float(value), mav.MAV_PARAM_TYPE_REAL32))
 
+    def param_request(self, name: str) -> int:
+        """PARAM_REQUEST_READ by name (the answer is a PARAM_VALUE)."""
+        return self.send(mav.MAVLink_param_request_read_message(
+            FW_SYSID, FW_COMPID, name.encode("ascii"), -1))
+
     def set_message_interval(self, msg_id: int, interval_us: float) -> int:
         return self.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(interval_us))
 
@@ -207,3 +212,28 @@ class MavLink:
         if self._serial is not None:
             self._serial.close()
             self._serial = None
+
+
+def _param_value(link: MavLink, name: str, timeout: float) -> float | None:
+    m = link.recv_match("PARAM_VALUE", timeout, cond=lambda m: m.param_id.rstrip("\x00") == name)
+    return None if m is None else float(m.param_value)
+
+
+def read_param(link: MavLink, name: str, timeout: float = 2.0, tries: int = 3) -> float:
+    """PARAM_REQUEST_READ by name; the value the firmware answers. LinkError after tries
+    requests without an answer."""
+    for _ in range(tries):
+        link.param_request(name)
+        value = _param_value(link, name, timeout)
+        if value is not None:
+            return value
+    raise LinkError(f"param {name}: no PARAM_VALUE from {link.url} after {tries} requests")
+
+
+def set_param(link: MavLink, name: str, value: float, timeout: float = 2.0) -> float:
+    """PARAM_SET and the value the firmware answers (unchanged if it refused)."""
+    link.param_set(name, value)
+    got = _param_value(link, name, timeout)
+    if got is None:
+        raise LinkError(f"param {name}: no PARAM_VALUE answer from {link.url}")
+    return got

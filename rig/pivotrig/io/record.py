@@ -16,6 +16,7 @@ pass tuples or fresh lists, a list mutated later would change the record):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -98,3 +99,22 @@ class RunRecord:
             arrays["t_s"] = arrays["time_us"] * 1e-6
             out[table] = arrays
         return out
+
+
+@dataclass
+class RunResult:
+    record: RunRecord
+    params: dict[str, float] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    link_stats: dict[str, int] = field(default_factory=dict)
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` for everything the rig writes (report.json, a rig bag's
+    run metadata): numpy scalars and arrays as Python values, sets and tuples as lists."""
+    if hasattr(o, "tolist"):  # numpy scalar or array
+        return o.tolist()
+    if isinstance(o, (set, frozenset, tuple)):
+        return list(o)
+    return str(o)

@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from .errors import ScenarioError
+from pivotrig.errors import ScenarioError
 
 MODES: dict[str, int] = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
 STEERING: dict[str, int] = {"table": 0, "continuous": 1}
@@ -636,3 +636,20 @@ def load_scenario(path: str | Path) -> Scenario:
     if data is None:
         raise ScenarioError(f"{source}: (top level): empty file, expected a scenario mapping")
     return parse_scenario(data, source)
+
+
+@dataclass
+class DriveInput:
+    """What drives a run: a joystick source and scripted events."""
+
+    at: Callable[[float], tuple[float, float, float]]
+    duration_s: float
+    jump_times_s: Sequence[float] = ()
+    events: Sequence[Event] = ()
+    joy_hz: int = 50  # MANUAL_CONTROL rate, plus one at every jump
+
+    @classmethod
+    def from_scenario(cls, scn: Scenario) -> DriveInput:
+        js = Joystick(scn.joystick)
+        return cls(js.at, scn.duration_s, sorted({k.t_s for k in scn.joystick}), scn.events,
+                   scn.joy_hz)

@@ -30,25 +30,26 @@ import math
 import struct
 from bisect import bisect_right
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from .errors import BagError, RigError
-from .scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
+from pivotrig.errors import BagError, RigError
+from pivotrig.io.bag import MODE_KEY, RUN_KEY
+from pivotrig.io.bag_read import bag_custom_data, open_topics
+from pivotrig.io.cdr import TYPESTORE, decode_joy_buttons
+from pivotrig.protocol import MODE_NAMES
+from pivotrig.io.scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    pass
 
 JOY_TYPE = "sensor_msgs/msg/Joy"
-RUN_KEY = "pivotrig.run"  # custom_data key of rig bags: JSON of the run's configuration
-MODE_KEY = "pivotrig.mode"  # custom_data key: the mode of the first PIVOT_STATUS
 JOY_MAP_KEY = "pivotrig.joy_map"  # custom_data key of a session bag: its Joy layout
 INT16_MAX = 32767
 KEEPALIVE_HZ = 10  # MANUAL_CONTROL keep-alive between a session's own messages
-MODE_NAMES = {v: k for k, v in MODES.items()}
 
 
 # --------------------------------------------------------------------------- joystick maps
@@ -204,7 +205,7 @@ class Session:
         """A runner.DriveInput: one MANUAL_CONTROL at each of the session's messages and a
         keep-alive at keepalive_hz (rig bags: the original joy_hz, which sends exactly the
         messages the original run sent)."""
-        from .runner import DriveInput
+        from pivotrig.run.lockstep import DriveInput
 
         hz = keepalive_hz or self.joy_hz or KEEPALIVE_HZ
         return DriveInput(self.joystick().at, self.duration_s,
@@ -283,16 +284,6 @@ def _bag_dir(path: Path) -> Path:
     return path
 
 
-def bag_custom_data(bag_dir: Path) -> dict[str, str]:
-    """custom_data of a rosbag2 metadata.yaml ({} when absent or unreadable)."""
-    try:
-        meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
-        data = meta["rosbag2_bagfile_information"].get("custom_data") or {}
-        return {str(k): str(v) for k, v in data.items()}
-    except Exception:  # noqa: BLE001 (unreadable metadata: no custom data)
-        return {}
-
-
 def _is_rig_bag(bag_dir: Path) -> bool:
     if RUN_KEY in bag_custom_data(bag_dir):
         return True
@@ -322,82 +313,32 @@ def load_session(path: str | Path, joy_map: str | JoyMap | None = None, topic: s
 # --------------------------------------------------------------------------- ROS bags
 
 
-def _decode_joy(raw: bytes) -> tuple[tuple[float, ...], tuple[int, ...]]:
-    """(axes, buttons) of a little-endian CDR sensor_msgs/msg/Joy (struct, no typestore)."""
-    if raw[1] != 1:
-        raise ValueError("not little-endian CDR")
-    n = struct.unpack_from("<I", raw, 12)[0]
-    o = 16 + n
-    o = 4 + ((o - 4 + 3) // 4) * 4
-    na = struct.unpack_from("<I", raw, o)[0]
-    axes = struct.unpack_from(f"<{na}f", raw, o + 4)
-    o += 4 + 4 * na
-    nb = struct.unpack_from("<I", raw, o)[0]
-    return axes, struct.unpack_from(f"<{nb}i", raw, o + 4)
+def _joy_hint(conns: list[Any]) -> str:
+    joys = sorted({c.topic for c in conns if c.msgtype == JOY_TYPE})
+    return (f"; sensor_msgs/Joy topics: {', '.join(joys)}" if joys else
+            "; the bag has no sensor_msgs/Joy topic")
 
 
 def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
     """(t_ns, axes, buttons) of topic, with every failure named by file and topic."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.rosbag2 import Reader
-
-    from .bag import TYPESTORE
-    from .replay import _mcap_messages, _MetadataReader
-
     src = _bag_dir(path)
     rosbag2 = src.is_dir()
-    fast = _mcap_messages(src) if rosbag2 else None  # one mcap file: read with struct
-    try:
-        if fast is not None:
-            reader: Any = _MetadataReader(src)
-        elif rosbag2:
-            reader = Reader(src)  # raw CDR, decoded with struct below
-        else:
-            reader = AnyReader([src], default_typestore=TYPESTORE)
-        reader.open()
-    except Exception as e:
-        raise BagError(f"{path}: cannot open bag: {e}") from e
-    try:
-        conns = [c for c in reader.connections if c.topic == topic]
-        if not conns:
-            joys = sorted({c.topic for c in reader.connections if c.msgtype == JOY_TYPE})
-            hint = f"; sensor_msgs/Joy topics: {', '.join(joys)}" if joys else \
-                "; the bag has no sensor_msgs/Joy topic"
-            raise BagError(f"{path}: topic {topic} missing (bag has: "
-                           f"{', '.join(sorted({c.topic for c in reader.connections})) or 'no topics'})"
-                           f"{hint}")
-        for c in conns:
-            if c.msgtype != JOY_TYPE:
-                raise BagError(f"{path}: topic {topic}: expected type {JOY_TYPE}, found "
-                               f"{c.msgtype}")
-        out: list[tuple[int, Any, Any]] = []
-        if fast is not None:
-            stream: Any = ((conns[0], t_ns, raw) for t_ns, raw in fast.get(topic, ()))
-        else:
-            stream = reader.messages(connections=conns)
-        try:
-            for conn, t_ns, raw in stream:
-                if rosbag2:
-                    try:
-                        axes, buttons = _decode_joy(raw)
-                    except (ValueError, struct.error):
-                        m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
-                        axes, buttons = m.axes, m.buttons
-                else:
-                    m = reader.deserialize(raw, conn.msgtype)
-                    axes, buttons = m.axes, m.buttons
-                out.append((t_ns, axes, buttons))
-        except Exception as e:
-            raise BagError(f"{path}: topic {topic}: cannot read messages (corrupt or "
-                           f"truncated bag?): {e}") from e
-        listed = sum(c.msgcount for c in conns)
-        if listed and len(out) < listed:
-            raise BagError(f"{path}: topic {topic}: metadata lists {listed} messages, read "
-                           f"{len(out)} (truncated bag?)")
-        out.sort(key=lambda m: m[0])
-        return out
-    finally:
-        reader.close()
+
+    def decode(conn: Any, raw: bytes) -> tuple[Any, Any]:
+        if rosbag2:
+            try:
+                return decode_joy_buttons(raw)
+            except (ValueError, struct.error):
+                m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+                return m.axes, m.buttons
+        m = bag.deserialize(raw, conn.msgtype)  # ROS 1: rosbags' AnyReader
+        return m.axes, m.buttons
+
+    with open_topics(src, [topic], {topic: JOY_TYPE}, required=True, hint=_joy_hint,
+                     name=path) as bag:
+        out = [(t_ns, axes, buttons) for _c, t_ns, (axes, buttons) in bag.messages(decode)]
+    out.sort(key=lambda m: m[0])
+    return out
 
 
 def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any, Any]], jm: JoyMap, t0_ns: int
@@ -466,30 +407,6 @@ def _plant_from(d: dict[str, Any]) -> PlantConfig:
     return PlantConfig(**kw)
 
 
-def run_metadata(record: Any) -> dict[str, str]:
-    """custom_data for a rig bag: the run's configuration (RunRecord.metadata as JSON) and
-    the mode of the first PIVOT_STATUS."""
-    out = {RUN_KEY: json.dumps(record.metadata, default=_jsonable, sort_keys=True)}
-    if record.telemetry:
-        out[MODE_KEY] = MODE_NAMES.get(int(record.telemetry[0][7]), str(record.telemetry[0][7]))
-    return out
-
-
-def run_config(firmware_cfg: Any, plant_cfg: Any, drive: Any) -> dict[str, Any]:
-    """What RunRecord.metadata keeps of a run so a rig bag replays it exactly."""
-    return {"firmware": asdict(firmware_cfg), "plant": asdict(plant_cfg),
-            "duration_s": drive.duration_s, "joy_hz": drive.joy_hz,
-            "events": [{"t_s": e.t_s, "kind": e.kind, "data": e.data} for e in drive.events]}
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, (set, frozenset, tuple)):
-        return list(o)
-    if hasattr(o, "item"):
-        return o.item()
-    return str(o)
-
-
 def read_rig_bag(path: str | Path, joy_map: str | JoyMap | None = None,
                  topic: str = "/joy") -> Session:
     """The rig's own output bag (or run folder): /joy at its own stamps plus the run's
@@ -534,7 +451,7 @@ def read_tlog(path: str | Path) -> Session:
     """A MAVLink telemetry log: MANUAL_CONTROL and COMMAND_LONG DO_SET_MODE."""
     from pymavlink import mavutil
 
-    from .protocol import mav
+    from pivotrig.protocol import mav
 
     p = Path(path)
     if not p.is_file():
@@ -600,7 +517,7 @@ def read_tlog(path: str | Path) -> Session:
 def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
                sysid: int = 255, compid: int = 190) -> None:
     """Write (unix_time_us, MAVLink message) pairs as a tlog (tests, the driver model)."""
-    from .protocol import mav
+    from pivotrig.protocol import mav
 
     enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     with open(path, "wb") as f:
@@ -608,134 +525,3 @@ def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
             buf = msg.pack(enc)
             enc.seq = (enc.seq + 1) % 256
             f.write(struct.pack(">Q", int(t_us)) + buf)
-
-
-# --------------------------------------------------------------------------- recording
-
-
-class TlogRecorder:
-    """A loopback TCP proxy between a ground station and the firmware's MAVLink port that
-    logs every complete MAVLink frame, both ways, as a tlog (wall-clock stamps): what a
-    driver sent (MANUAL_CONTROL, DO_SET_MODE) replays later with ``pivotrig replay``.
-
-    The ground station connects to ``tcp:127.0.0.1:<port>`` (port 0: OS-assigned, see
-    ``port`` after start()); one client at a time, bytes forwarded unchanged."""
-
-    def __init__(self, upstream_url: str, tlog_path: str | Path, listen_port: int = 0) -> None:
-        kind, _, rest = upstream_url.partition(":")
-        host, _, port = rest.rpartition(":")
-        if kind != "tcp" or host not in ("127.0.0.1", "localhost"):
-            raise RigError(f"{upstream_url}: the recorder proxies loopback tcp:127.0.0.1:PORT only")
-        self.upstream = (host, int(port))
-        self.path = Path(tlog_path)
-        self.listen_port = listen_port
-        self.port = 0
-        self.frames = {"gcs": 0, "firmware": 0}
-        self.manual_control = 0
-        self._stop = False
-        self._threads: list[Any] = []
-        self._srv: Any = None
-        self._file: Any = None
-        import threading
-
-        self._lock = threading.Lock()
-
-    def start(self) -> Self:
-        import socket
-        import threading
-
-        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in stop())
-        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            srv.bind(("127.0.0.1", self.listen_port))
-        except OSError as e:
-            srv.close()
-            raise RigError(f"tcp:127.0.0.1:{self.listen_port}: cannot listen for the ground "
-                           f"station: {e.strerror or e}") from e
-        srv.listen(1)
-        srv.settimeout(0.2)
-        self._srv = srv
-        self.port = srv.getsockname()[1]
-        t = threading.Thread(target=self._serve, daemon=True)
-        t.start()
-        self._threads.append(t)
-        return self
-
-    def _log(self, who: str, parser: Any, data: bytes) -> None:
-        import time as _time
-
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 (a frame the proxy cannot parse is forwarded, not logged)
-            return
-        now_us = int(_time.time() * 1e6)
-        with self._lock:
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    continue
-                self._file.write(struct.pack(">Q", now_us) + bytes(m.get_msgbuf()))
-                self.frames[who] += 1
-                if who == "gcs" and m.get_type() == "MANUAL_CONTROL":
-                    self.manual_control += 1
-
-    def _serve(self) -> None:
-        import select
-        import socket
-
-        from .protocol import mav
-
-        while not self._stop:
-            try:
-                cli, _ = self._srv.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            try:
-                up = socket.create_connection(self.upstream, timeout=5.0)
-            except OSError:
-                cli.close()
-                continue
-            for s in (cli, up):
-                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            parsers = {"gcs": mav.MAVLink(None), "firmware": mav.MAVLink(None)}
-            for p in parsers.values():
-                p.robust_parsing = True
-            peer = {cli: (up, "gcs"), up: (cli, "firmware")}
-            try:
-                while not self._stop:
-                    ready, _, _ = select.select([cli, up], [], [], 0.2)
-                    done = False
-                    for s in ready:
-                        data = s.recv(65536)
-                        if not data:
-                            done = True
-                            break
-                        other, who = peer[s]
-                        other.sendall(data)
-                        self._log(who, parsers[who], data)
-                    if done:
-                        break
-            except OSError:
-                pass
-            finally:
-                cli.close()
-                up.close()
-
-    def stop(self) -> None:
-        self._stop = True
-        if self._srv is not None:
-            self._srv.close()
-        for t in self._threads:
-            t.join(timeout=2.0)
-        if self._file is not None:
-            with self._lock:
-                self._file.close()
-            self._file = None
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()

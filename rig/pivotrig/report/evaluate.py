@@ -23,16 +23,15 @@ Settling, as every checker uses it (per wheel, tol = settle.tol_deg, W = settle.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .plant import WIRING
-from .record import Arrays
-from .scenario import FLAGS, MODES, SETTLE_DEFAULTS, Joystick, Scenario
+from pivotrig.sim.plant import WIRING
+from pivotrig.io.record import Arrays
+from pivotrig.io.scenario import FLAGS, MODES, SETTLE_DEFAULTS, Joystick, Scenario
 
 STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
 ORIENTATION_RAD = {1: 0.0, 2: -0.5 * math.pi, 3: math.pi, 4: 0.5 * math.pi}  # internals.md
@@ -422,7 +421,7 @@ def check_turn_radius(run: _Run, spec: dict[str, Any]) -> list[Verdict]:
     going forward) and the travel direction (toward the front the orientation picks).
     Window: window_s if given, else the last stretch with stick x at spec x, |y| >= the
     deadband, drive on, from settle_s after its start."""
-    from . import steering
+    from pivotrig.sim import steering
 
     name = "turn_radius"
     o = run.odom
@@ -541,7 +540,7 @@ def estimator_arrays_for(params: Mapping[str, float], tel: Mapping[str, np.ndarr
                          run_filter: bool = True) -> dict[str, np.ndarray]:
     """estimator_arrays from the firmware params and the telemetry table alone.
     run_filter=False (ideal pots): raw only, "rig" all NaN and "rig_skipped" set."""
-    from . import estimator
+    from pivotrig.sim import estimator
 
     cfg = estimator.KfConfig.from_params(params)
     n = len(tel["t_s"])
@@ -596,67 +595,3 @@ def filter_metrics(run: _Run, arrays: Arrays, est: dict[str, np.ndarray]) -> dic
     if bool(est.get("rig_skipped", False)):
         out["rig_estimate"] = "skipped: ideal pots (no noise model), nothing to filter"
     return out
-
-
-# --------------------------------------------------------------------------- plot
-
-_PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from above, N up
-_WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front"}
-
-
-def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
-    """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
-    out as on the robot, front up), the path from odometry and the drive commands, written
-    as a PNG. arrays["estimator"] (left by evaluate) is used when present."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
-    filt = arrays.get("estimator") or estimator_arrays(None, arrays)
-    fig = Figure(figsize=(12, 10), dpi=80)
-    FigureCanvasAgg(fig)
-    # fixed margins: tight_layout would cost a second full draw
-    grid = fig.add_gridspec(3, 2, left=0.06, right=0.98, bottom=0.05, top=0.93, hspace=0.38,
-                            wspace=0.16)
-    for wheel, (row, col) in _PANEL_OF_WHEEL.items():
-        ax = fig.add_subplot(grid[row, col])
-        k = wheel - 1
-        if len(filt["t_s"]):
-            ax.plot(filt["t_s"], np.degrees(filt["raw"][:, k]), lw=0.5, color="0.7",
-                    label="raw pot", zorder=1)
-        ax.plot(truth["t_s"], np.degrees(truth["angle"][:, k]), lw=1.0, label="truth")
-        ax.step(tel["t_s"], np.degrees(tel["setpoint"][:, k]), where="post", lw=1.0,
-                label="setpoint")
-        ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
-                label="estimate")
-        if len(filt["t_s"]) and not bool(filt.get("rig_skipped", False)):
-            ax.plot(filt["t_s"], np.degrees(filt["rig"][:, k]), lw=0.8, ls=":",
-                    label="rig estimate (filterpy)")
-        for lim in (-135.0, 135.0):
-            ax.axhline(lim, color="red", lw=0.6, ls=":")
-        ax.set_title(f"pivot {wheel} ({_WHEEL_NAME[wheel]})", fontsize=9)
-        ax.set_ylabel("angle (deg)")
-        ax.set_xlabel("t (s)")
-        ax.grid(True, lw=0.3)
-        if wheel == 3:
-            ax.legend(fontsize=7, loc="upper right")
-    ax = fig.add_subplot(grid[2, 0])
-    ax.plot(odom["x"], odom["y"], lw=1.0)
-    if len(odom["x"]):
-        ax.plot(odom["x"][:1], odom["y"][:1], "go", ms=4)
-        ax.plot(odom["x"][-1:], odom["y"][-1:], "rs", ms=4)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("path (odom)", fontsize=9)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(True, lw=0.3)
-    ax = fig.add_subplot(grid[2, 1])
-    for k in range(4):
-        ax.plot(tel["t_s"], tel["drive"][:, k], lw=0.8, label=f"drive {k + 1}")
-    ax.set_ylim(-1.1, 1.1)
-    ax.set_title("drive commands", fontsize=9)
-    ax.set_xlabel("t (s)")
-    ax.legend(fontsize=7, ncol=4, loc="lower right")
-    ax.grid(True, lw=0.3)
-    fig.suptitle(title)
-    fig.savefig(path_png)

@@ -3,7 +3,7 @@
 filterpy pulls in scipy.stats (~1.4 s to import) and matplotlib another ~0.9 s;
 the rig estimate and the plot take a few hundred milliseconds more. A lockstep
 run spends most of its time waiting for the firmware, so this work overlaps it
-on the other core: :func:`start` launches ``python -m pivotrig.reportworker``
+on the other core: :func:`start` launches ``python -m pivotrig.report.worker``
 (which imports both while the run goes on); :func:`estimate_and_plot` then runs
 there. One worker per rig process, reused by every run in it (the
 pytest suite, bench loops). Requests and answers are pickles on the worker's
@@ -34,12 +34,14 @@ def _warm() -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
     from matplotlib.figure import Figure  # noqa: F401
 
-    from . import estimator, report  # noqa: F401
+    from pivotrig.report import evaluate, plot  # noqa: F401
+    from pivotrig.sim import estimator  # noqa: F401
 
 
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
                        path: str, title: str) -> dict[str, Any]:
-    from .report import estimator_arrays_for, plot
+    from pivotrig.report.evaluate import estimator_arrays_for
+    from pivotrig.report.plot import plot
 
     est = estimator_arrays_for(params, arrays["telemetry"], run_filter)
     plot({**arrays, "estimator": est}, path, title)
@@ -51,7 +53,7 @@ _JOBS = {"estimate_and_plot": _estimate_and_plot}
 
 class _Worker:
     def __init__(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "pivotrig.reportworker"],
+        self.proc = subprocess.Popen([sys.executable, "-m", "pivotrig.report.worker"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL)
         self.lock = threading.Lock()  # one request at a time, answers in order

@@ -13,11 +13,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import RigError
-from .link import MavLink
-from .plant import Plant
-from .protocol import mav
-from .scenario import PlantConfig
+from pivotrig.errors import RigError
+from pivotrig.io.mavlink import MavLink, read_param, set_param
+from pivotrig.sim.plant import Plant
+from pivotrig.protocol import mav
+from pivotrig.io.scenario import PlantConfig
 
 CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION slot of the pot-offset calibration
 # Fixed phases of the firmware's run besides CAL_TIME_MS (calibrate.h): settle 0.5 s,
@@ -95,26 +95,6 @@ def _text(m: Any) -> str:
     if isinstance(t, (bytes, bytearray)):
         t = t.decode("ascii", "replace")
     return str(t).rstrip("\x00")
-
-
-def read_param(link: MavLink, name: str, timeout: float = 2.0, tries: int = 3) -> float:
-    """PARAM_REQUEST_READ by name; the value the firmware answers."""
-    for _ in range(tries):
-        link.send(mav.MAVLink_param_request_read_message(1, 1, name.encode("ascii"), -1))
-        m = link.recv_match("PARAM_VALUE", timeout,
-                            cond=lambda m: m.param_id.rstrip("\x00") == name)
-        if m is not None:
-            return float(m.param_value)
-    raise CalibrationError(f"param {name}: no PARAM_VALUE from {link.url} after {tries} requests")
-
-
-def set_param(link: MavLink, name: str, value: float, timeout: float = 2.0) -> float:
-    """PARAM_SET and the value the firmware answers (unchanged if it refused)."""
-    link.param_set(name, value)
-    m = link.recv_match("PARAM_VALUE", timeout, cond=lambda m: m.param_id.rstrip("\x00") == name)
-    if m is None:
-        raise CalibrationError(f"param {name}: no PARAM_VALUE answer from {link.url}")
-    return float(m.param_value)
 
 
 def calibrate(link: MavLink, cal_time_ms: int | None = None,

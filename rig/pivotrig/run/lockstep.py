@@ -10,30 +10,25 @@ joystick source ``at(t_s) -> (x, y, r)``, the times where it jumps, and events.
 
 from __future__ import annotations
 
-import gc
-import math
 import os
-import shutil
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Iterable
 from typing import Any
 
 from can import CanError
 
-from .canbus import PivotTcpBus, encode_frame
-from .errors import FirmwareError, LinkError, RigError
-from .link import MavLink
-from .plant import Plant
-from .protocol import MODES, codec, mav
-from .qemu import QemuProcess
-from .record import RunRecord
-from .scenario import Event, Joystick, Scenario
-from .sitl import SitlProcess
+from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.errors import FirmwareError, LinkError, RigError
+from pivotrig.io.mavlink import MavLink
+from pivotrig.sim.plant import Plant
+from pivotrig.protocol import MODES, codec, mav
+from pivotrig.io.bag import run_config
+from pivotrig.io.record import RunRecord, RunResult
+from pivotrig.report.outputs import write_outputs
+from pivotrig.run.host import CpuPin, gc_paused
+from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
+from pivotrig.io.scenario import DriveInput, Event, Scenario
 
 STEER_ID = 0x120
 DRIVE_ID = 0x121
@@ -44,261 +39,6 @@ SPIN_S = float(os.environ.get("PIVOTRIG_SPIN_US", "0")) * 1e-6  # busy-wait for 
 STEERING_IDS = {"table": 0, "continuous": 1}
 
 
-@dataclass
-class DriveInput:
-    """What drives a run: a joystick source and scripted events."""
-
-    at: Callable[[float], tuple[float, float, float]]
-    duration_s: float
-    jump_times_s: Sequence[float] = ()
-    events: Sequence[Event] = ()
-    joy_hz: int = 50  # MANUAL_CONTROL rate, plus one at every jump
-
-    @classmethod
-    def from_scenario(cls, scn: Scenario) -> DriveInput:
-        js = Joystick(scn.joystick)
-        return cls(js.at, scn.duration_s, sorted({k.t_s for k in scn.joystick}), scn.events,
-                   scn.joy_hz)
-
-
-@dataclass
-class RunResult:
-    record: RunRecord
-    params: dict[str, float] = field(default_factory=dict)
-    counters: dict[str, int] = field(default_factory=dict)
-    wall_s: float = 0.0
-    link_stats: dict[str, int] = field(default_factory=dict)
-
-
-class ProcessTarget:
-    """A firmware in a local process (pivot-sitl, QEMU): start, restart after a
-    crash, watch and stop it. Subclasses say how to make the process."""
-
-    name = "process"
-    telemetry_hz_max = 1000
-    proc: Any
-
-    def _new_proc(self) -> Any:
-        raise NotImplementedError
-
-    def start(self) -> tuple[str, str]:
-        self.proc.start()
-        return self.proc.mavlink_url, self.proc.can_channel
-
-    def restart(self) -> tuple[str, str]:
-        self.proc.stop()
-        self.proc = self._new_proc()
-        return self.start()
-
-    def alive(self) -> bool:
-        return self.proc.alive()
-
-    def kill(self) -> None:
-        self.proc.kill()
-
-    def wait_exit(self, timeout: float) -> bool:
-        """True when the firmware has exited (waiting up to timeout for it)."""
-        return self.proc.wait_exit(timeout)
-
-    def describe_exit(self) -> str:
-        return self.proc.describe_exit()
-
-    def stop(self) -> None:
-        self.proc.stop()
-
-
-class FirmwareTarget(ProcessTarget):
-    """Where the firmware runs: a pivot-sitl process (lockstep).
-
-    Its parameter storage is a file that outlives the process, as flash
-    outlives a reset: a restart after a crash finds the params it had.
-    """
-
-    name = "sitl"
-    telemetry_hz_max = 1000
-
-    def __init__(self, rate_hz: int, binary: str | None = None,
-                 params_file: str | os.PathLike[str] | None = None,
-                 signing_key: bytes | None = None, lockstep: bool = True) -> None:
-        self.rate_hz = rate_hz
-        self.binary = binary
-        self.lockstep = lockstep
-        self._tmp: tempfile.TemporaryDirectory[str] | None = None
-        if params_file is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="pivot-params-")
-            params_file = Path(self._tmp.name) / "params.bin"
-        self.params_file = params_file
-        self.extra = ["--signing-key", signing_key.hex()] if signing_key else []
-        self.proc = self._new_proc()
-
-    def _new_proc(self) -> SitlProcess:
-        return SitlProcess(binary=self.binary, rate_hz=self.rate_hz, lockstep=self.lockstep,
-                           params_file=self.params_file, extra_args=self.extra)
-
-    def stop(self) -> None:
-        self.proc.stop()
-        if self._tmp is not None:
-            self._tmp.cleanup()
-            self._tmp = None
-
-
-class QemuTarget(ProcessTarget):
-    """Where the firmware runs: the Cortex-M4 image under QEMU netduinoplus2 (lockstep).
-
-    Same interface as FirmwareTarget. QEMU's UARTs take ~10 kB/s towards the
-    firmware (one byte per main-loop pass): a 200 Hz tick (24 CAN bytes) costs
-    ~2.5 ms, so lockstep runs at ~2x real time. Bytes from the firmware are not
-    held back (one write per byte): telemetry at 10 or 50 Hz makes no measurable
-    difference, and a rate below 50 Hz puts setpoint steps between telemetry samples
-    (report artifacts), so the cap is the default rate. Parameters live in RAM
-    under QEMU (ports/stm32f4/storage.c): they do not survive a restart.
-    """
-
-    name = "qemu"
-    telemetry_hz_max = 50
-    pot_hz_max = 200  # real time: POT_FEEDBACK at 1 kHz would fill the ~10 kB/s UART
-
-    def __init__(self, rate_hz: int, image: str | None = None, lockstep: bool = True) -> None:
-        self.rate_hz = rate_hz
-        self.image = image
-        self.lockstep = lockstep
-        self.proc = self._new_proc()
-
-    def _new_proc(self) -> QemuProcess:
-        return QemuProcess(image=self.image, rate_hz=self.rate_hz, lockstep=self.lockstep)
-
-    def wait_ready(self, link: MavLink) -> list[Any]:
-        """After both links are connected: the boot messages (see qemu.py)."""
-        return self.proc.wait_ready(link)
-
-
-TARGETS = ("sitl", "qemu")
-
-
-def make_target(kind: str, rate_hz: int, binary: str | None = None,
-                params_file: str | os.PathLike[str] | None = None,
-                signing_key: bytes | None = None) -> FirmwareTarget | QemuTarget:
-    """A target by name: sitl (binary = pivot-sitl) or qemu (binary = the M4 ELF)."""
-    if kind == "sitl":
-        return FirmwareTarget(rate_hz, binary=binary, params_file=params_file,
-                              signing_key=signing_key)
-    if kind == "qemu":
-        if signing_key is not None or params_file is not None:
-            raise RigError("target qemu: signing keys and params files are SITL options")
-        return QemuTarget(rate_hz, image=binary)
-    raise RigError(f"target must be one of {', '.join(TARGETS)}, got {kind!r}")
-
-
-def _lockstep_cpus() -> list[int]:
-    """The CPUs a lockstep pair may run on, the preferred one first. The rig's loop
-    and the firmware strictly alternate, so on one CPU each hand-over is a local
-    context switch (~27 us per tick round trip measured here) instead of a cross-CPU
-    wake-up (100-700 us in a VM). An xdist worker gwN prefers CPU N (mod the count),
-    any other process the CPU it is on now. Empty: do not pin (PIVOTRIG_PIN=0, or
-    fewer than two CPUs)."""
-    if os.environ.get("PIVOTRIG_PIN", "1") == "0" or not hasattr(os, "sched_setaffinity"):
-        return []
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return []
-    first = cpus[0]
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    if worker.startswith("gw") and worker[2:].isdigit():
-        first = cpus[int(worker[2:]) % len(cpus)]
-    else:
-        try:  # the CPU this process is on now ("processor", field 39 of /proc/self/stat)
-            here = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[36])
-            first = here if here in cpus else first
-        except (OSError, ValueError, IndexError):
-            pass
-    return [first] + [c for c in cpus if c != first]
-
-
-def _claim_cpu(cpus: list[int]) -> tuple[int, Any]:
-    """Take the first of cpus that no other lockstep run holds (an flock on a file per
-    CPU, freed when the run ends or its process dies), so two rigs started side by
-    side (two terminals, a CI matrix, xdist beside a bench) do not share one CPU while
-    the other idles. All taken: the preferred one, shared, with no lock."""
-    import fcntl
-
-    folder = Path(os.environ.get("PIVOTRIG_CPU_LOCKS") or
-                  Path(tempfile.gettempdir()) / f"pivotrig-cpus-{os.getuid()}")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return cpus[0], None
-    for cpu in cpus:
-        try:
-            f = open(folder / f"cpu{cpu}.lock", "a")  # noqa: SIM115 - held for the run
-        except OSError:
-            return cpus[0], None
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return cpu, f
-        except OSError:
-            f.close()
-    return cpus[0], None
-
-
-class CpuPin:
-    """Pin this thread and the firmware process to one CPU for a lockstep run (one no
-    other run holds, see _claim_cpu); restore this thread's affinity afterwards."""
-
-    def __init__(self) -> None:
-        cpus = _lockstep_cpus()
-        self.cpu: int | None = None
-        self._lock: Any = None
-        self._saved = os.sched_getaffinity(0) if cpus else None
-        if cpus:
-            self.cpu, self._lock = _claim_cpu(cpus)
-
-    def pin(self, pid: int | None) -> None:
-        if self.cpu is None:
-            return
-        from . import reportworker
-
-        try:
-            os.sched_setaffinity(0, {self.cpu})
-            if pid is not None:
-                os.sched_setaffinity(pid, {self.cpu})
-            others = set(self._saved or ()) - {self.cpu}
-            wpid = reportworker.pid()
-            if wpid is not None and others:
-                os.sched_setaffinity(wpid, others)  # the report worker: out of the way
-        except OSError:
-            self.cpu = None  # not allowed here: run unpinned
-
-    def release(self) -> None:
-        if self._lock is not None:
-            self._lock.close()  # closing the file drops the flock
-            self._lock = None
-        if self._saved is not None:
-            try:
-                os.sched_setaffinity(0, self._saved)
-            except OSError:
-                pass
-
-
-@contextmanager
-def gc_paused() -> Iterator[None]:
-    """Collect now, then no garbage collection until the block ends; the collector's
-    earlier state is restored. Around a tick loop a collection would be a pause; around
-    a whole run and its outputs it saves the rest: the bag, plot and comparison of a
-    150 s session would otherwise trigger ~400 collections (~0.15 s, most of it full
-    passes over every object the process holds) for garbage that is nearly all freed
-    by reference counting anyway. Inside an outer block (or with the collector already
-    off) it does nothing: the outer pause holds, with no second collection."""
-    if not gc.isenabled():
-        yield
-        return
-    gc.collect()
-    gc.disable()
-    try:
-        yield
-    finally:
-        gc.enable()
-
-
 class FirmwareLost(Exception):
     """The firmware went away in the middle of a tick."""
 
@@ -307,7 +47,7 @@ class LockstepRun:
     """Run a DriveInput against a firmware target in lockstep."""
 
     def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
-                 target: FirmwareTarget, progress: bool = True, label: str = "",
+                 target: Target, progress: bool = True, label: str = "",
                  on_firmware_loss: str = "abort", signing_key: bytes | None = None,
                  telemetry_hz: int | None = None) -> None:
         if on_firmware_loss not in ("abort", "restart"):
@@ -315,7 +55,7 @@ class LockstepRun:
         self.on_firmware_loss = on_firmware_loss
         self.signing_key = signing_key
         self.telemetry_hz = min(telemetry_hz or firmware_cfg.telemetry_hz,
-                                getattr(target, "telemetry_hz_max", 1000))
+                                target.telemetry_hz_max)
         self.fw = firmware_cfg
         self.drive = drive
         self.target = target
@@ -327,9 +67,8 @@ class LockstepRun:
         self.record = RunRecord({"firmware_params": dict(firmware_cfg.params),
                                  "rate_hz": firmware_cfg.rate_hz,
                                  "telemetry_hz": self.telemetry_hz,
-                                 "plant_lft": lft, "target": getattr(target, "name", "sitl")})
-        from .session import run_config  # the set-up a rig bag needs to replay this run
-
+                                 "plant_lft": lft, "target": target.name})
+        # the set-up a rig bag needs to replay this run
         self.record.metadata.update(run_config(firmware_cfg, plant_cfg, drive))
         self.params: dict[str, float] = {}
         self.counters: dict[str, int] = {}
@@ -477,9 +216,9 @@ class LockstepRun:
                                f"{self.last_statustext}")
 
     def run(self) -> RunResult:
-        from . import reportworker
+        from pivotrig.report import worker
 
-        reportworker.start()  # its imports overlap this run
+        worker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
         self._pin = CpuPin() if self.pin_cpu else None
         try:
@@ -509,16 +248,14 @@ class LockstepRun:
     pin_cpu = True  # lockstep: rig loop and firmware on one CPU (see CpuPin)
 
     def _pin_firmware(self) -> None:
-        proc = getattr(getattr(self.target, "proc", None), "proc", None)
-        if self._pin is not None and getattr(self.target, "name", "") == "sitl" and proc:
-            self._pin.pin(proc.pid)
+        pid = self.target.firmware_pid()
+        if self._pin is not None and pid is not None:
+            self._pin.pin(pid)
 
     def _connect(self, mav_url: str, can_channel: str) -> None:
         self.link = MavLink(mav_url, signing_key=self.signing_key)
-        self.bus = PivotTcpBus(channel=can_channel)
-        wait_ready = getattr(self.target, "wait_ready", None)
-        if wait_ready is not None:  # QEMU: the firmware boots once both links are up
-            self._handle(wait_ready(self.link))
+        self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
+        self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 
     def _disconnect(self) -> None:
         if self.bus is not None:
@@ -680,58 +417,6 @@ class LockstepRun:
                     leave=False, file=sys.stderr)
 
 
-def write_outputs(out_dir: str | os.PathLike[str], result: RunResult, evaluate: Callable[[Any],
-                  dict[str, Any]], title: str) -> dict[str, Any]:
-    """Bag, report.json and report.png into a temporary folder, moved into place
-    only when complete (a failed run never leaves a result that looks whole)."""
-    import json
-
-    from . import bag, reportworker
-
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
-        arrays = result.record.arrays()
-        # the rig estimate and the plot run in the report worker, the bag is written here
-        from .estimator import ideal_pots
-        from .session import run_metadata
-
-        meta = result.record.metadata
-        job = reportworker.estimate_and_plot(meta.get("firmware_params", {}), arrays,
-                                             not ideal_pots(meta.get("plant")),
-                                             tmp / "report.png", title)
-        bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
-        arrays["estimator"] = job.result()
-        rep = evaluate(arrays)
-        rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
-                                          "firmware_counters": result.counters,
-                                          "link": result.link_stats})
-        (tmp / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return rep
-
-
-def _json_default(o: Any) -> Any:
-    try:
-        import numpy as np
-
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:
-        pass
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
 def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress: bool = True,
                  binary: str | None = None, on_firmware_loss: str | None = None,
                  signing_key: bytes | None = None, params_file: str | None = None,
@@ -739,7 +424,7 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                  ) -> tuple[RunResult, dict[str, Any] | None]:
     """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
     default pivot-sitl); write outputs if out_dir."""
-    from . import report
+    from pivotrig.report import evaluate
 
     if target is None or isinstance(target, str):
         target = make_target(target or "sitl", scn.firmware.rate_hz, binary=binary,
@@ -754,6 +439,6 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                                               "expect": scn.expect}
         rep = None
         if out_dir is not None:
-            rep = write_outputs(out_dir, result, lambda arrays: report.evaluate(scn, arrays),
+            rep = write_outputs(out_dir, result, lambda arrays: evaluate.evaluate(scn, arrays),
                                 scn.name)
     return result, rep

@@ -25,9 +25,9 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from .errors import FirmwareError
-from .protocol import REPO_DIR
-from .sitl import ManagedProcess
+from pivotrig.errors import FirmwareError
+from pivotrig.protocol import REPO_DIR
+from pivotrig.run.sitl import ManagedProcess
 
 DEFAULT_IMAGE = REPO_DIR / "build-m4" / "pivot-m4.elf"
 DEFAULT_BENCH_IMAGE = REPO_DIR / "build-m4" / "pivot-m4-bench.elf"

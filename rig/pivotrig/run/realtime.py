@@ -15,12 +15,16 @@ from typing import Any
 
 import can
 
-from .canbus import PivotTcpBus
-from .errors import LinkError, RigError
-from .link import MavLink
-from .plant import Plant
-from .protocol import codec
-from .runner import LockstepRun, RunResult, gc_paused
+from pivotrig.errors import LinkError, RigError
+from pivotrig.sim.plant import Plant
+from pivotrig.protocol import codec
+from pivotrig.io.record import RunResult
+from pivotrig.io.scenario import DriveInput
+from pivotrig.report import evaluate
+from pivotrig.report.outputs import write_outputs
+from pivotrig.run.board import preflight
+from pivotrig.run.host import gc_paused
+from pivotrig.run.lockstep import LockstepRun
 
 POT_ID = 0x110
 STEER_ID = 0x120
@@ -58,33 +62,24 @@ class RealtimePlant:
     def stop(self) -> None:
         self._stop.set()
 
-    def _send_pots(self) -> None:
+    def send_pots(self) -> None:
+        """POT_FEEDBACK of the plant now."""
         data = self._pot.encode_raw(self.plant.pot_counts())
-        if isinstance(self.bus, PivotTcpBus):
-            self.bus.send_raw(POT_ID, data)
-        else:
-            self.bus.send(can.Message(arbitration_id=POT_ID, data=data, is_extended_id=False))
+        self.bus.send(can.Message(arbitration_id=POT_ID, data=data, is_extended_id=False))
 
     def drain(self) -> None:
         """Read and drop what arrived (CAN 'lost' on the way to the plant)."""
-        while True:
-            if isinstance(self.bus, PivotTcpBus):
-                if self.bus.recv_raw(0.0) is None:
-                    return
-            elif self.bus.recv(0.0) is None:
-                return
+        while self.bus.recv(0.0) is not None:
+            pass
 
-    def _recv(self) -> None:
+    def poll_commands(self) -> None:
+        """Latch every STEER_CMD and DRIVE_CMD that arrived into the plant."""
         inv = 1.0 / 32767.0
         while True:
-            if isinstance(self.bus, PivotTcpBus):
-                fr = self.bus.recv_raw(0.0)
-            else:
-                m = self.bus.recv(0.0)
-                fr = None if m is None else (m.arbitration_id, bytes(m.data))
-            if fr is None:
+            m = self.bus.recv(0.0)
+            if m is None:
                 return
-            fid, data = fr
+            fid, data = m.arbitration_id, bytes(m.data)
             self.frames_rx += 1
             if fid == STEER_ID and len(data) == 8:
                 self.plant.set_commands([v * inv for v in self._steer.decode_raw(data)], None)
@@ -104,9 +99,9 @@ class RealtimePlant:
             if late_us > int(self.period_s * 1e6):
                 self.lateness.missed += 1
             self.lateness.samples_us.append(late_us)
-            self._recv()
+            self.poll_commands()
             self.plant.step(None, None, self.period_s)
-            self._send_pots()
+            self.send_pots()
             if on_tick is not None:
                 on_tick(n, now - t0)
             n += 1
@@ -117,58 +112,6 @@ class RealtimePlant:
 # --------------------------------------------------------------------------- a real-time run
 
 TIMING_P99_BOUND_US = 1000.0  # at 1 kHz physics: a run later than this is "timing invalid"
-
-
-class BoardTarget:
-    """A real board: MAVLink on a serial port (or any link URL), CAN on a python-can
-    interface. Nothing to start or stop; the firmware keeps its own clock."""
-
-    name = "board"
-    telemetry_hz_max = 200
-
-    def __init__(self, mavlink_url: str, can_spec: str) -> None:
-        self.mavlink_url = mavlink_url
-        self.can_spec = can_spec
-
-    def start(self) -> tuple[str, str]:
-        return self.mavlink_url, self.can_spec
-
-    def open_bus(self, channel: str) -> can.BusABC:
-        return open_can(channel)
-
-    def alive(self) -> bool:
-        return True
-
-    def wait_exit(self, timeout: float) -> bool:
-        return False
-
-    def describe_exit(self) -> str:
-        return "board"
-
-    def kill(self) -> None:
-        raise RigError("firmware_kill needs a firmware process (sitl or qemu), not a board")
-
-    def stop(self) -> None:
-        pass
-
-
-def open_can(spec: str) -> can.BusABC:
-    """``INTERFACE:CHANNEL[@BITRATE]`` -> a python-can bus, e.g. ``socketcan:can0@500000``,
-    ``pcan:PCAN_USBBUS1``, ``slcan:/dev/ttyACM1@500000``, ``pivot_tcp:127.0.0.1:5761``."""
-    iface, sep, rest = spec.partition(":")
-    if not sep or not rest:
-        raise RigError(f"--can {spec!r}: expected INTERFACE:CHANNEL[@BITRATE]")
-    channel, _, bitrate_s = rest.partition("@")
-    kw: dict[str, Any] = {}
-    if bitrate_s:
-        try:
-            kw["bitrate"] = int(bitrate_s)
-        except ValueError:
-            raise RigError(f"--can {spec!r}: bad bitrate {bitrate_s!r}") from None
-    try:
-        return can.Bus(interface=iface, channel=channel, **kw)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
-        raise RigError(f"--can {spec}: cannot open CAN: {e}") from e
 
 
 class RealtimeRun(LockstepRun):
@@ -189,18 +132,13 @@ class RealtimeRun(LockstepRun):
         self.interrupted = False
         self.clock_shift_us = 0
         self._offset_best = -math.inf
+        self._t0: float | None = None  # monotonic time of tick 0, once the loop runs
+        self._status_at: tuple[int, float] = (0, 0.0)  # (firmware us, monotonic s) of it
+        self._pot_every = 1
 
     def stop(self) -> None:
         """Ask the loop to end (Ctrl-C): the robot is left stopped."""
         self._stop.set()
-
-    def _connect(self, mav_url: str, can_channel: str) -> None:
-        opener = getattr(self.target, "open_bus", None)
-        if opener is None:
-            super()._connect(mav_url, can_channel)  # SITL, QEMU: pivot_tcp (+ QEMU's boot wait)
-            return
-        self.link = MavLink(mav_url, signing_key=self.signing_key)
-        self.bus = opener(can_channel)
 
     def _configure(self) -> None:
         assert self.link is not None
@@ -229,7 +167,7 @@ class RealtimeRun(LockstepRun):
         joy_every = max(1, round(self.physics_hz / self.drive.joy_hz))
         truth_every = max(1, round(self.physics_hz / self.fw.rate_hz))
         odom_every = max(1, round(self.physics_hz / self.telemetry_hz))
-        pot_hz = min(self.physics_hz, getattr(self.target, "pot_hz_max", self.physics_hz))
+        pot_hz = min(self.physics_hz, self.target.pot_hz_max or self.physics_hz)
         self._pot_every = max(1, round(self.physics_hz / pot_hz))
         hb_every = self.physics_hz
         events = sorted(self.drive.events, key=lambda e: e.t_s)
@@ -242,7 +180,7 @@ class RealtimeRun(LockstepRun):
 
     def _handle(self, msgs: Any) -> None:
         """Also: the clock offset bound of every PIVOT_STATUS (see _restamp)."""
-        t0 = getattr(self, "_t0", None)
+        t0 = self._t0
         if t0 is not None:
             now_us = (time.monotonic() - t0) * 1e6
             for m in msgs:
@@ -294,7 +232,7 @@ class RealtimeRun(LockstepRun):
             self._t_us = t_us
             can_up = not self._can_down(t_us)
             if can_up:
-                rt._recv()
+                rt.poll_commands()
             else:
                 rt.drain()
             plant.step(None, None, now - last)
@@ -311,7 +249,7 @@ class RealtimeRun(LockstepRun):
             if mav_up and n % hb_every == 0:
                 link.heartbeat()
             if can_up and n % self._pot_every == 0:
-                rt._send_pots()
+                rt.send_pots()
             if n % truth_every == 0:
                 rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
             if n % odom_every == 0:
@@ -350,22 +288,19 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
                           stop_event: threading.Event | None = None,
                           profile: dict[str, Any] | None = None) -> tuple[RunResult, dict]:
     """A scenario in real time against target (SITL --realtime, QEMU, a board)."""
-    from . import report
-    from .runner import DriveInput, write_outputs
-
     run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name, signing_key=signing_key,
                       on_firmware_loss="abort", profile=profile)
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
 
-    def evaluate(arrays: Any) -> dict:
+    def judge(arrays: Any) -> dict:
         timing = run.timing()
         # widen time tolerances by what real time adds: the measured lateness, one
         # firmware control period and the link's transport delay (~1 ms)
         guard_s = timing["p99_us"] * 1e-6 + 1.0 / scn.firmware.rate_hz + 0.001
         timing["guard_s"] = round(guard_s, 6)
-        rep = report.evaluate(scn, arrays, guard_s=guard_s)
+        rep = evaluate.evaluate(scn, arrays, guard_s=guard_s)
         rep["timing"] = timing
         rep["interrupted"] = run.interrupted
         rep["preflight"] = run.preflight_checked
@@ -382,80 +317,6 @@ def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = 
 
     with gc_paused():  # the run and its outputs
         result = run.run()
-        rep = write_outputs(out_dir, result, evaluate,
+        rep = write_outputs(out_dir, result, judge,
                             f"{scn.name} (real time, {target.name})")
     return result, rep
-
-
-# --------------------------------------------------------------------------- bench profile
-
-PROFILE_KEYS = {"mavlink", "can", "firmware_version", "geometry", "signing_key"}
-GEOMETRY_PARAMS = {"wheel_base_in": "GEO_BASE_IN", "track_in": "GEO_TRACK_IN"}
-
-
-def load_profile(path: str) -> dict[str, Any]:
-    """A bench profile (YAML): links, bitrate (in `can`), geometry, firmware version."""
-    import yaml
-
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as e:
-        raise RigError(f"{path}: cannot read the bench profile: {e}") from e
-    if not isinstance(data, dict):
-        raise RigError(f"{path}: a bench profile is a mapping of {', '.join(sorted(PROFILE_KEYS))}")
-    unknown = set(data) - PROFILE_KEYS
-    if unknown:
-        raise RigError(f"{path}: {', '.join(sorted(unknown))}: unknown key(s); "
-                       f"expected {', '.join(sorted(PROFILE_KEYS))}")
-    geo = data.get("geometry") or {}
-    if not isinstance(geo, dict) or set(geo) - set(GEOMETRY_PARAMS):
-        raise RigError(f"{path}: geometry: expected {{wheel_base_in, track_in}} in inches")
-    for k, v in geo.items():
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
-            raise RigError(f"{path}: geometry.{k}: must be a positive number of inches, got {v!r}")
-    return data
-
-
-def firmware_version(link: MavLink, timeout: float = 2.0) -> str:
-    """major.minor.patch from AUTOPILOT_VERSION."""
-    from .protocol import mav
-
-    link.command_long(mav.MAV_CMD_REQUEST_MESSAGE, 148.0)
-    m = link.recv_match("AUTOPILOT_VERSION", timeout)
-    if m is None:
-        raise RigError(f"{link.url}: the firmware did not answer AUTOPILOT_VERSION")
-    v = m.flight_sw_version
-    return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
-
-
-def read_param(link: MavLink, name: str, timeout: float = 2.0) -> float:
-    from .protocol import mav
-
-    link.send(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
-    m = link.recv_match("PARAM_VALUE", timeout, cond=lambda m: m.param_id.rstrip("\x00") == name)
-    if m is None:
-        raise RigError(f"{link.url}: the firmware did not answer PARAM_REQUEST_READ {name}")
-    return float(m.param_value)
-
-
-def preflight(link: MavLink, profile: dict[str, Any]) -> list[str]:
-    """Check what the board reports against the profile; RigError on a mismatch, before
-    any motor can move. Returns what was checked, for the operator."""
-    checked = []
-    want = profile.get("firmware_version")
-    if want is not None:
-        got = firmware_version(link)
-        if str(want) != got:
-            raise RigError(f"firmware version mismatch: the board reports {got}, the profile "
-                           f"expects {want}; nothing was moved")
-        checked.append(f"firmware {got}")
-    for key, pname in GEOMETRY_PARAMS.items():
-        if key in (profile.get("geometry") or {}):
-            got_v = read_param(link, pname)
-            want_v = float(profile["geometry"][key])
-            if abs(got_v - want_v) > 1e-3:
-                raise RigError(f"geometry mismatch: {pname} is {got_v:g} in on the board, the "
-                               f"profile says {key} {want_v:g} in; nothing was moved")
-            checked.append(f"{pname} {got_v:g} in")
-    return checked

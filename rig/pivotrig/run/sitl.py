@@ -10,8 +10,8 @@ from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import FirmwareError
-from .protocol import REPO_DIR
+from pivotrig.errors import FirmwareError
+from pivotrig.protocol import REPO_DIR
 
 if TYPE_CHECKING:
     from typing_extensions import Self

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from .canbus import PivotTcpBus, encode_frame
-from .errors import FirmwareError
-from .link import MavLink
-from .protocol import codec, mav
-from .sitl import SitlProcess
+from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.errors import FirmwareError
+from pivotrig.io.mavlink import MavLink
+from pivotrig.protocol import codec, mav
+from pivotrig.run.sitl import SitlProcess
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -109,7 +109,7 @@ class Stepper:
         return self.last("PIVOT_COUNTERS")
 
     def param(self, name: str) -> float | None:
-        self.link.send(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+        self.link.param_request(name)
         self.tick()
         self.collect(0.1)
         for m in reversed(self.msgs):

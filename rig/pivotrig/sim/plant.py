@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .scenario import PlantConfig
+from pivotrig.io.scenario import PlantConfig
 
 K_C = 1024.0 / (1.5 * math.pi)  # pot counts per rad, exact (the note's 217 is rounded)
 POT_CENTRE = 512.0

@@ -1,0 +1,155 @@
+"""Figures: a run's report.png and a comparison's compare.png."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pivotrig.io.bag_read import read_run_topics
+from pivotrig.io.record import Arrays
+from pivotrig.report.evaluate import estimator_arrays
+
+
+_PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from above, N up
+_WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front"}
+
+
+def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
+    """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
+    out as on the robot, front up), the path from odometry and the drive commands, written
+    as a PNG. arrays["estimator"] (left by evaluate) is used when present."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
+    filt = arrays.get("estimator") or estimator_arrays(None, arrays)
+    fig = Figure(figsize=(12, 10), dpi=80)
+    FigureCanvasAgg(fig)
+    # fixed margins: tight_layout would cost a second full draw
+    grid = fig.add_gridspec(3, 2, left=0.06, right=0.98, bottom=0.05, top=0.93, hspace=0.38,
+                            wspace=0.16)
+    for wheel, (row, col) in _PANEL_OF_WHEEL.items():
+        ax = fig.add_subplot(grid[row, col])
+        k = wheel - 1
+        if len(filt["t_s"]):
+            ax.plot(filt["t_s"], np.degrees(filt["raw"][:, k]), lw=0.5, color="0.7",
+                    label="raw pot", zorder=1)
+        ax.plot(truth["t_s"], np.degrees(truth["angle"][:, k]), lw=1.0, label="truth")
+        ax.step(tel["t_s"], np.degrees(tel["setpoint"][:, k]), where="post", lw=1.0,
+                label="setpoint")
+        ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
+                label="estimate")
+        if len(filt["t_s"]) and not bool(filt.get("rig_skipped", False)):
+            ax.plot(filt["t_s"], np.degrees(filt["rig"][:, k]), lw=0.8, ls=":",
+                    label="rig estimate (filterpy)")
+        for lim in (-135.0, 135.0):
+            ax.axhline(lim, color="red", lw=0.6, ls=":")
+        ax.set_title(f"pivot {wheel} ({_WHEEL_NAME[wheel]})", fontsize=9)
+        ax.set_ylabel("angle (deg)")
+        ax.set_xlabel("t (s)")
+        ax.grid(True, lw=0.3)
+        if wheel == 3:
+            ax.legend(fontsize=7, loc="upper right")
+    ax = fig.add_subplot(grid[2, 0])
+    ax.plot(odom["x"], odom["y"], lw=1.0)
+    if len(odom["x"]):
+        ax.plot(odom["x"][:1], odom["y"][:1], "go", ms=4)
+        ax.plot(odom["x"][-1:], odom["y"][-1:], "rs", ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("path (odom)", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.3)
+    ax = fig.add_subplot(grid[2, 1])
+    for k in range(4):
+        ax.plot(tel["t_s"], tel["drive"][:, k], lw=0.8, label=f"drive {k + 1}")
+    ax.set_ylim(-1.1, 1.1)
+    ax.set_title("drive commands", fontsize=9)
+    ax.set_xlabel("t (s)")
+    ax.legend(fontsize=7, ncol=4, loc="lower right")
+    ax.grid(True, lw=0.3)
+    fig.suptitle(title)
+    fig.savefig(path_png)
+
+
+
+
+def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Path | dict[str, Any],
+                    cmp: dict[str, Any], path_png: str | Path) -> bool:
+    """Both runs overlaid for each wheel that differs (setpoint, truth, drive), around the
+    first divergence; False (no file) when nothing differs."""
+    wheels: dict[str, float] = {}
+    for f in cmp["failures"]:
+        if f["channel"] in ("1", "2", "3", "4"):
+            wheels.setdefault(f["channel"], f["t_s"])
+    other = [f for f in cmp["failures"] if f["channel"] not in ("1", "2", "3", "4")]
+    if not wheels and not other:
+        return False
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    base = baseline_dir if isinstance(baseline_dir, dict) else read_run_topics(baseline_dir)
+    new = run_dir if isinstance(run_dir, dict) else read_run_topics(run_dir)
+    rows = sorted(wheels) or []
+    n_rows = len(rows) + (1 if other or not rows else 0)
+    fig = Figure(figsize=(12, 2.8 * n_rows + 0.6), dpi=80)
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(n_rows, 2, left=0.06, right=0.98, bottom=0.06, top=0.92,
+                            hspace=0.5, wspace=0.15)
+    deg = 180.0 / math.pi
+
+    def window(t0: float, tmax: float) -> tuple[float, float]:
+        return max(0.0, t0 - 1.0), min(tmax, t0 + 4.0)
+
+    for r, wheel in enumerate(rows):
+        k = int(wheel) - 1
+        t0 = wheels[wheel]
+        tb_end = float(base["/pivot/truth"][0][-1]) if len(base["/pivot/truth"][0]) else t0 + 4
+        lo, hi = window(t0, max(tb_end, t0 + 1.0))
+        ax = fig.add_subplot(grid[r, 0])
+        for topic, style in (("/pivot/truth", "-"), ("/pivot/setpoint", ":")):
+            for runs, name, color in ((base, "baseline", "0.45"), (new, "replay", "C3")):
+                t, v = runs[topic]
+                s = (t >= lo) & (t <= hi)
+                ax.plot(t[s], v[s, k] * deg, ls=style, color=color, lw=1.0,
+                        label=f"{name} {topic.rsplit('/', 1)[1]}")
+        ax.axvline(t0, color="k", lw=0.5, ls="--")
+        ax.set_title(f"pivot {wheel}: first divergence t={t0:.3f} s", fontsize=9)
+        ax.set_ylabel("angle (deg)")
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, loc="best")
+        ax = fig.add_subplot(grid[r, 1])
+        for runs, name, color in ((base, "baseline", "0.45"), (new, "replay", "C3")):
+            t, v = runs["/drive/command"]
+            s = (t >= lo) & (t <= hi)
+            ax.plot(t[s], v[s, k], color=color, lw=1.0, label=f"{name} drive {wheel}")
+        ax.axvline(t0, color="k", lw=0.5, ls="--")
+        ax.set_title(f"drive {wheel}", fontsize=9)
+        ax.set_ylim(-1.1, 1.1)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, loc="best")
+    if other or not rows:
+        ax = fig.add_subplot(grid[n_rows - 1, 0])
+        for runs, name, color in ((base, "baseline", "0.45"), (new, "replay", "C3")):
+            t, v = runs["/robot/odom"]
+            ax.plot(v[:, 0], v[:, 1], color=color, lw=1.0, label=name)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title("path (odom)", fontsize=9)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7)
+        ax = fig.add_subplot(grid[n_rows - 1, 1])
+        for runs, name, color in ((base, "baseline", "0.45"), (new, "replay", "C3")):
+            t, v = runs["/joy"]
+            for j, axis in enumerate("xyr"):
+                ax.plot(t, v[:, j], color=color, lw=0.8, ls=("-", "--", ":")[j],
+                        label=f"{name} {axis}")
+        ax.set_title("joystick (/joy)", fontsize=9)
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    fig.suptitle(f"{cmp['verdict']}: replay (red) vs baseline (grey)")
+    fig.savefig(path_png)
+    return True
