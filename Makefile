@@ -38,10 +38,14 @@ $(VENV)/.stamp: pyproject.toml
 	@touch $@
 
 # --- code generated from protocol/ ----------------------------------------------
-gen: $(GEN_PY)/pivot_mavlink.py
+# The package's copies (shipped as package data, so pivotrig installs as a wheel); git
+# ignores $(GEN_PY): protocol/ stays the one source.
+gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc
 $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
 	$(VPY) -m compileall -q $(GEN_PY)
+$(GEN_PY)/pivot.dbc: protocol/pivot.dbc $(GEN_PY)/pivot_mavlink.py
+	cp protocol/pivot.dbc $@
 
 # --- firmware (CMake) -------------------------------------------------------------
 firmware: $(BUILD)/.deps $(VENV)/.stamp

@@ -32,7 +32,7 @@ from pivotrig.run.calibrate import JigPlant
 from pivotrig.io.can import PivotTcpBus
 from pivotrig.cli import main as cli_main
 from pivotrig.io.mavlink import MavLink
-from pivotrig.sim.plant import K_C
+from pivotrig.protocol import K_C
 from pivotrig.run.realtime import RealtimePlant
 from pivotrig.io.scenario import PlantConfig
 from pivotrig.run.sitl import SitlProcess

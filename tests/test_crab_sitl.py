@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pivotrig.io import bag_read
-from pivotrig.protocol import MOTOR_WIRING
+from pivotrig.protocol import WIRING
 from pivotrig.run.lockstep import run_scenario
 from pivotrig.io.scenario import load_scenario
 
@@ -93,7 +93,7 @@ def test_drive_commands_once_settled(crab_run):
         row = np.searchsorted(t, t_step + 0.8)
         drive = tel["drive"][row]
         for k in range(4):
-            want = mag * sign * MOTOR_WIRING[k]
+            want = mag * sign * WIRING[k]
             assert drive[k] == pytest.approx(want, abs=0.01), (
                 f"wheel {k + 1}: drive {drive[k]:+.3f} at t={t[row]:.2f} s, expected {want:+.3f}")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pivotrig.errors import FirmwareError
-from pivotrig.protocol import FLAG_BITS
+from pivotrig.protocol import FLAGS
 from pivotrig.run.lockstep import run_scenario
 from pivotrig.io.scenario import load_scenario
 
@@ -25,7 +25,7 @@ def _run(name: str, sitl_binary, tmp_path, **kw):
 
 def _first(tel: dict, flag: str, after_s: float = 0.0) -> float:
     t = tel["time_us"] * 1e-6
-    on = ((tel["flags"] & FLAG_BITS[flag]) != 0) & (t >= after_s)
+    on = ((tel["flags"] & FLAGS[flag]) != 0) & (t >= after_s)
     assert on.any(), f"flag {flag} never raised after t={after_s} s"
     return float(t[np.argmax(on)])
 
@@ -53,12 +53,12 @@ def test_link_loss_stops_drive_then_waits_for_throttle_zero(sitl_binary, tmp_pat
     assert np.ptp(sp, axis=0).max() < 1e-6, "pivots must hold their setpoints"
     # link back at 3.0 s with the stick still at 0.6: throttle wait, drive still zero
     waiting = (t > 3.05) & (t < 3.5)
-    assert np.all(tel["flags"][waiting] & FLAG_BITS["throttle_wait"])
-    assert not np.any(tel["flags"][waiting] & FLAG_BITS["link_loss"])
+    assert np.all(tel["flags"][waiting] & FLAGS["throttle_wait"])
+    assert not np.any(tel["flags"][waiting] & FLAGS["link_loss"])
     assert np.all(tel["drive"][waiting] == 0.0)
     # sticks at zero from 3.5 s, forward again from 4.0 s: drive resumes
     resumed = t > 4.5
-    assert not np.any(tel["flags"][resumed] & FLAG_BITS["throttle_wait"])
+    assert not np.any(tel["flags"][resumed] & FLAGS["throttle_wait"])
     assert np.all(np.abs(tel["drive"][resumed]) > 0.5)
     assert rep["passed"], rep["expectations"]
 
@@ -77,7 +77,7 @@ def test_can_loss_zeroes_every_motor_and_recovers(sitl_binary, tmp_path):
     ot = od["time_us"] * 1e-6
     v_late = np.abs(od["vx"][(ot > 2.3) & (ot < 2.5)])
     assert v_late.max() < 0.3, f"robot still at {v_late.max():.2f} m/s during CAN loss"
-    assert not np.any(tel["flags"][t > 2.6] & FLAG_BITS["can_loss"]), "CAN loss must clear"
+    assert not np.any(tel["flags"][t > 2.6] & FLAGS["can_loss"]), "CAN loss must clear"
     assert np.all(np.abs(tel["drive"][t > 3.0]) > 0.5), "drive must resume after CAN is back"
     assert np.abs(tr["angle"]).max() < np.radians(1.0)
 
@@ -111,7 +111,7 @@ def test_pivot_stall_turns_that_motor_off_until_cleared(sitl_binary, tmp_path):
     assert np.all(tel["drive"][stalled] == 0.0)
     assert any("pivot stall: wheel 3" in s for s in st["text"]), list(st["text"])
     cleared = t > 4.6
-    assert not np.any(tel["flags"][cleared] & FLAG_BITS["stall_3"])
+    assert not np.any(tel["flags"][cleared] & FLAGS["stall_3"])
     tr = a["truth"]
     end = tr["time_us"] > 5.5e6
     assert np.all(np.abs(np.degrees(tr["angle"][end][:, 2]) - 90.0) < 2.0), "pivot 3 resumes"

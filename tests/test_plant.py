@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from pivotrig.sim.plant import K_C, WIRING, Plant, to_chassis_matrix, wheel_positions_m
+from pivotrig.protocol import K_C, WIRING
+from pivotrig.sim.plant import Plant, to_chassis_matrix, wheel_positions_m
 from pivotrig.io.scenario import PlantConfig, PotDropout
 
 DT = 0.005  # one 200 Hz control tick

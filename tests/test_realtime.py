@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from pivotrig.io.mavlink import MavLink
-from pivotrig.protocol import FLAG_BITS
+from pivotrig.protocol import FLAGS
 from pivotrig.run.realtime import run_scenario_realtime
 from pivotrig.run.targets import FirmwareTarget
 from pivotrig.io.scenario import load_scenario
@@ -75,7 +75,7 @@ def test_interrupted_run_leaves_robot_stopped_and_firmware_reports_link_loss(tmp
             lost = None
             while time.monotonic() < deadline and lost is None:
                 for m in watcher.poll(0.05):
-                    if m.get_type() == "PIVOT_STATUS" and m.flags & FLAG_BITS["link_loss"]:
+                    if m.get_type() == "PIVOT_STATUS" and m.flags & FLAGS["link_loss"]:
                         lost = m
             assert lost is not None, "the firmware never reported link loss"
             assert all(d == 0.0 for d in lost.drive_cmd), lost.drive_cmd

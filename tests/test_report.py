@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.sim.plant import WIRING
+from pivotrig.protocol import WIRING
 from pivotrig.io.record import RunRecord
 from pivotrig.report.evaluate import CHECKS, evaluate
 from pivotrig.report.plot import plot

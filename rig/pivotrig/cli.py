@@ -234,7 +234,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 def _add_replay_record(sub: Any) -> None:
     """`pivotrig replay` and `pivotrig record`."""
     from pivotrig.io.bag import COMPARED
-    from pivotrig.io.scenario import MODES
+    from pivotrig.protocol import MODES
     from pivotrig.io.session import PRESETS
 
     p = sub.add_parser("replay", help="replay a recorded session in lockstep, optionally "

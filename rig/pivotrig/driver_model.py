@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from pivotrig.protocol import REPO_DIR
-from pivotrig.io.scenario import MODES
+from pivotrig.protocol import MODES
 
 SESSIONS_DIR = REPO_DIR / "scenarios" / "sessions"
 XBOX_BUTTON = {"crab": 0, "snake": 1, "tank": 2, "swerve": 3, "auto": 4}

@@ -1,7 +1,9 @@
 """The protocol sources, as the rig sees them.
 
-- the CAN database ``protocol/pivot.dbc`` loaded with cantools; for the tick
-  path each message also gets a :class:`FastCodec` derived from the same
+- every wire constant: drive modes, steering laws and flag bits from the generated
+  dialect, CAN ids from the DBC, and the robot's wiring (``K_C``, ``WIRING``);
+- the CAN database (the package's copy of ``protocol/pivot.dbc``) loaded with
+  cantools; for the tick path each message also gets a :class:`FastCodec` derived from the same
   database (shift-and-mask on one integer), checked against cantools in tests;
 - the MAVLink dialect module generated from ``protocol/pivot.xml`` by the
   build (``make``), imported as :data:`mav`.
@@ -10,34 +12,72 @@
 from __future__ import annotations
 
 import importlib
+import math
 import struct
 from functools import cache, lru_cache
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
-import cantools
+if TYPE_CHECKING:
+    import cantools
 
 from pivotrig.errors import RigError
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-REPO_DIR = PACKAGE_DIR.parent.parent
-DBC_PATH = REPO_DIR / "protocol" / "pivot.dbc"
-XML_PATH = REPO_DIR / "protocol" / "pivot.xml"
+REPO_DIR = PACKAGE_DIR.parent.parent  # a source checkout: firmware builds, scenarios
+GENERATED_DIR = PACKAGE_DIR / "_generated"  # built by `make gen`, shipped in the wheel
+DBC_PATH = GENERATED_DIR / "pivot.dbc"  # a copy of protocol/pivot.dbc, made by `make gen`
 
-WHEELS = 4
-K_C = 1024.0 / (1.5 * 3.141592653589793)  # pot counts per rad
-MOTOR_WIRING = (1.0, -1.0, -1.0, 1.0)
 
-MODES = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
+@lru_cache(maxsize=1)
+def _mav_module() -> ModuleType:
+    try:
+        return importlib.import_module("pivotrig._generated.pivot_mavlink")
+    except ImportError as e:
+        raise RigError(
+            "the MAVLink dialect module is not generated: run `make` in the repository "
+            f"(protocol/gen.py python rig/pivotrig/_generated) [{e}]") from e
+
+
+class _LazyMav:
+    def __getattr__(self, name: str) -> Any:
+        return getattr(_mav_module(), name)
+
+
+mav = _LazyMav()
+
+
+def _enum(name: str, prefix: str) -> dict[str, int]:
+    """{short lower-case name: value} of a dialect enum, in value order (no ENUM_END)."""
+    entries = _mav_module().enums[name]
+    return {e.name.removeprefix(prefix).lower(): int(v) for v, e in sorted(entries.items())
+            if not e.name.endswith("_ENUM_END")}
+
+
+# --------------------------------------------------------------------------- wire constants
+# From protocol/pivot.xml (the generated dialect): drive modes, steering laws, flag bits.
+MODES = _enum("PIVOT_DRIVE_MODE", "PIVOT_DRIVE_MODE_")  # crab 1 .. swerve 5
 MODE_NAMES = {v: k for k, v in MODES.items()}
+STEERING = _enum("PIVOT_STEERING", "PIVOT_STEERING_")  # table 0, continuous 1
+FLAGS = _enum("PIVOT_STATUS_FLAG", "PIVOT_FLAG_")  # PIVOT_STATUS.flags bits by name
 
-FLAG_BITS = {
-    "pot_fault_1": 1 << 0, "pot_fault_2": 1 << 1, "pot_fault_3": 1 << 2, "pot_fault_4": 1 << 3,
-    "arc_limit": 1 << 4, "drive_interlock": 1 << 5, "link_loss": 1 << 6, "can_loss": 1 << 7,
-    "stall_1": 1 << 8, "stall_2": 1 << 9, "stall_3": 1 << 10, "stall_4": 1 << 11,
-    "param_fault": 1 << 12, "gcs_lost": 1 << 13, "throttle_wait": 1 << 14,
-    "calibrating": 1 << 15,
-}
+# The robot's wiring, which no protocol file states (docs/drive-logic.md):
+WHEELS = 4
+K_C = 1024.0 / (1.5 * math.pi)  # pot counts per rad, exact (the note's 217 is rounded)
+POT_CENTRE = 512.0  # pot counts at a pivot angle of 0
+WIRING = (1, -1, -1, 1)  # drive motor k rolls its wheel at cmd_k * WIRING[k] * lft
+
+# CAN ids from protocol/pivot.dbc, by message name (loaded on first use: cantools is slow
+# to import, and a CLI that never touches CAN need not pay for it).
+_CAN_IDS = {"POT_ID": "POT_FEEDBACK", "TICK_ID": "SIM_TICK", "STEER_ID": "STEER_CMD",
+            "DRIVE_ID": "DRIVE_CMD"}
+
+
+def __getattr__(name: str) -> int:
+    if name in _CAN_IDS:
+        return int(dbc().get_message_by_name(_CAN_IDS[name]).frame_id)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class FastCodec:
@@ -116,30 +156,14 @@ class FastCodec:
 
 @lru_cache(maxsize=1)
 def dbc() -> cantools.database.Database:
+    import cantools  # ~0.4 s to import: only when CAN is used
+
     try:
         return cantools.database.load_file(str(DBC_PATH))
     except (OSError, cantools.database.UnsupportedDatabaseFormatError) as e:
-        raise RigError(f"{DBC_PATH}: cannot load the CAN database: {e}") from e
+        raise RigError(f"{DBC_PATH}: cannot load the CAN database (run `make gen`): {e}") from e
 
 
 @cache
 def codec(name: str) -> FastCodec:
     return FastCodec(dbc().get_message_by_name(name))
-
-
-@lru_cache(maxsize=1)
-def _mav_module() -> ModuleType:
-    try:
-        return importlib.import_module("pivotrig._generated.pivot_mavlink")
-    except ImportError as e:
-        raise RigError(
-            "the MAVLink dialect module is not generated: run `make` in the repository "
-            f"(protocol/gen.py python rig/pivotrig/_generated) [{e}]") from e
-
-
-class _LazyMav:
-    def __getattr__(self, name: str):
-        return getattr(_mav_module(), name)
-
-
-mav = _LazyMav()

@@ -25,8 +25,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from pivotrig.errors import BagError
 from pivotrig.io.record import RunRecord, json_default
-from pivotrig.io.scenario import FLAGS
-from pivotrig.protocol import MODE_NAMES
+from pivotrig.protocol import FLAGS, MODE_NAMES
 
 if TYPE_CHECKING:
     from typing_extensions import Self

@@ -19,29 +19,7 @@ from typing import Any
 import yaml
 
 from pivotrig.errors import ScenarioError
-
-MODES: dict[str, int] = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
-STEERING: dict[str, int] = {"table": 0, "continuous": 1}
-
-# Bits of PIVOT_STATUS.flags (protocol/pivot.xml, enum PIVOT_STATUS_FLAG).
-FLAGS: dict[str, int] = {
-    "pot_fault_1": 1,
-    "pot_fault_2": 2,
-    "pot_fault_3": 4,
-    "pot_fault_4": 8,
-    "arc_limit": 16,
-    "drive_interlock": 32,
-    "link_loss": 64,
-    "can_loss": 128,
-    "stall_1": 256,
-    "stall_2": 512,
-    "stall_3": 1024,
-    "stall_4": 2048,
-    "param_fault": 4096,
-    "gcs_lost": 8192,
-    "throttle_wait": 16384,
-    "calibrating": 32768,
-}
+from pivotrig.protocol import FLAGS, MODES, STEERING
 
 WHEEL_FAULTS = ("pot_open", "pot_short", "pivot_stall")  # handled by the plant
 LINK_FAULTS = ("can_drop", "mavlink_drop", "firmware_kill")  # handled by the runner

@@ -40,8 +40,8 @@ from pivotrig.errors import BagError, RigError
 from pivotrig.io.bag import MODE_KEY, RUN_KEY
 from pivotrig.io.bag_read import bag_custom_data, open_topics
 from pivotrig.io.cdr import TYPESTORE, decode_joy_buttons
-from pivotrig.protocol import MODE_NAMES
-from pivotrig.io.scenario import MODES, Event, FirmwareConfig, PlantConfig, PotDropout
+from pivotrig.protocol import MODE_NAMES, MODES
+from pivotrig.io.scenario import DriveInput, Event, FirmwareConfig, PlantConfig, PotDropout
 
 if TYPE_CHECKING:
     pass
@@ -202,11 +202,9 @@ class Session:
         return SampleHold(self.t_us, self.axes)
 
     def drive_input(self, keepalive_hz: int | None = None) -> Any:
-        """A runner.DriveInput: one MANUAL_CONTROL at each of the session's messages and a
+        """A DriveInput: one MANUAL_CONTROL at each of the session's messages and a
         keep-alive at keepalive_hz (rig bags: the original joy_hz, which sends exactly the
         messages the original run sent)."""
-        from pivotrig.run.lockstep import DriveInput
-
         hz = keepalive_hz or self.joy_hz or KEEPALIVE_HZ
         return DriveInput(self.joystick().at, self.duration_s,
                           [t * 1e-6 for t in self.t_us], list(self.events), int(hz))

@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from pivotrig.sim.plant import WIRING
 from pivotrig.io.record import Arrays
-from pivotrig.io.scenario import FLAGS, MODES, SETTLE_DEFAULTS, Joystick, Scenario
+from pivotrig.io.scenario import SETTLE_DEFAULTS, Joystick, Scenario
+from pivotrig.protocol import FLAGS, MODE_NAMES, MODES, WIRING
 
 STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
 ORIENTATION_RAD = {1: 0.0, 2: -0.5 * math.pi, 3: math.pi, 4: 0.5 * math.pi}  # internals.md
@@ -456,7 +456,7 @@ def check_turn_radius(run: _Run, spec: dict[str, Any]) -> list[Verdict]:
     if len(modes) > 1 or len(orients) > 1 or len(steers) > 1 or len(signs) > 1:
         return [_verdict(name, False, f"mode, orientation, steering or throttle sign changed "
                                       f"within [{lo:.3f}, {hi:.3f}] s")]
-    mode_name = {v: k for k, v in MODES.items()}[modes.pop()]
+    mode_name = MODE_NAMES[modes.pop()]
     orient, table, y_sign = int(orients.pop()), steers.pop() == 0, float(signs.pop())
     params = run.scenario.firmware.params
     want, limited = steering.centre_radius_m(

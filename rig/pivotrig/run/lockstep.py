@@ -22,7 +22,7 @@ from pivotrig.io.can import PivotTcpBus, encode_frame
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.mavlink import MavLink
 from pivotrig.sim.plant import Plant
-from pivotrig.protocol import MODES, codec, mav
+from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_ID, codec, mav
 from pivotrig.io.bag import run_config
 from pivotrig.io.record import RunRecord, RunResult
 from pivotrig.report.outputs import write_outputs
@@ -30,13 +30,8 @@ from pivotrig.run.host import CpuPin, gc_paused
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
 from pivotrig.io.scenario import DriveInput, Event, Scenario
 
-STEER_ID = 0x120
-DRIVE_ID = 0x121
-POT_ID = 0x110
-TICK_ID = 0x100
 REPLY_TIMEOUT_S = 5.0
 SPIN_S = float(os.environ.get("PIVOTRIG_SPIN_US", "0")) * 1e-6  # busy-wait for the tick answer
-STEERING_IDS = {"table": 0, "continuous": 1}
 
 
 class FirmwareLost(Exception):
@@ -188,7 +183,7 @@ class LockstepRun:
         fw = self.fw
         link.heartbeat()
         link.param_set("DRV_LFT", float(fw.lft))
-        link.param_set("STEER_TABLE", float(STEERING_IDS[fw.steering]))
+        link.param_set("STEER_TABLE", float(STEERING[fw.steering]))
         for name, value in fw.params.items():
             link.param_set(name, float(value))
         link.set_mode(MODES[fw.mode], int(fw.orientation))
@@ -196,7 +191,7 @@ class LockstepRun:
 
     def _check_configured(self) -> None:
         fw = self.fw
-        wanted = {"DRV_LFT": float(fw.lft), "STEER_TABLE": float(STEERING_IDS[fw.steering])}
+        wanted = {"DRV_LFT": float(fw.lft), "STEER_TABLE": float(STEERING[fw.steering])}
         wanted.update({k: float(v) for k, v in fw.params.items()})
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:

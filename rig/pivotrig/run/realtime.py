@@ -17,7 +17,7 @@ import can
 
 from pivotrig.errors import LinkError, RigError
 from pivotrig.sim.plant import Plant
-from pivotrig.protocol import codec
+from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, codec
 from pivotrig.io.record import RunResult
 from pivotrig.io.scenario import DriveInput
 from pivotrig.report import evaluate
@@ -26,9 +26,6 @@ from pivotrig.run.board import preflight
 from pivotrig.run.host import gc_paused
 from pivotrig.run.lockstep import LockstepRun
 
-POT_ID = 0x110
-STEER_ID = 0x120
-DRIVE_ID = 0x121
 
 
 @dataclass

@@ -16,13 +16,12 @@ from typing import TYPE_CHECKING, Any
 from pivotrig.io.can import PivotTcpBus, encode_frame
 from pivotrig.errors import FirmwareError
 from pivotrig.io.mavlink import MavLink
-from pivotrig.protocol import codec, mav
+from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, TICK_ID, codec, mav
 from pivotrig.run.sitl import SitlProcess
 
 if TYPE_CHECKING:
     from typing_extensions import Self
 
-POT_ID, TICK_ID, STEER_ID, DRIVE_ID = 0x110, 0x100, 0x120, 0x121
 
 
 class Stepper:

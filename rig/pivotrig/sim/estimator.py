@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pivotrig.sim.plant import K_C, POT_CENTRE
+from pivotrig.protocol import K_C, POT_CENTRE
 
 REJECT_RUN = 10  # FILTER_REJECT_RUN in filter.h
 RATE_VAR0 = 1.0  # FILTER_RATE_VAR0 in filter.h

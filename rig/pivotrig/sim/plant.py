@@ -17,11 +17,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from pivotrig.io.scenario import PlantConfig
+from pivotrig.protocol import K_C, POT_CENTRE
 
-K_C = 1024.0 / (1.5 * math.pi)  # pot counts per rad, exact (the note's 217 is rounded)
-POT_CENTRE = 512.0
 POT_MAX = 1023
-WIRING = (1, -1, -1, 1)
 IN_TO_M = 0.0254
 PLANT_FAULTS = {"pot_open": 0, "pot_short": POT_MAX, "pivot_stall": None}  # rail read
 
