@@ -62,7 +62,7 @@ firmware-m4: $(BUILD)/.deps $(VENV)/.stamp
 bench: all
 	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
 
-test: all firmware-m4 test-c test-py test-realtime fuzz
+test: all firmware-m4 lint test-c test-py test-realtime fuzz
 
 test-c: firmware
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)

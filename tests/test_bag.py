@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from pivotrig.errors import BagError
 from pivotrig.io.bag import TOPICS, BagWriter, write_run
 from pivotrig.io.bag_read import read_bag
 from pivotrig.io.cdr import (
@@ -22,7 +24,6 @@ from pivotrig.io.cdr import (
     encode_joy,
     encode_odometry,
 )
-from pivotrig.errors import BagError
 from pivotrig.io.record import RunRecord
 
 T = TYPESTORE.types

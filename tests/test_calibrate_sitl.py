@@ -27,17 +27,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.io.mavlink import read_param, set_param
-from pivotrig.run.calibrate import JigPlant
-from pivotrig.io.can import PivotTcpBus
+
 from pivotrig.cli import main as cli_main
-from pivotrig.io.mavlink import MavLink
-from pivotrig.protocol import K_C
-from pivotrig.run.realtime import RealtimePlant
+from pivotrig.io.can import PivotTcpBus
+from pivotrig.io.mavlink import MavLink, read_param, set_param
 from pivotrig.io.scenario import PlantConfig
+from pivotrig.protocol import K_C
+from pivotrig.run.calibrate import JigPlant
+from pivotrig.run.realtime import RealtimePlant
 from pivotrig.run.sitl import SitlProcess
 
-pytestmark = [pytest.mark.sitl, pytest.mark.realtime]  # a real-time plant: run alone (make test-realtime)
+# a real-time plant: run alone (make test-realtime)
+pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
 
 SEEDS = range(10)
 NOISE = 3.0
@@ -159,7 +160,7 @@ def test_offsets_within_one_count_over_ten_seeds(sitl_binary, tmp_path, capsys):
             assert abs(err) < 5.0 * sigma, (
                 f"seed {seed} wheel {k + 1}: error {err:+.2f} is beyond 5x the stated "
                 f"uncertainty {sigma}")
-        rows.append((seed, [round(g - t, 2) for g, t in zip(got, truth)],
+        rows.append((seed, [round(g - t, 2) for g, t in zip(got, truth, strict=True)],
                      f"plant late max {lat['max_us'] / 1000:.1f} ms"))
         if seed == SEEDS[0]:
             # stored: a restart on the same file loads the calibrated offsets

@@ -10,11 +10,12 @@ import threading
 from pathlib import Path
 
 import pytest
+
 from pivotrig.errors import FirmwareError
-from pivotrig.run.lockstep import run_scenario
-from pivotrig.run.targets import FirmwareTarget
 from pivotrig.io.scenario import load_scenario
+from pivotrig.run.lockstep import run_scenario
 from pivotrig.run.sitl import SitlProcess
+from pivotrig.run.targets import FirmwareTarget
 
 REPO = Path(__file__).resolve().parent.parent
 PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]

@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from pivotrig.io import bag_read
+from pivotrig.io.scenario import load_scenario
 from pivotrig.protocol import WIRING
 from pivotrig.run.lockstep import run_scenario
-from pivotrig.io.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -57,7 +58,7 @@ def test_each_pivot_settles_within_2deg_in_half_a_second_and_stays(crab_run):
     tel, tr = a["telemetry"], a["truth"]
     t = tr["time_us"] * 1e-6
     bounds = [s[0] for s in STEPS] + [t[-1] + 1e-9]
-    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:]):
+    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:], strict=True):
         window = (t >= t_step + 0.5) & (t < t_next)
         err = np.degrees(tr["angle"][window]) - want_deg
         worst = np.abs(err).max(axis=0)
@@ -73,7 +74,7 @@ def test_steady_state_error_below_half_a_degree(crab_run):
     tr = a["truth"]
     t = tr["time_us"] * 1e-6
     bounds = [s[0] for s in STEPS] + [t[-1] + 1e-9]
-    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:]):
+    for (t_step, want_deg, _, _), t_next in zip(STEPS, bounds[1:], strict=True):
         window = (t >= t_step + 1.0) & (t < t_next)
         worst = np.abs(np.degrees(tr["angle"][window]) - want_deg).max()
         assert worst < 0.5, f"steady-state error {worst:.3f} deg after the step at {t_step} s"
@@ -143,7 +144,7 @@ def test_lockstep_is_deterministic(tmp_path, sitl_binary):
     for topic in ("/pivot/setpoint", "/pivot/truth", "/drive/command", "/joy", "/robot/odom"):
         a, b = outs
         assert len(a[topic]) == len(b[topic]) > 0, topic
-        for (ta, ma), (tb, mb) in zip(a[topic], b[topic]):
+        for (ta, ma), (tb, mb) in zip(a[topic], b[topic], strict=True):
             assert ta == tb, f"{topic}: stamps differ ({ta} vs {tb})"
             assert repr(ma) == repr(mb), f"{topic} at {ta} ns differs between two runs"
     assert math.isfinite(outs[0]["/pivot/truth"][-1][1].position[0])

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from pivotrig.errors import FirmwareError
+from pivotrig.io.scenario import load_scenario
 from pivotrig.protocol import FLAGS
 from pivotrig.run.lockstep import run_scenario
-from pivotrig.io.scenario import load_scenario
 
 pytestmark = pytest.mark.sitl
 FAULTS = Path(__file__).resolve().parent.parent / "scenarios" / "faults"

@@ -8,6 +8,7 @@ import math
 import time
 
 import pytest
+
 from pivotrig.io.can import encode_frame
 from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.sim.plant import Plant
-from pivotrig.run.lockstep import run_scenario
+
 from pivotrig.io.scenario import FLAGS, Scenario, load_scenario
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.sim.plant import Plant
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

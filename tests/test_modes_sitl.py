@@ -11,12 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.report import evaluate as report
+
 from pivotrig.errors import ScenarioError
 from pivotrig.io.mavlink import MavLink
-from pivotrig.protocol import mav
-from pivotrig.run.lockstep import run_scenario
 from pivotrig.io.scenario import FLAGS, load_scenario
+from pivotrig.protocol import mav
+from pivotrig.report import evaluate as report
+from pivotrig.run.lockstep import run_scenario
 from pivotrig.run.sitl import SitlProcess
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

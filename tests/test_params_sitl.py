@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from pivotrig.errors import LinkError
 from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import mav
@@ -98,7 +99,8 @@ class Gcs:
         self.link.send(mav.MAVLink_param_request_list_message(1, 1))
         got: dict[int, Any] = {}
         end = time.monotonic() + timeout
-        while time.monotonic() < end and (not got or len(got) < next(iter(got.values())).param_count):
+        while time.monotonic() < end and (
+                not got or len(got) < next(iter(got.values())).param_count):
             m = self.take("PARAM_VALUE", 0.2)
             if m is not None:
                 assert m.param_index not in got, f"index {m.param_index} sent twice"

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+
+from pivotrig.io.scenario import PlantConfig, PotDropout
 from pivotrig.protocol import K_C, WIRING
 from pivotrig.sim.plant import Plant, to_chassis_matrix, wheel_positions_m
-from pivotrig.io.scenario import PlantConfig, PotDropout
 
 DT = 0.005  # one 200 Hz control tick
 VMAX = 3.0  # drive_max_mps
@@ -36,7 +37,7 @@ def set_angles(p: Plant, deg: tuple[float, ...]) -> None:
 
 
 def test_pot_counts_ideal() -> None:
-    assert K_C == 1024 / (3 * math.pi / 2)
+    assert 1024 / (3 * math.pi / 2) == K_C
     p = plant()
     assert p.pot_counts() == [512, 512, 512, 512]
     set_angles(p, (90, -90, 135, -135))

@@ -6,8 +6,9 @@ from __future__ import annotations
 import random
 
 import pytest
-from pivotrig.io.can import FrameDecoder, crc8, encode_frame
+
 from pivotrig.errors import RigError
+from pivotrig.io.can import FrameDecoder, crc8, encode_frame
 from pivotrig.protocol import codec, dbc
 
 MESSAGES = ("SIM_TICK", "POT_FEEDBACK", "STEER_CMD", "DRIVE_CMD")
@@ -32,7 +33,8 @@ def test_fast_codec_matches_cantools(name):
         ref = db.decode_message(name, data, scaling=False)
         assert [ref[s.name] for s in msg.signals] == raws
         assert fast.decode_raw(data) == raws
-        assert data == db.encode_message(name, dict(zip(fast.names, raws)), scaling=False,
+        by_name = dict(zip(fast.names, raws, strict=True))
+        assert data == db.encode_message(name, by_name, scaling=False,
                                          strict=False)
 
 

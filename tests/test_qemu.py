@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from pivotrig.errors import RigError
 from pivotrig.io.mavlink import MavLink
-from pivotrig.protocol import mav
-from pivotrig.run.qemu import QemuProcess
-from pivotrig.run.lockstep import run_scenario
 from pivotrig.io.scenario import FLAGS, load_scenario
+from pivotrig.protocol import mav
+from pivotrig.run.lockstep import run_scenario
+from pivotrig.run.qemu import QemuProcess
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default

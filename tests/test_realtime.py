@@ -15,12 +15,13 @@ import time
 from pathlib import Path
 
 import pytest
+
 from pivotrig.io.mavlink import MavLink
+from pivotrig.io.scenario import load_scenario
 from pivotrig.protocol import FLAGS
 from pivotrig.run.realtime import run_scenario_realtime
-from pivotrig.run.targets import FirmwareTarget
-from pivotrig.io.scenario import load_scenario
 from pivotrig.run.sitl import SitlProcess
+from pivotrig.run.targets import FirmwareTarget
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
 REPO = Path(__file__).resolve().parent.parent

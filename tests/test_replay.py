@@ -11,13 +11,14 @@ import time
 from pathlib import Path
 
 import pytest
+
 from pivotrig import cli
 from pivotrig.driver_model import Sample, write_session_tlog
 from pivotrig.errors import BagError, FirmwareError
+from pivotrig.io.scenario import parse_scenario
 from pivotrig.replay import ReplayOptions, replay
 from pivotrig.report.compare import compare_runs
 from pivotrig.run.lockstep import run_scenario
-from pivotrig.io.scenario import parse_scenario
 
 pytestmark = pytest.mark.sitl
 
@@ -48,7 +49,8 @@ def original(tmp_path_factory: pytest.TempPathFactory, sitl_binary: Path) -> Pat
 
 
 def test_rig_bag_replays_bit_for_bit(original: Path, tmp_path: Path, sitl_binary: Path) -> None:
-    res = replay(original, tmp_path / "r", ReplayOptions(baseline=original, binary=str(sitl_binary)))
+    res = replay(original, tmp_path / "r",
+                 ReplayOptions(baseline=original, binary=str(sitl_binary)))
     a, b = _messages(original / "bag"), _messages(tmp_path / "r" / "bag")
     assert len(a) > 1000
     assert a == b  # every topic, stamp and byte
@@ -131,8 +133,8 @@ def test_failed_replay_leaves_no_half_written_out(original: Path, tmp_path: Path
 
 def test_record_a_ground_station_session(tmp_path: Path, sitl_binary: Path) -> None:
     from pivotrig.io.mavlink import MavLink
-    from pivotrig.protocol import mav
     from pivotrig.io.session import load_session
+    from pivotrig.protocol import mav
 
     out = tmp_path / "rec"
     env = dict(os.environ, PIVOT_SITL=str(sitl_binary))

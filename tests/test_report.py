@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pivotrig.protocol import WIRING
+
 from pivotrig.io.record import RunRecord
+from pivotrig.io.scenario import FLAGS, Scenario, parse_scenario
+from pivotrig.protocol import WIRING
 from pivotrig.report.evaluate import CHECKS, evaluate
 from pivotrig.report.plot import plot
-from pivotrig.io.scenario import FLAGS, Scenario, parse_scenario
 
 TICK_US, TEL_US = 5000, 20000  # 200 Hz truth, 50 Hz telemetry
 
@@ -157,8 +158,10 @@ def test_steady_error() -> None:
 def test_faulted_wheel_is_not_judged_while_its_flag_is_set() -> None:
     # wheel 2's pivot is frozen from 0.9 s to 2.0 s with pot_fault_2 set; after the
     # fault clears it must re-acquire the setpoint like after a step
-    fault = lambda t: FLAGS["pot_fault_2"] if 0.9 <= t < 2.0 else 0
-    frozen = lambda t, k: k == 1 and 0.9 <= t < 2.0
+    def fault(t):
+        return FLAGS["pot_fault_2"] if 0.9 <= t < 2.0 else 0
+    def frozen(t, k):
+        return k == 1 and 0.9 <= t < 2.0
     data = synth(steps, flags=fault, frozen=frozen)
     rep = evaluate(scenario({"settle": {}, "steady_error_deg": 0.5}), data)
     assert rep["passed"], rep["expectations"]
@@ -188,7 +191,8 @@ def crab_drive(stick: Callable[[float], tuple[float, float]], lft: int = 1,
 
 def test_drive_crab_direct_and_reversed() -> None:
     # forward 0.6 until 2 s (setpoint 0, direct), then straight back 0.6 (reversed: still 0)
-    stick = lambda t: (0.0, 0.6) if t < 2.0 else (0.0, -0.6)
+    def stick(t):
+        return (0.0, 0.6) if t < 2.0 else (0.0, -0.6)
     spec = {"drive_crab": {"tol": 0.02}}
     for lft in (1, -1):
         data = synth(lambda t: (0.0,) * 4, joy=stick, drive=crab_drive(stick, lft), lft=lft)
@@ -206,7 +210,8 @@ def test_drive_crab_direct_and_reversed() -> None:
 
 def test_drive_crab_orientation_and_magnitude() -> None:
     # orientation 2 (front E): stick forward = body direction -90 deg
-    stick = lambda t: (0.3, 0.5)
+    def stick(t):
+        return (0.3, 0.5)
     phi = math.degrees(math.atan2(-0.3, 0.5)) - 90.0
     expected = tuple(0.5 * w for w in WIRING)
     data = synth(lambda t: (phi,) * 4, joy=stick, drive=lambda t, sp: expected, orientation=2)
@@ -237,7 +242,8 @@ def test_odom_final() -> None:
 
 
 def test_flags_never_and_seen() -> None:
-    flags = lambda t: FLAGS["link_loss"] if 2.0 <= t < 2.5 else 0
+    def flags(t):
+        return FLAGS["link_loss"] if 2.0 <= t < 2.5 else 0
     rep = evaluate(scenario({"flags_never": ["link_loss", "can_loss"],
                              "flags_seen": ["link_loss", "pot_fault_3"]}),
                    synth(lambda t: (0.0,) * 4, flags=flags))

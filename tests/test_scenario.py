@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from pivotrig.errors import ScenarioError
 from pivotrig.io.scenario import (
     EXPECT,
@@ -225,7 +226,8 @@ def test_event_rules() -> None:
     ]))
     assert errs == [
         "x.yaml: events[0].t_s: must be within duration_s 5, got 6",
-        "x.yaml: events[1]: needs at least one of: mode, orientation, lft, steering, param, fault, command",
+        "x.yaml: events[1]: needs at least one of: mode, orientation, lft, steering, param, "
+        "fault, command",
         "x.yaml: events[2].wheel: only allowed with a fault",
         "x.yaml: events[3].wheel: missing (required for fault pot_open)",
         ("x.yaml: events[4].wheel: not allowed for fault firmware_kill (only for pot_open, "
@@ -319,7 +321,7 @@ unit = st.floats(-1.0, 1.0)
 def test_joystick_matches_the_contract(raw: list, t: float) -> None:
     times = sorted(r[0] * 0.5 for r in raw)
     frames, seen = [], {}
-    for ts, (_, x, y, r) in zip(times, raw):
+    for ts, (_, x, y, r) in zip(times, raw, strict=True):
         if seen.get(ts, 0) < 2:  # at most two per time, as validation enforces
             seen[ts] = seen.get(ts, 0) + 1
             frames.append(Keyframe(ts, x, y, r))

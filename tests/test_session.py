@@ -6,10 +6,11 @@ import random
 from pathlib import Path
 
 import pytest
-from pivotrig.io.bag import BagWriter
-from pivotrig.io.cdr import TYPESTORE
+
 from pivotrig.driver_model import Sample, drive_session, write_joy_bag, write_session_tlog
 from pivotrig.errors import BagError, RigError
+from pivotrig.io.bag import BagWriter
+from pivotrig.io.cdr import TYPESTORE
 from pivotrig.io.session import PRESETS, load_session, parse_joy_map, session_kind, write_tlog
 
 T0_NS = 1_700_000_000 * 10**9
@@ -157,8 +158,9 @@ def test_missing_topic_names_file_and_topic(tmp_path: Path) -> None:
 
 
 def test_wrong_message_type(tmp_path: Path) -> None:
-    from pivotrig.io.cdr import encode_joint_state
     from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from pivotrig.io.cdr import encode_joint_state
 
     w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
     w.open()

@@ -5,15 +5,16 @@ not grow."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 from pathlib import Path
 
 import pytest
-from pivotrig.io.scenario import DriveInput
+
+from pivotrig.io.scenario import DriveInput, Event, FirmwareConfig, PlantConfig
 from pivotrig.run.lockstep import LockstepRun
 from pivotrig.run.targets import FirmwareTarget
-from pivotrig.io.scenario import Event, FirmwareConfig, PlantConfig
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SOAK_S = 600.0
@@ -51,10 +52,8 @@ def test_ten_minute_soak_loses_nothing_and_does_not_grow(sitl_binary):
         while not stop.wait(0.25):
             proc = target.proc.proc
             if proc is not None and proc.poll() is None:
-                try:
+                with contextlib.suppress(OSError, AssertionError):
                     rss.append(_anon_kb(proc.pid))
-                except (OSError, AssertionError):
-                    pass
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()

@@ -90,7 +90,8 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     _print_report(rep, out)
     t = rep["timing"]
     print(f"  timing: tick lateness p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, "
-          f"max {t['max_us']:.0f} us, missed {t['missed']} ({'valid' if t['valid'] else 'INVALID'})")
+          f"max {t['max_us']:.0f} us, missed {t['missed']} "
+          f"({'valid' if t['valid'] else 'INVALID'})")
     if rep.get("verdict") == "timing invalid":
         print(f"{scn.name}: TIMING INVALID (p99 lateness above {t['bound_p99_us']:.0f} us): "
               "no verdict")
@@ -102,8 +103,8 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from pivotrig.run.lockstep import run_scenario
     from pivotrig.io.scenario import load_scenario
+    from pivotrig.run.lockstep import run_scenario
 
     scn = load_scenario(args.scenario)
     out = Path(args.out)
@@ -136,8 +137,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from pivotrig.run.calibrate import calibrate, format_result
     from pivotrig.io.mavlink import MavLink
+    from pivotrig.run.calibrate import calibrate, format_result
 
     if not args.yes:
         try:
@@ -234,8 +235,8 @@ def cmd_record(args: argparse.Namespace) -> int:
 def _add_replay_record(sub: Any) -> None:
     """`pivotrig replay` and `pivotrig record`."""
     from pivotrig.io.bag import COMPARED
-    from pivotrig.protocol import MODES
     from pivotrig.io.session import PRESETS
+    from pivotrig.protocol import MODES
 
     p = sub.add_parser("replay", help="replay a recorded session in lockstep, optionally "
                        "against a baseline run")
@@ -271,7 +272,8 @@ def _add_replay_record(sub: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pivotrig", description="HIL test rig for pivot-wheel drive firmware")
+    p = argparse.ArgumentParser(prog="pivotrig",
+                                description="HIL test rig for pivot-wheel drive firmware")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scenario against the firmware in lockstep")

@@ -32,8 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from pivotrig.protocol import REPO_DIR
-from pivotrig.protocol import MODES
+from pivotrig.protocol import MODES, REPO_DIR
 
 SESSIONS_DIR = REPO_DIR / "scenarios" / "sessions"
 XBOX_BUTTON = {"crab": 0, "snake": 1, "tank": 2, "swerve": 3, "auto": 4}
@@ -145,8 +144,8 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
                        t0_us: int = 1_700_000_000 * 10**6) -> None:
     """What a ground station sends: MANUAL_CONTROL per sample, DO_SET_MODE at presses, a
     HEARTBEAT every second."""
-    from pivotrig.protocol import mav
     from pivotrig.io.session import write_tlog
+    from pivotrig.protocol import mav
 
     msgs: list[tuple[int, Any]] = []
     next_hb = 0
@@ -171,8 +170,8 @@ def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from pivotrig.io.cdr import TYPESTORE
     from pivotrig.io.bag_read import bag_custom_data
+    from pivotrig.io.cdr import TYPESTORE
 
     run_dir, dest = Path(run_dir), Path(dest)
     if dest.exists():

@@ -120,7 +120,7 @@ class FastCodec:
             except struct.error:
                 pass  # out of the signal's range: masked below, as the generic path does
         acc = 0
-        for (_, start, length, _, _, _), raw in zip(self.signals, raws):
+        for (_, start, length, _, _, _), raw in zip(self.signals, raws, strict=True):
             acc |= (int(raw) & ((1 << length) - 1)) << start
         return acc.to_bytes(self.length, "little")
 
@@ -128,7 +128,7 @@ class FastCodec:
         """Physical values per signal, rounded to the nearest raw step and
         saturated into the signal's raw range."""
         raws = []
-        for (_, _, length, signed, scale, offset), v in zip(self.signals, values):
+        for (_, _, length, signed, scale, offset), v in zip(self.signals, values, strict=True):
             raw = round((v - offset) / scale)
             lo, hi = ((-(1 << (length - 1)) + 1, (1 << (length - 1)) - 1) if signed
                       else (0, (1 << length) - 1))
@@ -151,7 +151,8 @@ class FastCodec:
         return out
 
     def decode(self, data: bytes) -> list[float]:
-        return [raw * s[4] + s[5] for raw, s in zip(self.decode_raw(data), self.signals)]
+        raws = self.decode_raw(data)
+        return [raw * s[4] + s[5] for raw, s in zip(raws, self.signals, strict=True)]
 
 
 @lru_cache(maxsize=1)

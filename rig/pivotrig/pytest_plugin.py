@@ -161,8 +161,8 @@ class _Item(pytest.Item):
 
 class ScenarioItem(_Item):
     def runtest(self) -> None:
-        from pivotrig.run.lockstep import run_scenario
         from pivotrig.io.scenario import load_scenario
+        from pivotrig.run.lockstep import run_scenario
 
         scn = load_scenario(self.target)
         out = _out_dir(self, self.name)

@@ -18,8 +18,8 @@ from typing import Any
 from pivotrig.errors import RigError
 from pivotrig.io.bag_read import read_run_topics
 from pivotrig.io.scenario import PlantConfig, Scenario
-from pivotrig.protocol import MODES
 from pivotrig.io.session import load_session
+from pivotrig.protocol import MODES
 from pivotrig.report import evaluate
 from pivotrig.report.compare import compare, tolerances_with
 from pivotrig.report.html import write_html

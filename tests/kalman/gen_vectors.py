@@ -49,7 +49,7 @@ def reference(cfg: dict[str, float], dt_s: list[float], u_rads: list[float],
         kf.x = np.array([[z], [0.0]])
         kf.P = np.diag([r, RATE_VAR0])
 
-    for dt, u, z in zip(dt_s, u_rads, meas_rad):
+    for dt, u, z in zip(dt_s, u_rads, meas_rad, strict=True):
         if not primed:
             init(z)
             primed, run, res = True, 0, USED

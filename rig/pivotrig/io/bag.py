@@ -12,11 +12,12 @@ an empty sequence is not padded to its element alignment, as in rosbags/Fast-CDR
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import json
 import math
-from dataclasses import asdict
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -31,19 +32,18 @@ if TYPE_CHECKING:
     from typing_extensions import Self
 
 from pivotrig.io.cdr import (
-    DRIVE_NAMES,
-    PIVOT_NAMES,
     DIAGNOSTIC_ARRAY,
+    DRIVE_NAMES,
     JOINT_STATE,
     JOY,
     ODOMETRY,
+    PIVOT_NAMES,
     TYPESTORE,
     encode_diagnostics,
     encode_joint_state,
     encode_joy,
     encode_odometry,
 )
-
 
 TOPICS: dict[str, str] = {
     "/joy": JOY,
@@ -124,10 +124,8 @@ class BagWriter:
         if exc_type is None:
             self.close()
         else:
-            try:
+            with contextlib.suppress(BagError):  # the original exception is the one to see
                 self.close()
-            except BagError:
-                pass  # the original exception is the one to see
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A string pair stored in metadata.yaml (custom_data) when the bag closes."""

@@ -40,80 +40,96 @@ from pivotrig.io.cdr import (
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-def _mcap_messages(bag_dir: Path) -> dict[str, list[tuple[int, bytes]]] | None:
-    """{topic: [(log time ns, CDR bytes)] in log-time order} of a one-file mcap bag (plain, or zstd file
-    compression as the rig's baselines are), read with struct alone; None for anything
-    else (rosbags reads it then). BagError for a truncated or corrupt file."""
-    files = [f for f in bag_dir.iterdir() if f.name != "metadata.yaml"]
-    if len(files) != 1 or not files[0].name.endswith((".mcap", ".mcap.zstd")):
-        return None
-    data = files[0].read_bytes()
-    try:
-        if files[0].name.endswith(".zstd"):
-            from backports import zstd  # rosbags' own dependency
+def _decompress(file: Path, comp: str, data: bytes) -> bytes:
+    """An MCAP chunk (or the whole file) as stored -> its bytes."""
+    # the codecs are rosbags' own dependencies, imported only for a compressed bag
+    if comp == "zstd":
+        from backports import zstd
 
-            data = zstd.decompress(data)
-    except Exception as e:
-        raise BagError(f"{files[0]}: cannot decompress: {e}") from e
-    if not data.startswith(_MCAP_MAGIC):
-        raise BagError(f"{files[0]}: not an MCAP file")
-    unpack = struct.unpack_from
-    topics: dict[int, str] = {}
-    msgs: dict[int, list[tuple[int, bytes]]] = {}
-    footer = False
+        return zstd.decompress(data)
+    if comp == "lz4":
+        from lz4.frame import decompress
 
-    def records(buf: bytes, o: int, end: int) -> None:
-        nonlocal footer
-        while o < end:
+        return decompress(data)
+    if comp:
+        raise BagError(f"{file}: unsupported chunk compression {comp!r}")
+    return data
+
+
+class _McapScan:
+    """The records of an MCAP file: channel topics and message payloads by channel."""
+
+    def __init__(self, file: Path) -> None:
+        self.file = file
+        self.topics: dict[int, str] = {}
+        self.msgs: dict[int, list[tuple[int, bytes]]] = {}
+        self.footer = False
+
+    def records(self, buf: bytes, o: int, end: int) -> None:
+        unpack = struct.unpack_from
+        while o < end and not self.footer:
             if o + 9 > end:
-                raise BagError(f"{files[0]}: truncated record at byte {o}")
+                raise BagError(f"{self.file}: truncated record at byte {o}")
             op, n = buf[o], unpack("<Q", buf, o + 1)[0]
             o += 9
             if o + n > end:
-                raise BagError(f"{files[0]}: truncated (record at byte {o - 9} needs {n} "
+                raise BagError(f"{self.file}: truncated (record at byte {o - 9} needs {n} "
                                f"bytes, {end - o} left)")
-            if op == 0x05:
+            if op == 0x05:  # Message
                 ch, = unpack("<H", buf, o)
                 t, = unpack("<Q", buf, o + 6)
-                msgs.setdefault(ch, []).append((t, buf[o + 22:o + n]))
-            elif op == 0x04:
+                self.msgs.setdefault(ch, []).append((t, buf[o + 22:o + n]))
+            elif op == 0x04:  # Channel
                 ch, = unpack("<H", buf, o)
                 ln, = unpack("<I", buf, o + 4)
-                topics[ch] = buf[o + 8:o + 8 + ln].decode()
-            elif op == 0x06:
-                ln, = unpack("<I", buf, o + 28)
-                comp = buf[o + 32:o + 32 + ln].decode()
-                q = o + 32 + ln
-                rlen, = unpack("<Q", buf, q)
-                chunk = buf[q + 8:q + 8 + rlen]
-                if comp == "zstd":
-                    from backports import zstd
-
-                    chunk = zstd.decompress(chunk)
-                elif comp == "lz4":
-                    from lz4.frame import decompress
-
-                    chunk = decompress(chunk)
-                elif comp:
-                    raise BagError(f"{files[0]}: unsupported chunk compression {comp!r}")
-                records(chunk, 0, len(chunk))
-            elif op == 0x02:
-                footer = True
-                return
+                self.topics[ch] = buf[o + 8:o + 8 + ln].decode()
+            elif op == 0x06:  # Chunk
+                self._chunk(buf, o)
+            elif op == 0x02:  # Footer
+                self.footer = True
             o += n
 
+    def _chunk(self, buf: bytes, o: int) -> None:
+        ln, = struct.unpack_from("<I", buf, o + 28)
+        comp = buf[o + 32:o + 32 + ln].decode()
+        q = o + 32 + ln
+        rlen, = struct.unpack_from("<Q", buf, q)
+        chunk = _decompress(self.file, comp, buf[q + 8:q + 8 + rlen])
+        self.records(chunk, 0, len(chunk))
+        self.footer = False  # a chunk holds no footer; only the file's own ends it
+
+    def by_topic(self) -> dict[str, list[tuple[int, bytes]]]:
+        out: dict[str, list[tuple[int, bytes]]] = {}
+        for ch, rows in self.msgs.items():
+            out.setdefault(self.topics.get(ch, f"?{ch}"), []).extend(rows)
+        for rows in out.values():
+            rows.sort(key=lambda r: r[0])
+        return out
+
+
+def _mcap_messages(bag_dir: Path) -> dict[str, list[tuple[int, bytes]]] | None:
+    """{topic: [(log time ns, CDR bytes)] in log-time order} of a one-file mcap bag (plain,
+    or zstd file compression as the rig's baselines are), read with struct alone; None for
+    anything else (rosbags reads it then). BagError for a truncated or corrupt file."""
+    files = [f for f in bag_dir.iterdir() if f.name != "metadata.yaml"]
+    if len(files) != 1 or not files[0].name.endswith((".mcap", ".mcap.zstd")):
+        return None
+    file = files[0]
+    data = file.read_bytes()
     try:
-        records(data, len(_MCAP_MAGIC), len(data))
+        data = _decompress(file, "zstd" if file.name.endswith(".zstd") else "", data)
+    except Exception as e:
+        raise BagError(f"{file}: cannot decompress: {e}") from e
+    if not data.startswith(_MCAP_MAGIC):
+        raise BagError(f"{file}: not an MCAP file")
+    scan = _McapScan(file)
+    try:
+        scan.records(data, len(_MCAP_MAGIC), len(data))
     except (struct.error, UnicodeDecodeError, IndexError) as e:
-        raise BagError(f"{files[0]}: corrupt MCAP: {e}") from e
-    if not footer:
-        raise BagError(f"{files[0]}: truncated MCAP (no footer)")
-    out: dict[str, list[tuple[int, bytes]]] = {}
-    for ch, rows in msgs.items():
-        out.setdefault(topics.get(ch, f"?{ch}"), []).extend(rows)
-    for rows in out.values():
-        rows.sort(key=lambda r: r[0])
-    return out
+        raise BagError(f"{file}: corrupt MCAP: {e}") from e
+    if not scan.footer:
+        raise BagError(f"{file}: truncated MCAP (no footer)")
+    return scan.by_topic()
 
 
 @dataclass

@@ -202,7 +202,8 @@ class PivotTcpBus(BusABC):
             except OSError as e:
                 raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
             if not data:
-                raise CanOperationError(f"pivot_tcp: {self.channel_info}: connection closed by peer")
+                raise CanOperationError(
+                    f"pivot_tcp: {self.channel_info}: connection closed by peer")
             frames = self._decoder.feed(data)
             if frames:
                 self.frames_rx += len(frames)

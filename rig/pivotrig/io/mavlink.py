@@ -119,7 +119,8 @@ class MavLink:
         return self.send(mav.MAVLink_heartbeat_message(
             mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3))
 
-    def manual_control(self, x: float, y: float, r: float, buttons: int = 0) -> tuple[int, int, int]:
+    def manual_control(self, x: float, y: float, r: float,
+                       buttons: int = 0) -> tuple[int, int, int]:
         """Send the note's (x, y, r); returns the axes as sent (MAVLink x, y, r)."""
         mx, my, mr = _axis(y), _axis(x), _axis(r)
         self.send(mav.MAVLink_manual_control_message(FW_SYSID, mx, my, 0, mr, buttons))
@@ -142,7 +143,8 @@ class MavLink:
             FW_SYSID, FW_COMPID, name.encode("ascii"), -1))
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> int:
-        return self.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(interval_us))
+        return self.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id),
+                                 float(interval_us))
 
     # -- receiving ----------------------------------------------------------
     def _read_bytes(self, timeout: float) -> bytes:

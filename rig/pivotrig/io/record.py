@@ -85,9 +85,9 @@ class RunRecord:
         out: Arrays = {}
         for table, columns in _COLUMNS.items():
             rows = getattr(self, table)
-            cols = list(zip(*rows)) if rows else [()] * len(columns)
+            cols = list(zip(*rows, strict=True)) if rows else [()] * len(columns)
             arrays: dict[str, np.ndarray] = {}
-            for (name, width, dtype), values in zip(columns, cols):
+            for (name, width, dtype), values in zip(columns, cols, strict=True):
                 if dtype is object:
                     arr = np.empty(len(values), dtype=object)
                     arr[:] = values

@@ -147,7 +147,7 @@ class Joystick:
         self._x = [float(k.x) for k in keyframes]
         self._y = [float(k.y) for k in keyframes]
         self._r = [float(k.r) for k in keyframes]
-        if any(b < a for a, b in zip(self._t, self._t[1:])):
+        if any(b < a for a, b in zip(self._t, self._t[1:], strict=False)):
             raise ValueError("keyframes must be in non-decreasing t_s")
         self._n = len(self._t)
         self._dx = self._slopes(self._x)
@@ -631,3 +631,32 @@ class DriveInput:
         js = Joystick(scn.joystick)
         return cls(js.at, scn.duration_s, sorted({k.t_s for k in scn.joystick}), scn.events,
                    scn.joy_hz)
+
+    def schedule(self) -> Schedule:
+        """A fresh walk through the events and joystick jumps, tick by tick."""
+        return Schedule(self.events, self.jump_times_s)
+
+
+class Schedule:
+    """What falls due up to each tick of a run: ``due(t_us) -> (events, jumped)``, with t_us
+    non-decreasing from call to call; a time within 1 ns of the tick counts as due."""
+
+    def __init__(self, events: Sequence[Event], jump_times_s: Sequence[float]) -> None:
+        self._events = sorted(events, key=lambda e: e.t_s)
+        self._jumps = list(jump_times_s)
+        self._ei = self._ji = 0
+
+    def due(self, t_us: int) -> tuple[list[Event], bool]:
+        events, ei = self._events, self._ei
+        got: list[Event] = []
+        while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
+            got.append(events[ei])
+            ei += 1
+        self._ei = ei
+        jumps, ji = self._jumps, self._ji
+        jumped = False
+        while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
+            jumped = True
+            ji += 1
+        self._ji = ji
+        return got, jumped

@@ -40,8 +40,8 @@ from pivotrig.errors import BagError, RigError
 from pivotrig.io.bag import MODE_KEY, RUN_KEY
 from pivotrig.io.bag_read import bag_custom_data, open_topics
 from pivotrig.io.cdr import TYPESTORE, decode_joy_buttons
-from pivotrig.protocol import MODE_NAMES, MODES
 from pivotrig.io.scenario import DriveInput, Event, FirmwareConfig, PlantConfig, PotDropout
+from pivotrig.protocol import MODE_NAMES, MODES, mav
 
 if TYPE_CHECKING:
     pass
@@ -96,6 +96,37 @@ PRESETS: dict[str, JoyMap] = {
 }
 
 
+def _joy_map_item(key: str, value: str, kw: dict[str, Any], buttons: dict[int, str]) -> None:
+    """One key=value of a --joy-map into the JoyMap fields (kw) and the button table."""
+    if key in ("x", "y", "r"):
+        if key == "r" and value.lower() == "none":
+            kw["r"] = None
+            return
+        try:
+            idx = int(value)
+        except ValueError:
+            idx = -1
+        if idx < 0:
+            raise RigError(f"--joy-map: {key}: expected an axis index >= 0, got {value!r}")
+        kw[key] = idx
+    elif key == "invert":
+        axes = {a for a in value.replace(":", "+").split("+") if a}
+        if axes - {"x", "y", "r"}:
+            raise RigError(f"--joy-map: invert: expected axes x, y, r joined by +, got "
+                           f"{value!r}")
+        kw["invert"] = frozenset(axes)
+    elif key.startswith("btn") and key[3:].isdigit():
+        if value.lower() == "none":
+            buttons.pop(int(key[3:]), None)
+        elif value in MODES:
+            buttons[int(key[3:])] = value
+        else:
+            raise RigError(f"--joy-map: {key}: expected a mode ({', '.join(MODES)}) or "
+                           f"none, got {value!r}")
+    else:
+        raise RigError(f"--joy-map: unknown key {key!r}; expected x, y, r, invert or btnN")
+
+
 def parse_joy_map(text: str | JoyMap | None) -> JoyMap:
     """A preset name, or ``[PRESET,]key=value,...`` with keys x, y, r (axis index; r=none
     for no rotate axis), invert (axes joined by + or :), btnN (a mode name, or none).
@@ -123,35 +154,7 @@ def parse_joy_map(text: str | JoyMap | None) -> JoyMap:
     buttons = dict(base.buttons)
     for item in items:
         key, _, value = item.partition("=")
-        key, value = key.strip(), value.strip()
-        if key in ("x", "y", "r"):
-            if key == "r" and value.lower() == "none":
-                kw["r"] = None
-                continue
-            try:
-                idx = int(value)
-            except ValueError:
-                idx = -1
-            if idx < 0:
-                raise RigError(f"--joy-map: {key}: expected an axis index >= 0, got {value!r}")
-            kw[key] = idx
-        elif key == "invert":
-            axes = {a for a in value.replace(":", "+").split("+") if a}
-            bad = axes - {"x", "y", "r"}
-            if bad:
-                raise RigError(f"--joy-map: invert: expected axes x, y, r joined by +, got "
-                               f"{value!r}")
-            kw["invert"] = frozenset(axes)
-        elif key.startswith("btn") and key[3:].isdigit():
-            if value.lower() == "none":
-                buttons.pop(int(key[3:]), None)
-            elif value in MODES:
-                buttons[int(key[3:])] = value
-            else:
-                raise RigError(f"--joy-map: {key}: expected a mode ({', '.join(MODES)}) or "
-                               f"none, got {value!r}")
-        else:
-            raise RigError(f"--joy-map: unknown key {key!r}; expected x, y, r, invert or btnN")
+        _joy_map_item(key.strip(), value.strip(), kw, buttons)
     if base.name != "custom" and kw:
         kw["name"] = f"{base.name}+custom"
     return replace(base, buttons=tuple(sorted(buttons.items())), **kw)
@@ -223,7 +226,7 @@ class Session:
 def _finish(s: Session) -> Session:
     if not s.t_us:
         raise BagError(f"{s.path}: topic {s.topic}: empty session (no joystick messages)")
-    for t, (x, y, r) in zip(s.t_us, s.axes):
+    for t, (x, y, r) in zip(s.t_us, s.axes, strict=True):
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
             raise BagError(f"{s.path}: topic {s.topic}: non-finite axis at t={t / 1e6:.6f} s: "
                            f"({x}, {y}, {r})")
@@ -289,7 +292,7 @@ def _is_rig_bag(bag_dir: Path) -> bool:
         meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text(encoding="utf-8"))
         topics = {t["topic_metadata"]["name"]
                   for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
-    except Exception:  # noqa: BLE001 (not a rig bag)
+    except Exception:
         return False
     return "/pivot/setpoint" in topics and "/joy" in topics
 
@@ -445,15 +448,11 @@ def read_rig_bag(path: str | Path, joy_map: str | JoyMap | None = None,
 # --------------------------------------------------------------------------- tlog
 
 
-def read_tlog(path: str | Path) -> Session:
-    """A MAVLink telemetry log: MANUAL_CONTROL and COMMAND_LONG DO_SET_MODE."""
-    from pymavlink import mavutil
+def _tlog_messages(p: Path) -> tuple[list[tuple[int, str, Any]], int, int]:
+    """([(t_us, type, message)] of MANUAL_CONTROL and COMMAND_LONG, messages seen, bad
+    bytes/frames) of a tlog."""
+    from pymavlink import mavutil  # pymavlink's mavutil loads only for a tlog
 
-    from pivotrig.protocol import mav
-
-    p = Path(path)
-    if not p.is_file():
-        raise RigError(f"{p}: no such tlog")
     try:
         conn = mavutil.mavlink_connection(str(p), notimestamps=False, robust_parsing=True)
     except Exception as e:
@@ -478,6 +477,34 @@ def read_tlog(path: str | Path) -> Session:
         raise RigError(f"{p}: MANUAL_CONTROL: cannot read the tlog (corrupt?): {e}") from e
     finally:
         conn.close()
+    return raw, seen, bad
+
+
+def _tlog_mode(s: Session, t: int, m: Any) -> None:
+    """A COMMAND_LONG at t (us from the first MANUAL_CONTROL): DO_SET_MODE as the start
+    mode (t <= 0) or as mode and orientation events."""
+    if m.command != mav.MAV_CMD_DO_SET_MODE:
+        return
+    mode = MODE_NAMES.get(round(m.param2)) if math.isfinite(m.param2) else None
+    orient = round(m.param3) if math.isfinite(m.param3) else 0
+    if mode is None:
+        return  # the firmware denies it too
+    if t <= 0:
+        s.mode = mode
+        if 1 <= orient <= 4:
+            s.orientation = orient
+    else:
+        if 1 <= orient <= 4:
+            s.events.append(Event(t * 1e-6, "orientation", {"value": orient}))
+        s.events.append(_mode_event(t * 1e-6, mode))
+
+
+def read_tlog(path: str | Path) -> Session:
+    """A MAVLink telemetry log: MANUAL_CONTROL and COMMAND_LONG DO_SET_MODE."""
+    p = Path(path)
+    if not p.is_file():
+        raise RigError(f"{p}: no such tlog")
+    raw, seen, bad = _tlog_messages(p)
     joys = [r for r in raw if r[1] == "MANUAL_CONTROL"]
     if not joys:
         raise RigError(f"{p}: MANUAL_CONTROL: empty session (no MANUAL_CONTROL messages; "
@@ -496,27 +523,14 @@ def read_tlog(path: str | Path) -> Session:
             last_t = t
             s.t_us.append(t)
             s.axes.append((axis(m.y), axis(m.x), axis(m.r)))
-        elif m.command == mav.MAV_CMD_DO_SET_MODE:
-            mode = MODE_NAMES.get(round(m.param2)) if math.isfinite(m.param2) else None
-            orient = round(m.param3) if math.isfinite(m.param3) else 0
-            if mode is None:
-                continue  # the firmware denies it too
-            if t <= 0:
-                s.mode = mode
-                if 1 <= orient <= 4:
-                    s.orientation = orient
-            else:
-                if 1 <= orient <= 4:
-                    s.events.append(Event(t * 1e-6, "orientation", {"value": orient}))
-                s.events.append(_mode_event(t * 1e-6, mode))
+        else:
+            _tlog_mode(s, t, m)
     return _finish(s)
 
 
 def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
                sysid: int = 255, compid: int = 190) -> None:
     """Write (unix_time_us, MAVLink message) pairs as a tlog (tests, the driver model)."""
-    from pivotrig.protocol import mav
-
     enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     with open(path, "wb") as f:
         for t_us, msg in messages:

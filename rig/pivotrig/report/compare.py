@@ -123,7 +123,8 @@ def _diff_diagnostics(base: list[tuple[float, str, str]], new: list[tuple[float,
     out: dict[str, Any] = {"baseline_statuses": len(a), "replay_statuses": len(b),
                            "equal": a == b}
     if a != b:
-        i = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+        i = next((i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y),
+                 min(len(a), len(b)))
         out["first_difference"] = {
             "index": i,
             "baseline": {"t_s": ta[i], "name": a[i][0], "message": a[i][1]} if i < len(a) else None,

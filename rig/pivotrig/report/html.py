@@ -18,7 +18,8 @@ def write_html(out: Path, rep: dict[str, Any], cmp: dict[str, Any] | None,
             "</style></head><body>")
     parts = [head]
     replay = rep.get("replay", {})
-    parts.append(f"<h1>{e(str(rep.get('scenario', '')))}: replay of {e(str(replay.get('session', '')))}</h1>")
+    parts.append(f"<h1>{e(str(rep.get('scenario', '')))}: replay of "
+                 f"{e(str(replay.get('session', '')))}</h1>")
     parts.append(f"<p>session kind {e(str(replay.get('kind')))}, joystick map "
                  f"{e(str(replay.get('joy_map')))}, start mode {e(str(replay.get('start_mode')))}"
                  f"; expectations: {'PASS' if rep.get('passed') else 'FAIL'}</p><ul>")
@@ -40,7 +41,8 @@ def write_html(out: Path, rep: dict[str, Any], cmp: dict[str, Any] | None,
         for tp in cmp["topics"]:
             for ch in tp["channels"]:
                 bad = ch["first_diverge_s"] is not None
-                fmt = lambda v: "" if v is None else f"{v:.4g}"
+                def fmt(v):
+                    return "" if v is None else f"{v:.4g}"
                 parts.append(
                     f"<tr class='{'bad' if bad else ''}'><td>{e(tp['topic'])}</td>"
                     f"<td>{e(ch['channel'])} {e(ch['unit'])}</td><td>{fmt(ch['max_dev'])}</td>"

@@ -13,7 +13,6 @@ from pivotrig.io.bag_read import read_run_topics
 from pivotrig.io.record import Arrays
 from pivotrig.report.evaluate import estimator_arrays
 
-
 _PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from above, N up
 _WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front"}
 

@@ -126,7 +126,7 @@ def _submit(job: str, *args: Any) -> Future:
                 except (OSError, EOFError, pickle.UnpicklingError):
                     _FAILED = True  # the worker died: do it here from now on
             fut.set_result(_JOBS[job](*args))
-        except BaseException as e:  # noqa: BLE001 - handed to the caller via the future
+        except BaseException as e:
             fut.set_exception(e)
 
     if worker is None:
@@ -153,7 +153,7 @@ def _serve() -> None:
             return
         try:
             answer = (True, _JOBS[job](*args))
-        except Exception as e:  # noqa: BLE001 - sent back and raised in the rig
+        except Exception as e:
             answer = (False, e)
         pickle.dump(answer, stdout, protocol=pickle.HIGHEST_PROTOCOL)
         stdout.flush()

@@ -15,9 +15,9 @@ from typing import Any
 
 from pivotrig.errors import RigError
 from pivotrig.io.mavlink import MavLink, read_param, set_param
-from pivotrig.sim.plant import Plant
-from pivotrig.protocol import mav
 from pivotrig.io.scenario import PlantConfig
+from pivotrig.protocol import mav
+from pivotrig.sim.plant import Plant
 
 CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION slot of the pot-offset calibration
 # Fixed phases of the firmware's run besides CAL_TIME_MS (calibrate.h): settle 0.5 s,
@@ -116,6 +116,19 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
     deadline_s = timeout_s if timeout_s is not None else expected_s + 10.0
 
     messages: list[str] = []
+    t0 = _start(link, messages)
+    results, final = _collect(link, t0, expected_s, deadline_s, messages, progress)
+    wheels = [results[k] for k in sorted(results)]
+    if sorted(results) != [1, 2, 3, 4]:
+        raise CalibrationError(f"wheel results for {sorted(results)}, expected wheels 1..4")
+    stored = all(w.stored for w in wheels)
+    params = {name: read_param(link, name) for name in POT_PARAMS}
+    return CalibrationResult(wheels, stored, params, messages, time.monotonic() - t0)
+
+
+def _start(link: MavLink, messages: list[str]) -> float:
+    """Ask for the calibration; the monotonic time it was asked. CalibrationError when the
+    firmware does not accept it within 3 s (its STATUSTEXT says why)."""
     link.command_long(mav.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, CAL_PARAM5, 0, 0)
     t0 = time.monotonic()
     ack = None
@@ -133,11 +146,17 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
         name = mav.enums["MAV_RESULT"][ack.result].name if ack.result in mav.enums[
             "MAV_RESULT"] else str(ack.result)
         raise CalibrationError(f"firmware refused the calibration ({name}): {why}")
+    return t0
 
+
+def _collect(link: MavLink, t0: float, expected_s: float, deadline_s: float,
+             messages: list[str], progress: Callable[[float, str], None] | None
+             ) -> tuple[dict[int, WheelResult], str]:
+    """The four wheel results and the final message, keeping the link alive meanwhile."""
     results: dict[int, WheelResult] = {}
     final = ""
     last_hb = 0.0
-    while True:
+    while not (len(results) == 4 and final):
         now = time.monotonic()
         elapsed = now - t0
         if elapsed > deadline_s:
@@ -162,14 +181,7 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
                                                m.noise_counts, m.verdict, bool(m.stored))
         if progress is not None:
             progress(min(1.0, elapsed / expected_s), messages[-1] if messages else "")
-        if len(results) == 4 and final:
-            break
-    wheels = [results[k] for k in sorted(results)]
-    if sorted(results) != [1, 2, 3, 4]:
-        raise CalibrationError(f"wheel results for {sorted(results)}, expected wheels 1..4")
-    stored = all(w.stored for w in wheels)
-    params = {name: read_param(link, name) for name in POT_PARAMS}
-    return CalibrationResult(wheels, stored, params, messages, time.monotonic() - t0)
+    return results, final
 
 
 def format_result(res: CalibrationResult) -> str:

@@ -7,9 +7,10 @@ import gc
 import os
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
+
 
 def _lockstep_cpus() -> list[int]:
     """The CPUs a lockstep pair may run on, the preferred one first. The rig's loop
@@ -95,10 +96,8 @@ class CpuPin:
             self._lock.close()  # closing the file drops the flock
             self._lock = None
         if self._saved is not None:
-            try:
+            with suppress(OSError):
                 os.sched_setaffinity(0, self._saved)
-            except OSError:
-                pass
 
 
 @contextmanager

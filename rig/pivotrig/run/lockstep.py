@@ -18,17 +18,17 @@ from typing import Any
 
 from can import CanError
 
-from pivotrig.io.can import PivotTcpBus, encode_frame
 from pivotrig.errors import FirmwareError, LinkError, RigError
-from pivotrig.io.mavlink import MavLink
-from pivotrig.sim.plant import Plant
-from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_ID, codec, mav
 from pivotrig.io.bag import run_config
+from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
+from pivotrig.io.scenario import DriveInput, Event, Scenario
+from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_ID, codec, mav
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import CpuPin, gc_paused
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
-from pivotrig.io.scenario import DriveInput, Event, Scenario
+from pivotrig.sim.plant import Plant
 
 REPLY_TIMEOUT_S = 5.0
 SPIN_S = float(os.environ.get("PIVOTRIG_SPIN_US", "0")) * 1e-6  # busy-wait for the tick answer
@@ -78,6 +78,8 @@ class LockstepRun:
         self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
+        self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        self._pin: CpuPin | None = None
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -170,7 +172,8 @@ class LockstepRun:
         elif kind == "firmware_kill":
             self.target.kill()
         else:
-            raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep runner")
+            raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep "
+                           "runner")
 
     def _can_down(self, t_us: int) -> bool:
         return any(a <= t_us < b for a, b in self._can_dropped)
@@ -309,9 +312,46 @@ class LockstepRun:
         except (CanError, OSError) as e:
             raise FirmwareLost(str(e)) from e
 
+    def _send_due(self, n: int, t_us: int, jumped: bool, joy_every: int,
+                  hb_every: int) -> None:
+        """MANUAL_CONTROL and HEARTBEAT when due (unless a fault mutes MAVLink)."""
+        link = self.link
+        assert link is not None
+        try:
+            mav_up = t_us >= self._mav_muted_until_us
+            if mav_up and (n % joy_every == 0 or jumped):
+                self._send_joy(t_us)
+            if mav_up and n % hb_every == 0:
+                link.heartbeat()
+        except LinkError:
+            if not self.target.wait_exit(0.5):
+                raise
+            # the firmware is gone: the CAN exchange that follows detects and handles it
+
+    def _tick_wire(self, n: int, t_us: int, can_up: bool) -> bytes:
+        """POT_FEEDBACK (unless CAN is down) and SIM_TICK of tick n, in one write."""
+        assert self.link is not None
+        wire = encode_frame(TICK_ID, self._tick_c.encode_raw(
+            (n & 0xFFFFFF, self.link.last_seq, t_us & 0xFFFFFFFF)))
+        if can_up:
+            wire = encode_frame(POT_ID, self._pot_c.encode_raw(self.plant.pot_counts())) + wire
+        return wire
+
+    def _tick(self, n: int, t_us: int, can_up: bool) -> tuple[bytes, bytes]:
+        """The CAN exchange of tick n; a firmware lost on the way is handled (abort, or
+        restart and the same tick again) by on_firmware_loss."""
+        try:
+            return self._exchange(self._tick_wire(n, t_us, can_up))
+        except FirmwareLost as e:
+            if not self.target.wait_exit(1.0):
+                raise self._firmware_failed(f"did not answer the tick: {e}") from e
+            self._recover(e)
+            self._send_joy(t_us)
+            return self._exchange(self._tick_wire(n, t_us, can_up))
+
     def _loop(self) -> None:
-        link, bus, plant, rec = self.link, self.bus, self.plant, self.record
-        assert link is not None and bus is not None
+        plant, rec = self.plant, self.record
+        assert self.link is not None and self.bus is not None
         period = self.period_us
         dt_s = period * 1e-6
         n_ticks = round(self.drive.duration_s * 1e6 / period) + 1
@@ -319,11 +359,7 @@ class LockstepRun:
         joy_every = max(1, round(rate / self.drive.joy_hz))
         tel_every = max(1, round(rate / self.fw.telemetry_hz))
         hb_every = rate
-        jumps = list(self.drive.jump_times_s)
-        ji = 0
-        events = sorted(self.drive.events, key=lambda e: e.t_s)
-        ei = 0
-        pot_c, tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        schedule = self.drive.schedule()
         steer_c, drive_c = codec("STEER_CMD"), codec("DRIVE_CMD")
         inv = 1.0 / 32767.0
         steer = drive = None
@@ -332,42 +368,16 @@ class LockstepRun:
         for n in range(n_ticks):
             t_us = n * period
             self._t_us = t_us
+            events, jumped = schedule.due(t_us)
             try:
-                while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
-                    self._apply_event(events[ei])
-                    ei += 1
-                jumped = False
-                while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
-                    jumped = True
-                    ji += 1
-                mav_up = t_us >= self._mav_muted_until_us
-                if mav_up and (n % joy_every == 0 or jumped):
-                    self._send_joy(t_us)
-                if mav_up and n % hb_every == 0:
-                    link.heartbeat()
+                for ev in events:
+                    self._apply_event(ev)
             except LinkError:
                 if not self.target.wait_exit(0.5):
                     raise
-                # the firmware is gone: the CAN exchange below detects and handles it
+            self._send_due(n, t_us, jumped, joy_every, hb_every)
             can_up = not self._can_down(t_us)
-            wire = encode_frame(TICK_ID, tick_c.encode_raw(
-                (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
-            if can_up:
-                wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
-            try:
-                got_s, got_d = self._exchange(wire)
-            except FirmwareLost as e:
-                if not self.target.wait_exit(1.0):
-                    raise self._firmware_failed(f"did not answer the tick: {e}") from e
-                self._recover(e)
-                link, bus = self.link, self.bus
-                assert link is not None and bus is not None
-                self._send_joy(t_us)
-                wire = encode_frame(TICK_ID, tick_c.encode_raw(
-                    (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
-                if can_up:
-                    wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
-                got_s, got_d = self._exchange(wire)
+            got_s, got_d = self._tick(n, t_us, can_up)
             if can_up:
                 steer = [v * inv for v in steer_c.decode_raw(got_s)]
                 drive = [v * inv for v in drive_c.decode_raw(got_d)]

@@ -168,7 +168,7 @@ class QemuProcess(ManagedProcess):
         raise FirmwareError(f"{self.image.name} under QEMU sent no boot message within "
                             f"{timeout:.0f} s on {self.mavlink_url}")
 
-    def __enter__(self) -> QemuProcess:  # noqa: PYI034 (no typing.Self on 3.10)
+    def __enter__(self) -> QemuProcess:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

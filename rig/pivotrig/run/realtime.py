@@ -16,16 +16,15 @@ from typing import Any
 import can
 
 from pivotrig.errors import LinkError, RigError
-from pivotrig.sim.plant import Plant
-from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, codec
 from pivotrig.io.record import RunResult
 from pivotrig.io.scenario import DriveInput
+from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, codec
 from pivotrig.report import evaluate
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.board import preflight
 from pivotrig.run.host import gc_paused
 from pivotrig.run.lockstep import LockstepRun
-
+from pivotrig.sim.plant import Plant
 
 
 @dataclass
@@ -37,7 +36,8 @@ class Lateness:
         s = sorted(self.samples_us)
         if not s:
             return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed}
-        pick = lambda q: float(s[min(len(s) - 1, int(q * len(s)))])
+        def pick(q):
+            return float(s[min(len(s) - 1, int(q * len(s)))])
         return {"p50_us": pick(0.5), "p99_us": pick(0.99), "max_us": float(s[-1]),
                 "missed": self.missed, "ticks": len(s)}
 
@@ -167,12 +167,10 @@ class RealtimeRun(LockstepRun):
         pot_hz = min(self.physics_hz, self.target.pot_hz_max or self.physics_hz)
         self._pot_every = max(1, round(self.physics_hz / pot_hz))
         hb_every = self.physics_hz
-        events = sorted(self.drive.events, key=lambda e: e.t_s)
-        jumps = list(self.drive.jump_times_s)
         n_ticks = round(self.drive.duration_s * self.physics_hz) + 1
         with gc_paused():  # a collection in the loop is a late tick
             self._run_ticks(rt, n_ticks, period_s, joy_every, truth_every, odom_every,
-                            hb_every, events, jumps)
+                            hb_every)
         self._restamp()
 
     def _handle(self, msgs: Any) -> None:
@@ -201,11 +199,10 @@ class RealtimeRun(LockstepRun):
         self.clock_shift_us = shift
 
     def _run_ticks(self, rt: RealtimePlant, n_ticks: int, period_s: float, joy_every: int,
-                   truth_every: int, odom_every: int, hb_every: int, events: list[Any],
-                   jumps: list[float]) -> None:
+                   truth_every: int, odom_every: int, hb_every: int) -> None:
         link, plant, rec = self.link, self.plant, self.record
         assert link is not None
-        ei = ji = 0
+        schedule = self.drive.schedule()
         t0 = time.monotonic()
         fw_us, seen_at = self._status_at
         self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)
@@ -234,12 +231,9 @@ class RealtimeRun(LockstepRun):
                 rt.drain()
             plant.step(None, None, now - last)
             last = now
-            while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
-                self._apply_event(events[ei])
-                ei += 1
-            jumped = False
-            while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
-                jumped, ji = True, ji + 1
+            events, jumped = schedule.due(t_us)
+            for ev in events:
+                self._apply_event(ev)
             mav_up = t_us >= self._mav_muted_until_us
             if mav_up and (n % joy_every == 0 or jumped):
                 self._send_joy(t_us)

@@ -83,7 +83,7 @@ class TlogRecorder:
 
         try:
             msgs = parser.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 (a frame the proxy cannot parse is forwarded, not logged)
+        except Exception:
             return
         now_us = int(_time.time() * 1e6)
         with self._lock:
@@ -208,7 +208,8 @@ def run_until_stopped(rt: RealtimePlant, duration_s: float | None) -> None:
 def record(out_dir: str | Path, mavlink_port: int = 5760, scenario: str | None = None,
            params: str | None = None, firmware: str | None = None,
            duration_s: float | None = None,
-           on_ready: Callable[[SitlProcess, TlogRecorder, FirmwareConfig], None] | None = None) -> Recording:
+           on_ready: Callable[[SitlProcess, TlogRecorder, FirmwareConfig], None] | None = None
+           ) -> Recording:
     """Real-time SITL + plant, with a recording proxy where the ground station connects;
     DIR/session.tlog and DIR/session.json, in place only when the recording reads back."""
     out = Path(out_dir)

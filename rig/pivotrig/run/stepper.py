@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from pivotrig.io.can import PivotTcpBus, encode_frame
 from pivotrig.errors import FirmwareError
+from pivotrig.io.can import PivotTcpBus, encode_frame
 from pivotrig.io.mavlink import MavLink
 from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, TICK_ID, codec, mav
 from pivotrig.run.sitl import SitlProcess

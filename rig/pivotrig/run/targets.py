@@ -19,6 +19,7 @@ from pivotrig.io.mavlink import MavLink
 from pivotrig.run.qemu import QemuProcess
 from pivotrig.run.sitl import SitlProcess
 
+
 class Target(Protocol):
     """What a runner needs of the place the firmware runs."""
 

@@ -68,7 +68,8 @@ def ideal_pots(plant: Mapping[str, Any] | None) -> bool:
     them has nothing to show. An unknown plant (None) is not ideal."""
     if not plant:
         return False
-    zero = lambda key: all(float(v) == 0.0 for v in (plant.get(key) or (0.0,)))
+    def zero(key):
+        return all(float(v) == 0.0 for v in (plant.get(key) or (0.0,)))
     return (float(plant.get("pot_noise_counts", 0.0)) == 0.0
             and float(plant.get("pot_spike_prob", 0.0)) == 0.0
             and not plant.get("pot_dropouts") and zero("pot_drift_counts_per_s")

@@ -257,40 +257,32 @@ class Plant:
                 d = w1 - T1
                 a1 += T1 * h + d * bp
                 w1 = T1 + d * ap
-                if a1 > lim:
-                    a1, w1 = lim, 0.0
-                elif a1 < nlim:
-                    a1, w1 = nlim, 0.0
+                if not nlim <= a1 <= lim:
+                    a1, w1 = (lim if a1 > 0.0 else nlim), 0.0
             if s2:
                 w2 = 0.0
             else:
                 d = w2 - T2
                 a2 += T2 * h + d * bp
                 w2 = T2 + d * ap
-                if a2 > lim:
-                    a2, w2 = lim, 0.0
-                elif a2 < nlim:
-                    a2, w2 = nlim, 0.0
+                if not nlim <= a2 <= lim:
+                    a2, w2 = (lim if a2 > 0.0 else nlim), 0.0
             if s3:
                 w3 = 0.0
             else:
                 d = w3 - T3
                 a3 += T3 * h + d * bp
                 w3 = T3 + d * ap
-                if a3 > lim:
-                    a3, w3 = lim, 0.0
-                elif a3 < nlim:
-                    a3, w3 = nlim, 0.0
+                if not nlim <= a3 <= lim:
+                    a3, w3 = (lim if a3 > 0.0 else nlim), 0.0
             if s4:
                 w4 = 0.0
             else:
                 d = w4 - T4
                 a4 += T4 * h + d * bp
                 w4 = T4 + d * ap
-                if a4 > lim:
-                    a4, w4 = lim, 0.0
-                elif a4 < nlim:
-                    a4, w4 = nlim, 0.0
+                if not nlim <= a4 <= lim:
+                    a4, w4 = (lim if a4 > 0.0 else nlim), 0.0
             # drive wheels: exact first-order speed lag; d* = mean speed over the substep
             d1, d2, d3, d4 = v1 - V1, v2 - V2, v3 - V3, v4 - V4
             v1, v2, v3, v4 = V1 + d1 * ad, V2 + d2 * ad, V3 + d3 * ad, V4 + d4 * ad

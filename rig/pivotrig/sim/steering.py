@@ -50,7 +50,8 @@ def theta_max(mode: str, bias: str, wheel_base_in: float, track_in: float,
     def ok(theta: float) -> bool:
         psi = _left_turn_psi(mode, theta, length, track)
         right = [-psi[1], -psi[0], -psi[3], -psi[2]]
-        return all(abs(c + p) <= lim for turn in (psi, right) for c, p in zip(cp, turn))
+        return all(abs(c + p) <= lim for turn in (psi, right)
+                   for c, p in zip(cp, turn, strict=True))
 
     lo, hi = 0.0, 0.5 * math.pi
     if ok(hi):
@@ -85,8 +86,5 @@ def centre_radius_m(mode: str, orientation: int, x: float, table: bool,
     if theta <= 0.0:
         return math.inf, limited
     cot = math.cos(theta) / math.sin(theta)
-    if mode == "snake":
-        r_in = 0.5 * length * cot
-    else:
-        r_in = math.hypot(length * cot, 0.5 * length)
+    r_in = 0.5 * length * cot if mode == "snake" else math.hypot(length * cot, 0.5 * length)
     return r_in * IN_TO_M, limited
