@@ -18,7 +18,7 @@ from pivotrig.io.scenario import load_scenario
 from pivotrig.protocol import WIRING
 from pivotrig.run.lockstep import run_scenario
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 pytestmark = pytest.mark.sitl
 

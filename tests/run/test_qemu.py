@@ -25,7 +25,7 @@ from pivotrig.protocol import mav
 from pivotrig.run.lockstep import run_scenario
 from pivotrig.run.qemu import QemuProcess
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default
 
 pytestmark = pytest.mark.qemu

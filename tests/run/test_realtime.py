@@ -24,7 +24,7 @@ from pivotrig.run.sitl import SitlProcess
 from pivotrig.run.targets import FirmwareTarget
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = REPO / "scenarios"
 CLI = [sys.executable, "-m", "pivotrig.cli"]
 
