@@ -95,6 +95,33 @@ def test_no_import_cycle():
     assert not cycles, "\n".join(cycles)
 
 
+def _unexplained_local_imports(path: Path) -> list[str]:
+    """Function-local import blocks with no comment on their first line or the line
+    before it (the comment says why the import waits: start-up time)."""
+    src = path.read_text(encoding="utf-8")
+    lines = src.split("\n")
+    out = []
+    for fn in ast.walk(ast.parse(src, str(path))):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(fn):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            first = node.lineno - 1
+            while first > 0 and (lines[first - 1].strip().startswith(("import ", "from "))
+                                 or (not lines[first - 1].strip() and first > 1 and lines[
+                                     first - 2].strip().startswith(("import ", "from ")))):
+                first -= 1  # the start of this block of imports (isort groups included)
+            if "#" not in lines[first] and not lines[first - 1].strip().startswith("#"):
+                out.append(f"{path.name}:{node.lineno}: {lines[node.lineno - 1].strip()}")
+    return out
+
+
+def test_function_local_imports_say_why():
+    bare = [x for p in _modules().values() for x in _unexplained_local_imports(p)]
+    assert not bare, "function-local imports without a reason:\n" + "\n".join(bare)
+
+
 @pytest.mark.parametrize("source,expected", [
     ("from pivotrig.run.lockstep import LockstepRun\n", {"pivotrig.run.lockstep"}),
     ("def f():\n    from pivotrig.replay import replay\n", {"pivotrig.replay"}),
@@ -105,3 +132,10 @@ def test_the_checker_sees_imports(tmp_path, source, expected):
     f = tmp_path / "x.py"
     f.write_text(source)
     assert expected <= _imports(f, "pivotrig.io.x")
+
+
+def test_the_checker_sees_a_bare_local_import(tmp_path):
+    f = tmp_path / "x.py"
+    f.write_text("def f():\n    import json\n    import os\n\n\n"
+                 "def g():\n    # start-up\n    import json\n    import os\n")
+    assert _unexplained_local_imports(f) == ["x.py:2: import json", "x.py:3: import os"]

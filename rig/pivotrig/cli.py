@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +58,7 @@ def _confirm(what: str, yes: bool) -> None:
 
 
 def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None) -> int:
-    import threading
-
+    # start-up: a subcommand loads only what it runs
     from pivotrig.run.board import BoardTarget, load_profile
     from pivotrig.run.realtime import run_scenario_realtime
     from pivotrig.run.targets import FirmwareTarget, QemuTarget
@@ -103,6 +103,7 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
     from pivotrig.io.scenario import load_scenario
     from pivotrig.run.lockstep import run_scenario
 
@@ -123,6 +124,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
     from pivotrig.run.recorder import realtime_sitl, run_until_stopped
 
     with realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
@@ -137,6 +139,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
     from pivotrig.io.mavlink import MavLink
     from pivotrig.run.calibrate import calibrate, format_result
 
@@ -181,6 +184,7 @@ def _tolerance_args(items: list[str] | None) -> dict[str, float] | None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
     from pivotrig.replay import ReplayOptions, replay
 
     res = replay(args.session, args.out, ReplayOptions(
@@ -212,6 +216,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 1 if res.regression else 0
 
 def cmd_record(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
     from pivotrig.run.recorder import record
 
     def ready(proc: Any, rec: Any, fw: Any) -> None:
@@ -234,6 +239,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def _add_replay_record(sub: Any) -> None:
     """`pivotrig replay` and `pivotrig record`."""
+    # start-up: a subcommand loads only what it runs
     from pivotrig.io.bag import COMPARED
     from pivotrig.io.session import PRESETS
     from pivotrig.protocol import MODES
@@ -327,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command in ("run", "replay"):
+        # start-up: a subcommand loads only what it runs
         from pivotrig.report import worker
 
         worker.start()  # its imports run while this process loads and runs

@@ -106,6 +106,7 @@ def write_joy_bag(path: str | Path, samples: list[Sample], layout: str = "xbox",
                   10**9) -> None:
     """sensor_msgs/Joy on /joy in the xbox (joy_node) or rig layout, bag time = header
     stamp = t0_ns + sample time (a recorded session has wall-clock stamps)."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -144,6 +145,7 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
                        t0_us: int = 1_700_000_000 * 10**6) -> None:
     """What a ground station sends: MANUAL_CONTROL per sample, DO_SET_MODE at presses, a
     HEARTBEAT every second."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from pivotrig.io.session import write_tlog
     from pivotrig.protocol import mav
 
@@ -167,6 +169,7 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
 def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
     """A baseline run folder to commit: the bag (zstd file compression, same messages and
     metadata) and report.json; no plots."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -194,6 +197,7 @@ def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
 def make_baseline(session: str | Path, dest: str | Path, joy_map: str | None = None,
                   mode: str | None = None, binary: str | None = None) -> dict[str, Any]:
     """Replay the session and keep a slim copy of the result as its baseline."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from pivotrig.replay import ReplayOptions, replay
 
     with tempfile.TemporaryDirectory(prefix="pivot-baseline-") as tmp:

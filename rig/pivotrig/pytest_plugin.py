@@ -50,6 +50,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def _sim_seconds(item: pytest.Item) -> float | None:
     """How much simulated time the item runs, from its file (None: not known)."""
+    # start-up: pytest loads this plugin in every session; the rig on first use
     import yaml
 
     target = getattr(item, "target", None)
@@ -116,6 +117,7 @@ class PivotrigFailure(Exception):
 
 
 def _firmware(config: pytest.Config) -> str:
+    # start-up: pytest loads this plugin in every session; the rig on first use
     from pivotrig.protocol import REPO_DIR
 
     opt = config.getoption("--pivotrig-firmware")
@@ -147,6 +149,7 @@ class _Item(pytest.Item):
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
                      style: Any = None) -> str | Any:
+        # start-up: pytest loads this plugin in every session; the rig on first use
         from pivotrig.errors import RigError
 
         if isinstance(excinfo.value, PivotrigFailure):
@@ -161,6 +164,7 @@ class _Item(pytest.Item):
 
 class ScenarioItem(_Item):
     def runtest(self) -> None:
+        # start-up: pytest loads this plugin in every session; the rig on first use
         from pivotrig.io.scenario import load_scenario
         from pivotrig.run.lockstep import run_scenario
 
@@ -182,6 +186,7 @@ class SessionItem(_Item):
     kind = "session"
 
     def runtest(self) -> None:
+        # start-up: pytest loads this plugin in every session; the rig on first use
         from pivotrig.replay import ReplayOptions, replay
 
         baseline = _baseline_of(self.target)

@@ -42,13 +42,12 @@ _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 def _decompress(file: Path, comp: str, data: bytes) -> bytes:
     """An MCAP chunk (or the whole file) as stored -> its bytes."""
-    # the codecs are rosbags' own dependencies, imported only for a compressed bag
     if comp == "zstd":
-        from backports import zstd
+        from backports import zstd  # rosbags' own dependency: only for a compressed bag
 
         return zstd.decompress(data)
     if comp == "lz4":
-        from lz4.frame import decompress
+        from lz4.frame import decompress  # rosbags' own dependency: only for lz4 chunks
 
         return decompress(data)
     if comp:

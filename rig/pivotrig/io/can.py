@@ -181,13 +181,7 @@ class PivotTcpBus(BusABC):
                     continue
                 except OSError as e:
                     raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
-                if not data:
-                    raise CanOperationError(
-                        f"pivot_tcp: {self.channel_info}: connection closed by peer")
-                frames = self._decoder.feed(data)
-                if frames:
-                    self.frames_rx += len(frames)
-                    self._rx.extend(frames)
+                if self._take(data):
                     return self._rx.popleft()
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
@@ -201,14 +195,19 @@ class PivotTcpBus(BusABC):
                 data = self._sock.recv(65536)
             except OSError as e:
                 raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
-            if not data:
-                raise CanOperationError(
-                    f"pivot_tcp: {self.channel_info}: connection closed by peer")
-            frames = self._decoder.feed(data)
-            if frames:
-                self.frames_rx += len(frames)
-                self._rx.extend(frames)
+            if self._take(data):
                 return self._rx.popleft()
+
+    def _take(self, data: bytes) -> bool:
+        """Queue the whole frames in data; False when none is complete yet."""
+        if not data:
+            raise CanOperationError(f"pivot_tcp: {self.channel_info}: connection closed by peer")
+        frames = self._decoder.feed(data)
+        if not frames:
+            return False
+        self.frames_rx += len(frames)
+        self._rx.extend(frames)
+        return True
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         got = self.recv_raw(timeout)

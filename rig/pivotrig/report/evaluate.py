@@ -32,6 +32,7 @@ import numpy as np
 from pivotrig.io.record import Arrays
 from pivotrig.io.scenario import SETTLE_DEFAULTS, Joystick, Scenario
 from pivotrig.protocol import FLAGS, MODE_NAMES, MODES, WIRING
+from pivotrig.sim import estimator, steering
 
 STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
 ORIENTATION_RAD = {1: 0.0, 2: -0.5 * math.pi, 3: math.pi, 4: 0.5 * math.pi}  # internals.md
@@ -421,8 +422,6 @@ def check_turn_radius(run: _Run, spec: dict[str, Any]) -> list[Verdict]:
     going forward) and the travel direction (toward the front the orientation picks).
     Window: window_s if given, else the last stretch with stick x at spec x, |y| >= the
     deadband, drive on, from settle_s after its start."""
-    from pivotrig.sim import steering
-
     name = "turn_radius"
     o = run.odom
     if not run.has_tel or not len(o["t_s"]):
@@ -540,8 +539,6 @@ def estimator_arrays_for(params: Mapping[str, float], tel: Mapping[str, np.ndarr
                          run_filter: bool = True) -> dict[str, np.ndarray]:
     """estimator_arrays from the firmware params and the telemetry table alone.
     run_filter=False (ideal pots): raw only, "rig" all NaN and "rig_skipped" set."""
-    from pivotrig.sim import estimator
-
     cfg = estimator.KfConfig.from_params(params)
     n = len(tel["t_s"])
     if run_filter:

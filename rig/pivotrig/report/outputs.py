@@ -15,6 +15,7 @@ from typing import Any
 from pivotrig.io import bag
 from pivotrig.io.bag import run_metadata
 from pivotrig.io.record import RunResult, json_default
+from pivotrig.report import worker
 from pivotrig.sim.estimator import ideal_pots
 
 
@@ -44,8 +45,6 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
                   ) -> dict[str, Any]:
     """Bag, report.json and report.png of a run into out_dir, atomically. finish(folder,
     report) adds to the folder and the report before report.json is written (once)."""
-    from pivotrig.report import worker  # the worker module starts a process: only on use
-
     with atomic_dir(out_dir) as tmp:
         arrays = result.record.arrays()
         # the rig estimate and the plot run in the report worker, the bag is written here

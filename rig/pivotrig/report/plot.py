@@ -21,6 +21,7 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
     """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
     out as on the robot, front up), the path from odometry and the drive commands, written
     as a PNG. arrays["estimator"] (left by evaluate) is used when present."""
+    # matplotlib (~0.9 s to import) loads only to draw
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -88,6 +89,7 @@ def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Pa
     other = [f for f in cmp["failures"] if f["channel"] not in ("1", "2", "3", "4")]
     if not wheels and not other:
         return False
+    # matplotlib (~0.9 s to import) loads only to draw
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -27,6 +27,7 @@ from typing import Any
 
 
 def _warm() -> None:
+    # in the worker process only (the point of the worker: not in the run's)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,6 +41,7 @@ def _warm() -> None:
 
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
                        path: str, title: str) -> dict[str, Any]:
+    # in the worker process only (the point of the worker: not in the run's)
     from pivotrig.report.evaluate import estimator_arrays_for
     from pivotrig.report.plot import plot
 

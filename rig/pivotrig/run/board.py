@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 import can
+import yaml
 
 from pivotrig.errors import RigError
 from pivotrig.io.can import open_can
@@ -68,8 +69,6 @@ GEOMETRY_PARAMS = {"wheel_base_in": "GEO_BASE_IN", "track_in": "GEO_TRACK_IN"}
 
 def load_profile(path: str) -> dict[str, Any]:
     """A bench profile (YAML): links, bitrate (in `can`), geometry, firmware version."""
-    import yaml
-
     try:
         with open(path, encoding="utf-8") as f:
             data = yaml.safe_load(f) or {}

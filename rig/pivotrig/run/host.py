@@ -3,6 +3,7 @@ garbage collection while it runs."""
 
 from __future__ import annotations
 
+import fcntl
 import gc
 import os
 import tempfile
@@ -10,6 +11,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
+
+from pivotrig.report import worker
 
 
 def _lockstep_cpus() -> list[int]:
@@ -42,8 +45,6 @@ def _claim_cpu(cpus: list[int]) -> tuple[int, Any]:
     CPU, freed when the run ends or its process dies), so two rigs started side by
     side (two terminals, a CI matrix, xdist beside a bench) do not share one CPU while
     the other idles. All taken: the preferred one, shared, with no lock."""
-    import fcntl
-
     folder = Path(os.environ.get("PIVOTRIG_CPU_LOCKS") or
                   Path(tempfile.gettempdir()) / f"pivotrig-cpus-{os.getuid()}")
     try:
@@ -78,8 +79,6 @@ class CpuPin:
     def pin(self, pid: int | None) -> None:
         if self.cpu is None:
             return
-        from pivotrig.report import worker
-
         try:
             os.sched_setaffinity(0, {self.cpu})
             if pid is not None:

@@ -25,6 +25,7 @@ from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
 from pivotrig.io.scenario import DriveInput, Event, Scenario
 from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_ID, codec, mav
+from pivotrig.report import evaluate, worker
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import CpuPin, gc_paused
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
@@ -214,8 +215,6 @@ class LockstepRun:
                                f"{self.last_statustext}")
 
     def run(self) -> RunResult:
-        from pivotrig.report import worker
-
         worker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
         self._pin = CpuPin() if self.pin_cpu else None
@@ -416,7 +415,7 @@ class LockstepRun:
     def _progress(self, n_ticks: int) -> Any:
         if not self.progress or not sys.stderr.isatty():
             return None
-        from tqdm import tqdm
+        from tqdm import tqdm  # only with a terminal to draw on
 
         return tqdm(total=n_ticks, delay=2.0, unit="tick", desc=self.label or "run",
                     leave=False, file=sys.stderr)
@@ -429,8 +428,6 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                  ) -> tuple[RunResult, dict[str, Any] | None]:
     """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
     default pivot-sitl); write outputs if out_dir."""
-    from pivotrig.report import evaluate
-
     if target is None or isinstance(target, str):
         target = make_target(target or "sitl", scn.firmware.rate_hz, binary=binary,
                              params_file=params_file, signing_key=signing_key)

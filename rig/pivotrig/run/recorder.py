@@ -7,8 +7,12 @@ tlog; :func:`record` runs SITL and the plant in real time behind it.
 from __future__ import annotations
 
 import json
+import select
 import signal
+import socket
 import struct
+import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -19,6 +23,7 @@ from pivotrig.errors import RigError
 from pivotrig.io.can import PivotTcpBus
 from pivotrig.io.scenario import FirmwareConfig, PlantConfig, load_scenario
 from pivotrig.io.session import load_session
+from pivotrig.protocol import mav
 from pivotrig.report.outputs import atomic_dir
 from pivotrig.run.calibrate import JigPlant
 from pivotrig.run.realtime import RealtimePlant
@@ -52,14 +57,9 @@ class TlogRecorder:
         self._threads: list[Any] = []
         self._srv: Any = None
         self._file: Any = None
-        import threading
-
         self._lock = threading.Lock()
 
     def start(self) -> Self:
-        import socket
-        import threading
-
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed in stop())
         srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -79,13 +79,11 @@ class TlogRecorder:
         return self
 
     def _log(self, who: str, parser: Any, data: bytes) -> None:
-        import time as _time
-
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:
             return
-        now_us = int(_time.time() * 1e6)
+        now_us = int(time.time() * 1e6)
         with self._lock:
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
@@ -96,11 +94,6 @@ class TlogRecorder:
                     self.manual_control += 1
 
     def _serve(self) -> None:
-        import select
-        import socket
-
-        from pivotrig.protocol import mav
-
         while not self._stop:
             try:
                 cli, _ = self._srv.accept()

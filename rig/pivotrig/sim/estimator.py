@@ -57,6 +57,7 @@ class KfConfig:
 
 def _kalman_filter():  # -> filterpy's KalmanFilter
     """filterpy imported on first use: it pulls in scipy.stats (~1.4 s)."""
+    # filterpy pulls in scipy.stats (~1.4 s): only when the rig estimate runs
     from filterpy.kalman import KalmanFilter
 
     return KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
