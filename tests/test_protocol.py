@@ -68,3 +68,33 @@ def test_framing_round_trip_resync_and_crc():
         encode_frame(0x800, b"")
     with pytest.raises(ValueError):
         encode_frame(0x100, bytes(9))
+
+
+def test_the_package_copy_of_the_dbc_is_the_source():
+    """make gen copies protocol/pivot.dbc into the package (package data for a wheel);
+    a stale copy would put other CAN ids on the wire than the firmware's."""
+    from pivotrig.protocol import DBC_PATH, REPO_DIR
+
+    assert DBC_PATH.read_bytes() == (REPO_DIR / "protocol" / "pivot.dbc").read_bytes()
+
+
+def test_wire_constants_follow_the_sources():
+    """Modes, steering laws and flags as pivot.xml numbers them; CAN ids as pivot.dbc."""
+    import xml.etree.ElementTree as ET
+
+    from pivotrig import protocol
+
+    root = ET.parse(protocol.REPO_DIR / "protocol" / "pivot.xml").getroot()
+    entries = {e.get("name"): int(e.get("value")) for e in root.iter("entry")}
+    assert protocol.MODES == {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
+    assert all(entries[f"PIVOT_DRIVE_MODE_{k.upper()}"] == v for k, v in protocol.MODES.items())
+    assert all(entries[f"PIVOT_STEERING_{k.upper()}"] == v
+               for k, v in protocol.STEERING.items())
+    assert protocol.FLAGS and all(entries[f"PIVOT_FLAG_{k.upper()}"] == v
+                                  for k, v in protocol.FLAGS.items())
+    assert len(protocol.FLAGS) == sum(1 for n in entries if n.startswith("PIVOT_FLAG_"))
+    ids = {m.name: m.frame_id for m in dbc().messages}
+    got = (protocol.POT_ID, protocol.TICK_ID, protocol.STEER_ID, protocol.DRIVE_ID)
+    assert got == (ids["POT_FEEDBACK"], ids["SIM_TICK"], ids["STEER_CMD"], ids["DRIVE_CMD"])
+    with pytest.raises(AttributeError):
+        _ = protocol.NO_SUCH_ID

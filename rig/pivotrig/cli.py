@@ -61,7 +61,7 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     # start-up: a subcommand loads only what it runs
     from pivotrig.run.board import BoardTarget, load_profile
     from pivotrig.run.realtime import run_scenario_realtime
-    from pivotrig.run.targets import FirmwareTarget, QemuTarget
+    from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target
 
     profile = load_profile(args.profile) if args.profile else {}
     if args.target == "board":
@@ -71,20 +71,22 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
             raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
                            "[@BITRATE] (or a --profile with mavlink and can)")
         key = key or _signing_key(profile.get("signing_key"))
-        target: object = BoardTarget(mav_url, can_spec)
+        target: Target = BoardTarget(mav_url, can_spec, profile)
         _confirm(f"About to drive the board on {mav_url} (CAN {can_spec}) in real time for "
                  f"{scn.duration_s:g} s with scenario {scn.name}: pivots and wheels WILL move. "
                  "Robot on blocks, area clear?", args.yes)
     elif args.target == "sitl":
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
                                 lockstep=False)
+        target.profile = profile
     else:
         target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False)
+        target.profile = profile
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         _result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
-                                             signing_key=key, stop_event=stop, profile=profile)
+                                             signing_key=key, stop_event=stop)
     finally:
         signal.signal(signal.SIGINT, prev)
     _print_report(rep, out)

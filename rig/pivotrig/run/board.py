@@ -26,9 +26,11 @@ class BoardTarget:
     telemetry_hz_max = 200
     pot_hz_max: int | None = None
 
-    def __init__(self, mavlink_url: str, can_spec: str) -> None:
+    def __init__(self, mavlink_url: str, can_spec: str,
+                 profile: dict[str, Any] | None = None) -> None:
         self.mavlink_url = mavlink_url
         self.can_spec = can_spec
+        self.profile = profile or {}
 
     def start(self) -> tuple[str, str]:
         return self.mavlink_url, self.can_spec
@@ -47,6 +49,9 @@ class BoardTarget:
 
     def firmware_pid(self) -> int | None:
         return None
+
+    def preflight(self, link: MavLink) -> list[str]:
+        return preflight(link, self.profile) if self.profile else []
 
     def wait_exit(self, timeout: float) -> bool:
         return False

@@ -79,6 +79,10 @@ class LockstepRun:
         self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
+        self.preflight_checked: list[str] = []
+        # real time: (monotonic time of tick 0, best offset so far) for the clock offset
+        # bound each PIVOT_STATUS gives (see realtime.py _restamp); None in lockstep
+        self._offset_watch: list[float] | None = None
         self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
         self._pin: CpuPin | None = None
 
@@ -92,6 +96,10 @@ class LockstepRun:
                     rec.add_statustext(self._t_us, 4, f"rig: firmware rebooted (step counter "
                                        f"{self._last_fw_tick} -> {m.tick})")
                 self._last_fw_tick = m.tick
+                watch = self._offset_watch
+                if watch is not None:  # firmware minus rig clock, minus the latency
+                    bound = m.time_usec - (time.monotonic() - watch[0]) * 1e6
+                    watch[1] = max(watch[1], bound)
                 t_fw = m.time_usec - self._fw_offset_us
                 if t_fw < 0:
                     continue  # real time: sent before the scenario's t_s = 0
@@ -186,6 +194,7 @@ class LockstepRun:
         assert link is not None
         fw = self.fw
         link.heartbeat()
+        self.preflight_checked = self.target.preflight(link)  # a bench profile, if any
         link.param_set("DRV_LFT", float(fw.lft))
         link.param_set("STEER_TABLE", float(STEERING[fw.steering]))
         for name, value in fw.params.items():
@@ -242,7 +251,10 @@ class LockstepRun:
         return RunResult(self.record, dict(self.params), dict(self.counters),
                          time.perf_counter() - wall0, stats)
 
-    pin_cpu = True  # lockstep: rig loop and firmware on one CPU (see CpuPin)
+    # What differs between the lockstep and the real-time run, besides the tick loop:
+    pin_cpu = True  # rig loop and firmware on one CPU (see CpuPin)
+    drain_to_last_tick = True  # after the loop: wait for the last tick's telemetry
+    neutral_on_exit = False  # before disconnecting: neutral sticks (a real robot)
 
     def _pin_firmware(self) -> None:
         pid = self.target.firmware_pid()
@@ -254,7 +266,21 @@ class LockstepRun:
         self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
         self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 
+    def _safe_stop(self) -> None:
+        """Neutral sticks (pivots hold, drive zero) on the way out, where the link allows;
+        the firmware's link-loss failsafe covers the rest."""
+        if self.link is None:
+            return
+        for _ in range(3):
+            try:
+                self.link.manual_control(0.0, 0.0, 0.0)
+            except (LinkError, OSError):
+                return
+            time.sleep(0.01)
+
     def _disconnect(self) -> None:
+        if self.neutral_on_exit:
+            self._safe_stop()
         if self.bus is not None:
             self.bus.shutdown()
         if self.link is not None:
@@ -401,8 +427,12 @@ class LockstepRun:
             bar.close()
 
     def _drain(self) -> None:
-        """Telemetry of the last tick was written before its CAN answer; read it all."""
+        """Telemetry of the last tick was written before its CAN answer; read it all (in
+        real time: what arrived meanwhile)."""
         assert self.link is not None
+        if not self.drain_to_last_tick:
+            self._handle(self.link.poll(0.05))
+            return
         last_tel_us = self._t_us - (self._t_us % (1_000_000 // self.telemetry_hz))
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:

@@ -15,13 +15,12 @@ from typing import Any
 
 import can
 
-from pivotrig.errors import LinkError, RigError
+from pivotrig.errors import RigError
 from pivotrig.io.record import RunResult
 from pivotrig.io.scenario import DriveInput
 from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, codec
 from pivotrig.report import evaluate
 from pivotrig.report.outputs import write_outputs
-from pivotrig.run.board import preflight
 from pivotrig.run.host import gc_paused
 from pivotrig.run.lockstep import LockstepRun
 from pivotrig.sim.plant import Plant
@@ -116,33 +115,24 @@ class RealtimeRun(LockstepRun):
     time at 1 kHz on CAN, the joystick over MAVLink, the deadlines monitored."""
 
     pin_cpu = False  # two clocks, not a ping-pong: let the scheduler spread them
+    drain_to_last_tick = False  # the firmware's clock goes on: take what has arrived
+    neutral_on_exit = True  # a real robot: neutral sticks on the way out
 
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
-                 profile: dict[str, Any] | None = None, **kw: Any) -> None:
+                 **kw: Any) -> None:
         super().__init__(*args, **kw)
-        self.profile = profile or {}
-        self.preflight_checked: list[str] = []
         self.lateness_bound_us = lateness_bound_us
         self.lateness = Lateness()
         self.physics_hz = self.plant.cfg.physics_hz
         self._stop = threading.Event()
         self.interrupted = False
         self.clock_shift_us = 0
-        self._offset_best = -math.inf
-        self._t0: float | None = None  # monotonic time of tick 0, once the loop runs
         self._status_at: tuple[int, float] = (0, 0.0)  # (firmware us, monotonic s) of it
         self._pot_every = 1
 
     def stop(self) -> None:
         """Ask the loop to end (Ctrl-C): the robot is left stopped."""
         self._stop.set()
-
-    def _configure(self) -> None:
-        assert self.link is not None
-        self.link.heartbeat()
-        if self.profile:
-            self.preflight_checked = preflight(self.link, self.profile)
-        super()._configure()
 
     def _wait_first_status(self, timeout: float = 3.0) -> None:
         """Firmware time at the scenario's t_s = 0: from the first PIVOT_STATUS."""
@@ -173,25 +163,15 @@ class RealtimeRun(LockstepRun):
                             hb_every)
         self._restamp()
 
-    def _handle(self, msgs: Any) -> None:
-        """Also: the clock offset bound of every PIVOT_STATUS (see _restamp)."""
-        t0 = self._t0
-        if t0 is not None:
-            now_us = (time.monotonic() - t0) * 1e6
-            for m in msgs:
-                if m.get_type() == "PIVOT_STATUS":
-                    bound = m.time_usec - now_us  # firmware minus rig clock, minus latency
-                    self._offset_best = max(self._offset_best, bound)
-        super()._handle(msgs)
-
     def _restamp(self) -> None:
         """Map firmware time to the scenario's clock by the best offset seen in the
         whole run: firmware time minus receive time is the true offset less that
         message's latency, so its maximum over the run is the tightest estimate. The
         first PIVOT_STATUS alone can be stale (buffered by a slow link, as QEMU's)."""
-        if self._offset_best == -math.inf:
+        best = self._offset_watch[1] if self._offset_watch is not None else -math.inf
+        if best == -math.inf:
             return
-        shift = int(self._fw_offset_us - self._offset_best)
+        shift = int(self._fw_offset_us - best)
         if shift:
             tel = self.record.telemetry
             tel[:] = [(r[0] + shift, *r[1:]) for r in tel if r[0] + shift >= 0]
@@ -206,8 +186,7 @@ class RealtimeRun(LockstepRun):
         t0 = time.monotonic()
         fw_us, seen_at = self._status_at
         self._fw_offset_us = fw_us + int((t0 - seen_at) * 1e6)
-        self._t0 = t0
-        self._offset_best = -math.inf
+        self._offset_watch = [t0, -math.inf]
         last = t0
         for n in range(n_ticks):
             if self._stop.is_set():
@@ -248,25 +227,6 @@ class RealtimeRun(LockstepRun):
                              plant.vy_mps, plant.wz_rads)
             self._poll()
 
-    def _drain(self) -> None:
-        self._handle(self.link.poll(0.05) if self.link else [])
-
-    def _safe_stop(self) -> None:
-        """Neutral sticks (pivots hold, drive zero) on the way out, where the link allows;
-        the firmware's link-loss failsafe covers the rest."""
-        if self.link is None:
-            return
-        for _ in range(3):
-            try:
-                self.link.manual_control(0.0, 0.0, 0.0)
-            except (LinkError, OSError):
-                return
-            time.sleep(0.01)
-
-    def _disconnect(self) -> None:
-        self._safe_stop()
-        super()._disconnect()
-
     def timing(self) -> dict[str, Any]:
         s = self.lateness.summary()
         s["bound_p99_us"] = self.lateness_bound_us
@@ -276,12 +236,12 @@ class RealtimeRun(LockstepRun):
 
 def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = True,
                           signing_key: bytes | None = None,
-                          stop_event: threading.Event | None = None,
-                          profile: dict[str, Any] | None = None) -> tuple[RunResult, dict]:
-    """A scenario in real time against target (SITL --realtime, QEMU, a board)."""
+                          stop_event: threading.Event | None = None) -> tuple[RunResult, dict]:
+    """A scenario in real time against target (SITL --realtime, QEMU, a board); a bench
+    profile is the target's (it checks the firmware before anything moves)."""
     run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name, signing_key=signing_key,
-                      on_firmware_loss="abort", profile=profile)
+                      on_firmware_loss="abort")
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
 

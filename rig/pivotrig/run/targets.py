@@ -16,6 +16,7 @@ from can import BusABC
 from pivotrig.errors import RigError
 from pivotrig.io.can import PivotTcpBus
 from pivotrig.io.mavlink import MavLink
+from pivotrig.run.board import preflight
 from pivotrig.run.qemu import QemuProcess
 from pivotrig.run.sitl import SitlProcess
 
@@ -59,6 +60,11 @@ class Target(Protocol):
         """The process to pin beside the rig's loop in lockstep (None: do not pin)."""
         ...
 
+    def preflight(self, link: MavLink) -> list[str]:
+        """Before anything moves: check the firmware against the bench profile (RigError
+        on a mismatch); what was checked, for the operator."""
+        ...
+
 
 class ProcessTarget:
     """A firmware in a local process (pivot-sitl, QEMU): start, restart after a
@@ -68,6 +74,7 @@ class ProcessTarget:
     name = "process"
     telemetry_hz_max = 1000
     pot_hz_max: int | None = None
+    profile: dict[str, Any] | None = None  # a bench profile to check the firmware against
     proc: Any
 
     def _new_proc(self) -> Any:
@@ -106,6 +113,9 @@ class ProcessTarget:
 
     def firmware_pid(self) -> int | None:
         return None
+
+    def preflight(self, link: MavLink) -> list[str]:
+        return preflight(link, self.profile) if self.profile else []
 
 
 class FirmwareTarget(ProcessTarget):
