@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from pivotrig.io.bag_read import read_run_topics
 from pivotrig.io.record import Arrays
 from pivotrig.report.evaluate import estimator_arrays
 
@@ -78,10 +77,11 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
 
 
 
-def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Path | dict[str, Any],
-                    cmp: dict[str, Any], path_png: str | Path) -> bool:
-    """Both runs overlaid for each wheel that differs (setpoint, truth, drive), around the
-    first divergence; False (no file) when nothing differs."""
+def plot_comparison(base: dict[str, Any], new: dict[str, Any], cmp: dict[str, Any],
+                    path_png: str | Path) -> bool:
+    """Both runs (their compared topics, io/bag_read.read_run_topics) overlaid for each
+    wheel that differs (setpoint, truth, drive), around the first divergence; False (no
+    file) when nothing differs."""
     wheels: dict[str, float] = {}
     for f in cmp["failures"]:
         if f["channel"] in ("1", "2", "3", "4"):
@@ -93,8 +93,6 @@ def plot_comparison(baseline_dir: str | Path | dict[str, Any], run_dir: str | Pa
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    base = baseline_dir if isinstance(baseline_dir, dict) else read_run_topics(baseline_dir)
-    new = run_dir if isinstance(run_dir, dict) else read_run_topics(run_dir)
     rows = sorted(wheels) or []
     n_rows = len(rows) + (1 if other or not rows else 0)
     fig = Figure(figsize=(12, 2.8 * n_rows + 0.6), dpi=80)
