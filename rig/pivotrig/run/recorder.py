@@ -6,7 +6,6 @@ tlog; :func:`record` runs SITL and the plant in real time behind it.
 
 from __future__ import annotations
 
-import json
 import select
 import signal
 import socket
@@ -24,7 +23,7 @@ from pivotrig.io.can import PivotTcpBus
 from pivotrig.io.scenario import FirmwareConfig, PlantConfig, load_scenario
 from pivotrig.io.session import load_session
 from pivotrig.protocol import mav
-from pivotrig.report.outputs import atomic_dir
+from pivotrig.report.outputs import atomic_dir, write_json
 from pivotrig.run.calibrate import JigPlant
 from pivotrig.run.realtime import RealtimePlant
 from pivotrig.run.sitl import SitlProcess
@@ -214,9 +213,9 @@ def record(out_dir: str | Path, mavlink_port: int = 5760, scenario: str | None =
                 on_ready(proc, rec, fw)
             run_until_stopped(rt, duration_s)
         session = load_session(tlog)  # an empty or unreadable recording is an error
-        (staging / "session.json").write_text(json.dumps({
+        write_json(staging / "session.json", {
             "frames": rec.frames, "manual_control": rec.manual_control,
             "duration_s": session.duration_s, "start_mode": session.mode,
             "mode_events": len(session.events), "firmware": fw.__dict__ | {"params": fw.params},
-        }, indent=2, default=str) + "\n")
+        })
     return Recording(out, session.duration_s, rec.frames, rec.manual_control)
