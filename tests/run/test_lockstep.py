@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from pivotrig.io import bag_read
-from pivotrig.io.scenario import load_scenario
+from pivotrig.io.scenario import DriveInput, load_scenario
 from pivotrig.protocol import WIRING
-from pivotrig.run.lockstep import run_scenario
+from pivotrig.run.lockstep import LockstepRun, run_scenario
+from pivotrig.run.targets import FirmwareTarget
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -248,3 +249,41 @@ def test_side_by_side_lockstep_runs_take_different_cpus(tmp_path, monkeypatch):
             p.release()
     monkeypatch.setenv("PIVOTRIG_PIN", "0")
     assert CpuPin().cpu is None
+
+
+class _Counters:
+    """A PIVOT_COUNTERS as pymavlink hands it over (the fields the rig reads)."""
+
+    def __init__(self, **fields: int) -> None:
+        self.__dict__.update(fields)
+        self._names = list(fields)
+
+    def get_type(self) -> str:
+        return "PIVOT_COUNTERS"
+
+    def get_fieldnames(self) -> list[str]:
+        return self._names
+
+
+def test_a_drop_counter_that_rises_is_a_warning_on_diagnostics(sitl_binary):
+    """No silent drops: each rise of can_tx_dropped / mav_tx_dropped becomes a warning
+    STATUSTEXT (written to /diagnostics); no rise, no message; a restart (the count back
+    at 0) is not a rise."""
+    scn = load_scenario(SCENARIOS / "crab_steps.yaml")
+    target = FirmwareTarget(scn.firmware.rate_hz, binary=str(sitl_binary))
+    try:
+        run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
+                          progress=False)
+        run._handle([_Counters(can_tx_dropped=0, mav_tx_dropped=0, can_bad_frame=3)])
+        run._t_us = 2_000_000
+        run._handle([_Counters(can_tx_dropped=5, mav_tx_dropped=0, can_bad_frame=3)])
+        run._handle([_Counters(can_tx_dropped=5, mav_tx_dropped=2, can_bad_frame=9)])
+        run._handle([_Counters(can_tx_dropped=0, mav_tx_dropped=0, can_bad_frame=0)])
+    finally:
+        target.stop()
+    texts = [(t, sev, text) for t, sev, text in run.record.statustext]
+    assert texts == [
+        (2_000_000, 4, "firmware: 5 CAN frame(s) could not be sent (can_tx_dropped 5)"),
+        (2_000_000, 4, "firmware: 2 MAVLink message(s) could not be sent (mav_tx_dropped 2)"),
+    ], texts
+    assert run.counters["can_tx_dropped"] == 0  # the last report, as report.json gets it

@@ -63,7 +63,8 @@ def test_realtime_sitl_passes_the_lockstep_checks_on_a_busy_machine(name, tmp_pa
     assert timing["ticks"] >= scn.duration_s * 1000
     sched = timing["sched"]
     assert sched["policy"] == "SCHED_FIFO" and sched["priority"] == DEFAULT_PRIORITY, sched
-    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": DEFAULT_PRIORITY}, sched
+    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": DEFAULT_PRIORITY,
+                                 "memory_locked": True}, sched
     assert sched["refused"] == [] and sched["memory_locked"] is True, sched
     assert timing["valid"] and timing["p99_us"] <= 1000, timing
     failed = [e for e in rep["expectations"] if not e["passed"]]
@@ -102,8 +103,9 @@ def test_realtime_run_reports_what_it_was_granted(tmp_path, sitl_binary):
     sched = rep["timing"]["sched"]
     assert (sched["policy"], sched["priority"], sched["memory_locked"]) == ("SCHED_FIFO", 31,
                                                                              True), sched
-    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": 31}
-    assert "sched: SCHED_FIFO 31, memory locked; firmware SCHED_FIFO 31" in r.stdout
+    assert sched["firmware"] == {"policy": "SCHED_FIFO", "priority": 31, "memory_locked": True}
+    assert ("sched: SCHED_FIFO 31, memory locked; firmware SCHED_FIFO 31, memory locked"
+            in r.stdout), r.stdout
     assert "refused" not in r.stderr
 
 

@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -264,7 +265,7 @@ static void usage(void)
 {
     fprintf(stderr,
             "usage: pivot-sitl [--mavlink-port P] [--can tcp:127.0.0.1:P] [--lockstep|--realtime]\n"
-            "                  [--rate-hz N] [--params FILE] [--signing-key HEX64]\n"
+            "                  [--rate-hz N] [--params FILE] [--signing-key HEX64] [--mlock]\n"
             "  port 0 picks a free port; the bound ports are printed on stdout.\n");
 }
 
@@ -292,6 +293,7 @@ int main(int argc, char **argv)
     long rate_hz = 200;
     const char *params_file = NULL;
     const char *signing_hex = NULL;
+    bool lock_memory = false;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const bool has = i + 1 < argc;
@@ -311,6 +313,8 @@ int main(int argc, char **argv)
             params_file = argv[++i];
         } else if (strcmp(a, "--signing-key") == 0 && has) {
             signing_hex = argv[++i];
+        } else if (strcmp(a, "--mlock") == 0) {
+            lock_memory = true;
         } else if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
             usage();
             return 0;
@@ -364,6 +368,11 @@ int main(int argc, char **argv)
         g_mav[c].fd = -1;
     }
     pcf_decoder_init(&g_pcf);
+    /* --mlock (the rig's real-time runs): no page fault in a step. Refused is not an
+     * error: the port says so and runs unlocked (the rig reads VmLck back). */
+    if (lock_memory && mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+        fprintf(stderr, "pivot-sitl: mlockall refused: %s\n", strerror(errno));
+    }
     printf("pivot-sitl: mavlink tcp:127.0.0.1:%u\n", mav_bound);
     printf("pivot-sitl: can tcp:127.0.0.1:%u\n", can_bound);
     printf("pivot-sitl: %s at %ld Hz, %s\n", g_lockstep ? "lockstep" : "realtime", rate_hz,

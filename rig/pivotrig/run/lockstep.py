@@ -39,6 +39,10 @@ class FirmwareLost(Exception):
     """The firmware went away in the middle of a tick."""
 
 
+# PIVOT_COUNTERS fields that count a send the firmware had to drop, and what was dropped
+DROP_COUNTERS = {"can_tx_dropped": "CAN frame(s)", "mav_tx_dropped": "MAVLink message(s)"}
+
+
 class LockstepRun:
     """Run a DriveInput against a firmware target in lockstep."""
 
@@ -120,7 +124,18 @@ class LockstepRun:
                 pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
                 self.params[pid.rstrip("\x00")] = m.param_value
             elif t == "PIVOT_COUNTERS":
-                self.counters = {k: getattr(m, k) for k in m.get_fieldnames()}
+                counters = {k: getattr(m, k) for k in m.get_fieldnames()}
+                self._note_drops(counters)
+                self.counters = counters
+
+    def _note_drops(self, counters: dict[str, int]) -> None:
+        """A send the firmware could not make is never silent: each rise of a drop
+        counter is a warning on /diagnostics (and the totals are in report.json)."""
+        for key, what in DROP_COUNTERS.items():
+            now, before = counters.get(key, 0), self.counters.get(key, 0)
+            if now > before:  # (after a firmware restart the count starts again at 0)
+                self.record.add_statustext(self._t_us, 4, f"firmware: {now - before} {what} "
+                                           f"could not be sent ({key} {now})")
 
     def _poll(self) -> None:
         assert self.link is not None

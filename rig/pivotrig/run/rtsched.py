@@ -96,6 +96,8 @@ class Obtained:
         fw = ""
         if self.firmware:
             fw = f"; firmware {self.firmware.get('policy')} {self.firmware.get('priority')}"
+            if self.firmware.get("memory_locked"):
+                fw += ", memory locked"
         return f"sched: {self.policy} {self.priority}, {mem}{fw}"
 
 
@@ -168,7 +170,19 @@ def policy_of(pid: int) -> dict[str, Any]:
     except OSError:
         return {}
     names = {os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR", os.SCHED_OTHER: "SCHED_OTHER"}
-    return {"policy": names.get(pol, str(pol)), "priority": prio}
+    got: dict[str, Any] = {"policy": names.get(pol, str(pol)), "priority": prio}
+    if pid:
+        got["memory_locked"] = _locked_kb(pid) > 0
+    return got
+
+
+def _locked_kb(pid: int) -> int:
+    """VmLck of a process, in kB (0 when unreadable)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            return next((int(ln.split()[1]) for ln in f if ln.startswith("VmLck:")), 0)
+    except (OSError, ValueError):
+        return 0
 
 
 @contextmanager
@@ -262,6 +276,8 @@ def firmware_sched(got: Obtained, fw: dict[str, Any], cfg: RtConfig, what: str) 
     got.firmware = dict(fw)
     if cfg.enabled and fw and fw.get("policy") != "SCHED_FIFO":
         got.refused.append(f"SCHED_FIFO {cfg.priority} for {what}: Operation not permitted")
+    if cfg.enabled and fw and fw.get("memory_locked") is False:
+        got.refused.append(f"mlockall for {what}")
 
 
 class Pacer:

@@ -104,6 +104,8 @@ class SitlProcess(ManagedProcess):
         if params_file is not None:
             self.args += ["--params", str(params_file)]
         self.args += extra_args or []
+        if self.rt.enabled:
+            self.args.append("--mlock")  # its memory locked too, where permitted
         self.proc: subprocess.Popen[bytes] | None = None
         self.mavlink_url = ""
         self.can_channel = ""
