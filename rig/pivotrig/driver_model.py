@@ -32,8 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .protocol import REPO_DIR
-from .scenario import MODES
+from pivotrig.protocol import MODES, REPO_DIR
 
 SESSIONS_DIR = REPO_DIR / "scenarios" / "sessions"
 XBOX_BUTTON = {"crab": 0, "snake": 1, "tank": 2, "swerve": 3, "auto": 4}
@@ -107,10 +106,11 @@ def write_joy_bag(path: str | Path, samples: list[Sample], layout: str = "xbox",
                   10**9) -> None:
     """sensor_msgs/Joy on /joy in the xbox (joy_node) or rig layout, bag time = header
     stamp = t0_ns + sample time (a recorded session has wall-clock stamps)."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from .bag import TYPESTORE, encode_joy
+    from pivotrig.io.cdr import TYPESTORE, encode_joy
 
     path = Path(path)
     if path.exists():
@@ -145,8 +145,9 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
                        t0_us: int = 1_700_000_000 * 10**6) -> None:
     """What a ground station sends: MANUAL_CONTROL per sample, DO_SET_MODE at presses, a
     HEARTBEAT every second."""
-    from .protocol import mav
-    from .session import write_tlog
+    # start-up: rosbags and the rig load only for the job that needs them
+    from pivotrig.io.session import write_tlog
+    from pivotrig.protocol import mav
 
     msgs: list[tuple[int, Any]] = []
     next_hb = 0
@@ -168,11 +169,12 @@ def write_session_tlog(path: str | Path, samples: list[Sample],
 def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
     """A baseline run folder to commit: the bag (zstd file compression, same messages and
     metadata) and report.json; no plots."""
+    # start-up: rosbags and the rig load only for the job that needs them
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from .bag import TYPESTORE
-    from .session import bag_custom_data
+    from pivotrig.io.bag_read import bag_custom_data
+    from pivotrig.io.cdr import TYPESTORE
 
     run_dir, dest = Path(run_dir), Path(dest)
     if dest.exists():
@@ -195,10 +197,12 @@ def slim_copy(run_dir: str | Path, dest: str | Path) -> None:
 def make_baseline(session: str | Path, dest: str | Path, joy_map: str | None = None,
                   mode: str | None = None, binary: str | None = None) -> dict[str, Any]:
     """Replay the session and keep a slim copy of the result as its baseline."""
-    from .replay import replay
+    # start-up: rosbags and the rig load only for the job that needs them
+    from pivotrig.replay import ReplayOptions, replay
 
     with tempfile.TemporaryDirectory(prefix="pivot-baseline-") as tmp:
-        res = replay(session, Path(tmp) / "run", joy_map=joy_map, mode=mode, binary=binary)
+        res = replay(session, Path(tmp) / "run",
+                     ReplayOptions(joy_map=joy_map, mode=mode, binary=binary))
         slim_copy(res.out_dir, dest)
         return res.report
 
