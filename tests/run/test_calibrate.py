@@ -357,10 +357,11 @@ def test_offset_moved_beyond_cal_warn_delta_is_flagged(sitl_binary, tmp_path):
 
 
 class AligningJig(JigPlant):
-    """The operator still turning wheel 3 straight: it sweeps from 20 deg to 0 over
-    ALIGN_S of plant time, then the jig holds it at 0 like the others."""
+    """The operator still turning wheel 3 straight: it sweeps from 30 deg to 0 over
+    ALIGN_S of plant time (the rig starts within it, seconds early on a loaded machine),
+    then the jig holds it at 0 like the others."""
 
-    ALIGN_S = 3.0
+    ALIGN_S = 6.0
 
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)
@@ -376,7 +377,7 @@ class AligningJig(JigPlant):
         super().step(steer_cmd, drive_cmd, dt_s)
         if self.jig:
             left = max(0.0, 1.0 - self.t_s / self.ALIGN_S)
-            self.angle_rad[2] = math.radians(20.0) * left
+            self.angle_rad[2] = math.radians(30.0) * left
 
 
 def test_sampling_waits_until_the_pots_are_still(sitl_binary, tmp_path):
@@ -389,7 +390,7 @@ def test_sampling_waits_until_the_pots_are_still(sitl_binary, tmp_path):
         assert rc == 0, out
         released = rt.plant.released_t_s
     assert released is not None, "the firmware never went limp"
-    assert t_start < AligningJig.ALIGN_S, "the rig was too slow to start for this test"
+    assert t_start < 1.0, "the plant started late"
     # the firmware's calibration (it goes limp at its start) began after the wheel stopped
     assert released > AligningJig.ALIGN_S, (
         f"sampling started at plant t = {released:.2f} s, wheel 3 moved until "
