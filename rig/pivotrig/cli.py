@@ -348,7 +348,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         elif args.save:
             print(f"  not saved to {args.save}: nothing was stored")
         rc = 0 if st.all_stored else EXIT_FAIL
-        if verify and st.all_stored:
+        if verify and st.all_stored and not args.yes and not guide.ask_yes(
+                "check drive next: each pivot turns to +-90 deg, the drive held at 0. Wheels "
+                "off the ground? [y/N] "):
+            print("  check drive skipped (run it later with the robot on blocks)")
+        elif verify and st.all_stored:
             # start-up: a subcommand loads only what it runs
             from pivotrig.run.calverify import format_verify, verify_drive
 

@@ -129,7 +129,8 @@ def test_defaults_of_a_minimal_scenario() -> None:
 def test_tables() -> None:
     assert MODES == {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
     assert STEERING == {"table": 0, "continuous": 1}
-    assert sorted(FLAGS.values()) == [1 << i for i in range(16)]
+    assert sorted(FLAGS.values()) == [1 << i for i in range(17)]
+    assert FLAGS["steer_test"] == 1 << 16  # the check drive after a calibration
 
 
 def test_error_names_file_key_and_reason(tmp_path: Path) -> None:

@@ -31,7 +31,6 @@ SETTLE_TOL_DEG = 2.0  # |settled error| allowed
 SETTLE_WINDOW_S = 0.3  # settled = within 0.5 deg of its mean over this window
 STEP_TIMEOUT_S = 3.0
 CROSS_TOL_DEG = 3.0  # a limp pivot may drift this much while another moves
-FLAG_STEER_TEST = 1 << 16
 
 
 class VerifyError(RigError):
