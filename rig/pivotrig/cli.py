@@ -349,6 +349,9 @@ def _add_replay_record(sub: Any) -> None:
     r.add_argument("--params", help="parameter storage file")
     r.add_argument("--firmware", help="pivot-sitl binary")
     r.add_argument("--duration", type=float, help="stop after this many seconds")
+    r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE) the "
+                   "firmware is started with: the ground station must sign")
+    add_rt_args(r)
     r.set_defaults(func=cmd_record)
 
 
