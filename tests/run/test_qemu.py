@@ -12,6 +12,8 @@ missing (`make firmware-m4`).
 from __future__ import annotations
 
 import dataclasses
+import os
+import resource
 import time
 from pathlib import Path
 
@@ -19,11 +21,13 @@ import numpy as np
 import pytest
 
 from pivotrig.errors import RigError
+from pivotrig.io.can import PivotTcpBus
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.scenario import FLAGS, load_scenario
 from pivotrig.protocol import mav
 from pivotrig.run.lockstep import run_scenario
 from pivotrig.run.qemu import QemuProcess
+from pivotrig.run.rtsched import RtConfig, can_lock_memory
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default
@@ -199,3 +203,43 @@ def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
                 bus.shutdown()
         finally:
             link.close()
+
+
+def _fifo_permitted() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here")
+def test_realtime_qemu_runs_every_thread_fifo_with_its_memory_locked(qemu_target):
+    """QEMU in real time: every thread it has once the firmware runs (its vCPU thread
+    among them, started after the rig connected) is SCHED_FIFO at the rig's priority,
+    with the RLIMIT_RTTIME guard; its memory is locked where permitted, and not as a
+    whole GiB of translation cache. A lockstep QEMU gets none of it."""
+    with QemuProcess(image=qemu_target.binary, lockstep=False,
+                     rt=RtConfig(priority=23)) as q:
+        link = MavLink(q.mavlink_url)
+        bus = PivotTcpBus(channel=q.can_channel)
+        try:
+            q.wait_ready(link)
+            pid = q.proc.pid
+            tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+            assert len(tids) >= 2, tids  # main loop + vCPU at least
+            got = {t: (os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+                   for t in tids}
+            assert set(got.values()) == {(os.SCHED_FIFO, 23)}, got
+            soft, hard = resource.prlimit(pid, resource.RLIMIT_RTTIME)
+            assert 0 < soft <= hard <= 1_000_000, (soft, hard)
+            if can_lock_memory():
+                status = Path(f"/proc/{pid}/status").read_text().splitlines()
+                locked_kb = int(next(ln.split()[1] for ln in status if ln.startswith("VmLck:")))
+                assert 0 < locked_kb < 512 * 1024, locked_kb
+        finally:
+            bus.shutdown()
+            link.close()
+    with QemuProcess(image=qemu_target.binary, lockstep=True) as q:
+        assert os.sched_getscheduler(q.proc.pid) == os.SCHED_OTHER
