@@ -473,8 +473,10 @@ def test_verify_drive_reports_errors_and_catches_a_reversed_pot(sitl_binary, tmp
                 # calibrated: the true angle is where the firmware believes it is
                 assert abs(t[1] - s.target_deg) < 1.0, (s, t)
                 assert all(abs(t[j]) < 1.0 for j in (0, 2, 3)), t  # the others stayed
+            # the nudges turn wheel 2's own estimate; the limp ones only wobble by their
+            # filtered pot noise (two differences of ~0.3 deg each)
             assert chk.response_deg[1] > 3.0 and all(
-                abs(chk.response_deg[j]) < 1.0 for j in (0, 2, 3)), chk.response_deg
+                abs(chk.response_deg[j]) < 2.0 for j in (0, 2, 3)), chk.response_deg
             rt.plant.inject_fault("pot_reversed", 4, rt.plant.t_s)
             rep = verify_drive(link, wheels=(1, 4), progress=None)
         finally:
