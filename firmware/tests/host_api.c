@@ -55,10 +55,13 @@ float host_param_get(const char *name)
     return i < 0 ? 0.0f : params_get(&g_host.params, (uint16_t)i);
 }
 
-/* One control step (no links): joystick, pot counts in; everything out. */
-void host_control_step(float x, float y, float r, const uint16_t pots[4], uint64_t now_us,
-                       float setpoint[4], float estimate[4], float steer[4], float drive[4],
-                       uint32_t *flags)
+/* One control step (no links) with the app's failsafe flags given: joystick, pot
+ * counts and inhibit (FLAG_STALL(k), FLAG_CAN_LOSS, FLAG_LINK_LOSS, ... as the app's
+ * failsafes would raise them) in; everything out. */
+void host_control_step_inhibit(float x, float y, float r, const uint16_t pots[4],
+                               uint32_t inhibit, uint64_t now_us, float setpoint[4],
+                               float estimate[4], float steer[4], float drive[4],
+                               uint32_t *flags)
 {
     control_in_t in;
     memset(&in, 0, sizeof in);
@@ -67,6 +70,7 @@ void host_control_step(float x, float y, float r, const uint16_t pots[4], uint64
     in.js.r = r;
     memcpy(in.pot_counts, pots, sizeof in.pot_counts);
     in.pots_fresh = true;
+    in.inhibit = inhibit;
     control_out_t out;
     control_step(&g_host.ctl, &g_host.params, &in, now_us, &out);
     memcpy(setpoint, out.setpoint_rad, sizeof out.setpoint_rad);
@@ -74,6 +78,15 @@ void host_control_step(float x, float y, float r, const uint16_t pots[4], uint64
     memcpy(steer, out.steer_cmd, sizeof out.steer_cmd);
     memcpy(drive, out.drive_cmd, sizeof out.drive_cmd);
     *flags = out.flags;
+}
+
+/* One control step (no links, no failsafe flags): joystick, pot counts in; everything out. */
+void host_control_step(float x, float y, float r, const uint16_t pots[4], uint64_t now_us,
+                       float setpoint[4], float estimate[4], float steer[4], float drive[4],
+                       uint32_t *flags)
+{
+    host_control_step_inhibit(x, y, r, pots, 0u, now_us, setpoint, estimate, steer, drive,
+                              flags);
 }
 
 /* The drive mode alone, with the current params: module states per wheel. */
