@@ -17,7 +17,9 @@ would see a kick.
 
 End to end (lockstep SITL, the rig's plant): after each fault clears, the pivot's
 overshoot past its setpoint is no larger than that of the same step taken with no fault
-before it, plus 0.5° (the plant's pot quantisation is 0.26°; settle tolerance 2°).
+before it, plus 0.5° (two pot counts; measured: a clean 30° step overshoots 0.57°, and
+so does each recovery, 0.55-0.57°), it never moves backwards first, and it is within 2°
+of its setpoint from 0.5 s after the clear.
 """
 
 from __future__ import annotations
@@ -95,3 +97,75 @@ def test_no_kick_after_can_loss_clears(core):
     assert first.steer == pytest.approx([_fresh_first(e)] * 4, abs=1e-3), (
         f"first commands after CAN loss {first.steer}, a fresh PID gives "
         f"{_fresh_first(e):.4f} on every wheel")
+
+
+# --- end to end: lockstep SITL with the rig's plant ----------------------------------
+
+STEP_T_S = 1.2
+STEP_DEG = 30.0
+OVERSHOOT_MARGIN_DEG = 0.5
+# (fault events, the faulted wheels (1-based), when the fault is over)
+FAULTS = {
+    "pivot_stall": ([{"t_s": 1.0, "fault": "pivot_stall", "wheel": 3, "duration_s": 1.0},
+                     {"t_s": 2.5, "command": "clear_faults"}], [3], 2.5),
+    "pot_open": ([{"t_s": 1.0, "fault": "pot_open", "wheel": 2, "duration_s": 0.5}], [2], 1.5),
+    "can_drop": ([{"t_s": 1.0, "fault": "can_drop", "duration_s": 0.5}], [1, 2, 3, 4], 1.5),
+}
+
+
+def _step_scenario(name: str, events: list) -> dict:
+    """Crab straight ahead, then at STEP_T_S a step to 30° left; the fault (if any)
+    keeps the faulted pivots from taking the step until it is over."""
+    phi = STEP_DEG * DEG
+    return {
+        "name": name, "duration_s": 4.0,
+        "firmware": {"mode": "crab", "telemetry_hz": 200},
+        "plant": {"seed": 5, "pot_noise_counts": 0.0},
+        "joystick": [{"t_s": 0.0, "x": 0.0, "y": 0.6}, {"t_s": STEP_T_S, "x": 0.0, "y": 0.6},
+                     {"t_s": STEP_T_S, "x": -0.6 * math.sin(phi), "y": 0.6 * math.cos(phi)}],
+        "events": events,
+    }
+
+
+@pytest.fixture(scope="module")
+def clean_step(tmp_path_factory, sitl_binary):
+    return lockstep(_step_scenario("clean_step", []), tmp_path_factory.mktemp("clean"),
+                    sitl_binary)
+
+
+def _overshoot_deg(a: dict, k: int, after_s: float) -> tuple[float, float, float]:
+    """(max truth past 30°, truth when after_s begins, lowest truth after), degrees."""
+    tr = a["truth"]
+    sel = tr["time_us"] * 1e-6 >= after_s
+    ang = np.degrees(tr["angle"][sel, k])
+    return float(ang.max() - STEP_DEG), float(ang[0]), float(ang.min())
+
+
+@pytest.mark.sitl
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_overshoot_after_a_fault_clears_is_no_worse_than_a_clean_step(fault, clean_step,
+                                                                    tmp_path, sitl_binary):
+    events, wheels, over_s = FAULTS[fault]
+    a = lockstep(_step_scenario(f"recover_{fault}", events), tmp_path, sitl_binary)
+    tel = a["telemetry"]
+    t = tel["time_us"] * 1e-6
+    for w in wheels:
+        k = w - 1
+        clean_over, _, _ = _overshoot_deg(clean_step, k, STEP_T_S)
+        bar = max(clean_over, 0.0) + OVERSHOOT_MARGIN_DEG
+        # the pivot could not take the step during the fault: it is still near 0°
+        over, start, lowest = _overshoot_deg(a, k, over_s)
+        assert abs(start) < 5.0, f"{fault}: wheel {w} already at {start:.1f}° when it cleared"
+        assert over <= bar, (
+            f"{fault}: wheel {w} overshot 30° by {over:.2f}° after the fault cleared at "
+            f"t={over_s} s; the same step with no fault before it overshoots "
+            f"{clean_over:.2f}° (bar {bar:.2f}°; outputs in {tmp_path})")
+        assert lowest >= start - OVERSHOOT_MARGIN_DEG, (
+            f"{fault}: wheel {w} kicked backwards to {lowest:.2f}° from {start:.2f}°")
+        # and it takes the step: within 2° of 30° from 0.5 s after the clear
+        late = (tel["time_us"] * 1e-6 >= over_s + 0.5)
+        i = np.searchsorted(a["truth"]["time_us"], tel["time_us"][late])
+        i = np.minimum(i, len(a["truth"]["time_us"]) - 1)
+        err = np.degrees(a["truth"]["angle"][i, k]) - STEP_DEG
+        assert np.abs(err).max() < 2.0, f"{fault}: wheel {w} not settled: {np.abs(err).max()}"
+    assert t[-1] == pytest.approx(4.0, abs=0.01)
