@@ -21,9 +21,8 @@ import itertools
 import math
 
 import pytest
+from _core import DEG, MODES
 from _rig import FLAG_BITS
-
-from conftest import DEG, MODES
 
 ARC_LIMIT = FLAG_BITS["arc_limit"]
 CAN_LOSS = FLAG_BITS["can_loss"]

@@ -18,8 +18,7 @@ import itertools
 import math
 
 import pytest
-
-from conftest import DEG, MODES
+from _core import DEG, MODES
 
 PAIRS = [(a, b) for a, b in itertools.permutations(MODES, 2)]
 BACK = (0.0, -0.8)

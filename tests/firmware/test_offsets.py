@@ -21,9 +21,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from _core import DEG, counts_at
 from _rig import K_C, pivotrig_run
-
-from conftest import DEG, counts_at
 
 OFFSETS = [30.0, -40.0, 25.0, -35.0]
 OFS_PARAMS = {f"POT{k + 1}_OFS": o for k, o in enumerate(OFFSETS)}

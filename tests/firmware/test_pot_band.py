@@ -10,9 +10,8 @@ estimate left where it was. Checked at the defaults (4 and 1019) and at a narrow
 from __future__ import annotations
 
 import pytest
+from _core import counts_at
 from _rig import FLAG_BITS, K_C
-
-from conftest import counts_at
 
 POT_FAULT = [FLAG_BITS[f"pot_fault_{k + 1}"] for k in range(4)]
 ANY_POT_FAULT = sum(POT_FAULT)

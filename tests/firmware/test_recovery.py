@@ -28,9 +28,8 @@ import math
 
 import numpy as np
 import pytest
+from _core import DEG, counts_at
 from _rig import FLAG_BITS, lockstep
-
-from conftest import DEG, counts_at
 
 KP, KI, DT = 6.0, 1.0, 0.005
 IMAX = 0.2
