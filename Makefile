@@ -14,7 +14,7 @@ APT_PKGS := cmake gcc make valgrind gcc-arm-none-eabi libnewlib-arm-none-eabi qe
 BENCH_SCENARIO ?= scenarios/crab_steps.yaml
 BENCH_OUT ?= out/bench
 
-.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz bench benchmarks clean lint
+.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz bench bench-deps benchmarks mutation clean lint
 
 all: venv gen firmware
 
@@ -87,7 +87,17 @@ fuzz: $(BUILD)/.deps $(VENV)/.stamp
 	  rm -rf $$work; \
 	done
 
-benchmarks: all
+# the benchmarks' own tools (universalmutator for bench/mutation); not part of make test
+bench-deps: $(VENV)/.bench-stamp
+$(VENV)/.bench-stamp: $(VENV)/.stamp pyproject.toml
+	$(VPY) -m pip install -q -e '.[test,bench]'
+	@touch $@
+
+# mutation testing of firmware/core/ (MUTANTS=N, SEED=, REF=): minutes to hours
+mutation: all bench-deps
+	bench/mutation
+
+benchmarks: all bench-deps
 	@for b in bench/*; do [ -x "$$b" ] && echo "== $$b" && "$$b"; done
 
 lint: venv
