@@ -11,8 +11,10 @@ turn), and only then. The cases the issue names:
   hold at exactly ∓lim with the flag; also while the setpoints are frozen (CAN loss);
 - both signs of every hard turn (x = ±1) in snake and automobile, table and continuous,
   every orientation: the outside pivots reach the limit, never beyond;
-- crab's arc rule at both ends: a direction 1° inside ±lim is taken directly, 1° beyond
-  it reversed (phi ∓ 180°, the wheel rolling backwards).
+- crab's arc rule at both ends: where both reach, the closer wins; 1° beyond a reach
+  the other is taken (phi ∓ 180°, the wheel rolling backwards);
+- end to end (lockstep SITL): the plant's pivots start at -131°, ARC_LIM_DEG = 100 comes
+  in over MAVLink, the setpoints and then the true pivots go to -100°, flagged.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import pytest
 from _core import DEG, MODES
-from _rig import FLAG_BITS
+from _rig import FLAG_BITS, lockstep
 
 ARC_LIMIT = FLAG_BITS["arc_limit"]
 CAN_LOSS = FLAG_BITS["can_loss"]
@@ -140,3 +143,39 @@ def test_crab_arc_rule_at_both_ends_of_each_reach(core, lim_deg, sign):
         if rolls is not None:  # 4° to turn (< DRV_HOLD_DEG 30°): drive on, crab's speed
             speed = max(abs(x), abs(y)) * math.cos(4.0 * DEG)  # max(|x|, |y|) cos(error)
             assert s.drive == pytest.approx([speed * w * rolls for w in wiring], abs=2e-3), where
+
+
+@pytest.mark.sitl
+def test_lowering_the_limit_end_to_end_brings_pivots_inside_it(tmp_path, sitl_binary):
+    """Lockstep SITL: the pivots start at -131° (beyond the default 130°), ARC_LIM_DEG
+    is set to 100° over MAVLink at 0.5 s while they sit there, then the stick turns full
+    left and full right. No setpoint leaves ±130° before or ±100° after the param has
+    come in (one telemetry period after the event); held at the limit, flagged; the
+    true pivots follow to -100° within 2° by 1.5 s."""
+    scn = {
+        "name": "arc_lowered", "duration_s": 3.0,
+        "firmware": {"mode": "crab", "telemetry_hz": 200},
+        "plant": {"seed": 2, "pot_noise_counts": 0.0, "initial_angle_deg": [-131.0] * 4},
+        "joystick": [{"t_s": 0.0, "x": 0.0, "y": 0.0}, {"t_s": 1.5, "x": 0.0, "y": 0.0},
+                     {"t_s": 1.5, "x": -0.6, "y": 0.0}, {"t_s": 2.2, "x": -0.6, "y": 0.0},
+                     {"t_s": 2.2, "x": 0.6, "y": 0.0}],
+        "events": [{"t_s": 0.5, "param": {"ARC_LIM_DEG": 100.0}}],
+    }
+    a = lockstep(scn, tmp_path, sitl_binary)
+    tel = a["telemetry"]
+    t = tel["time_us"] * 1e-6
+    sp = np.degrees(tel["setpoint"])
+    lowered = t >= 0.5 + 0.005 + 1e-9
+    assert np.abs(sp[~lowered]).max() <= 130.0 + 1e-3
+    assert np.abs(sp[lowered]).max() <= 100.0 + 1e-3, (
+        f"setpoint {np.abs(sp[lowered]).max():.3f}° beyond the lowered 100° limit")
+    held = lowered & (t < 1.5)
+    assert np.allclose(sp[held], -100.0, atol=1e-3)
+    assert np.all(tel["flags"][held] & ARC_LIMIT), "arc-limit flag not raised while held"
+    tr = a["truth"]
+    settled = (tr["time_us"] * 1e-6 > 1.2) & (tr["time_us"] * 1e-6 < 1.5)
+    assert np.allclose(np.degrees(tr["angle"][settled]), -100.0, atol=2.0)
+    # full left then full right: +90° and -90°, inside the limit, not flagged
+    late = t > 2.1
+    assert np.all(np.abs(sp[late]) <= 100.0 + 1e-3)
+    assert not np.any(tel["flags"][(t > 1.6) & (t < 2.2)] & ARC_LIMIT)
