@@ -1,0 +1,61 @@
+"""The params whose bounds and defaults other documents state (issue 21: the table's
+own parser, as tests/test_params_sitl.py reads it, agrees with any change to the table,
+so these values are pinned against their documents here, on the core).
+
+- docs/internals.md, Failsafes: FS_LINK_MS 250, FS_CAN_MS 50, FS_GCS_MS 3000, STALL_MS
+  500, STALL_CMD 0.5; the pot band POT_MIN 4 .. POT_MAX 1019 (tests/firmware/test_pot_band).
+- docs/internals.md, Parameters: DRV_MODE 1..5, DRV_ORIENT 1..4, DRV_LFT ±1,
+  STEER_TABLE 0..1, KF_ENABLE 0..1.
+- firmware/core/arc.h: the soft limit must be in [pi/2, 3pi/4]: ARC_LIM_DEG 90..135,
+  default 130 (architecture: "no pivot ever leaves its 270° arc").
+- firmware/core/filter.h: KF_GATE 0 turns the innovation gate off.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import pytest
+from _core import counts_at
+
+DEFAULTS = {"FS_LINK_MS": 250.0, "FS_CAN_MS": 50.0, "FS_GCS_MS": 3000.0, "STALL_MS": 500.0,
+            "STALL_CMD": 0.5, "POT_MIN": 4.0, "POT_MAX": 1019.0, "ARC_LIM_DEG": 130.0,
+            "KF_ENABLE": 1.0}
+RANGES = {"DRV_MODE": (1.0, 5.0), "DRV_ORIENT": (1.0, 4.0), "DRV_LFT": (-1.0, 1.0),
+          "STEER_TABLE": (0.0, 1.0), "KF_ENABLE": (0.0, 1.0), "ARC_LIM_DEG": (90.0, 135.0)}
+PARAMS_ERANGE = -3  # params_set: outside [min, max] (params.h)
+
+
+@pytest.mark.parametrize("name", list(DEFAULTS))
+def test_documented_default(param_default, name):
+    assert param_default(name) == pytest.approx(DEFAULTS[name]), name
+
+
+@pytest.mark.parametrize("name", list(RANGES))
+def test_documented_range_is_accepted_and_nothing_beyond(core, name):
+    lo, hi = RANGES[name]
+    step = 0.01 if name == "ARC_LIM_DEG" else 1.0  # whole-number params: the next value
+    for value in (lo, hi):
+        core.reset()
+        assert core.so.host_param_set(name.encode(), value) == 0, f"{name} = {value}"
+        assert core.get(name) == value
+    for value in (lo - step, hi + step):
+        core.reset()
+        before = core.get(name)
+        rc = core.so.host_param_set(name.encode(), value)
+        assert rc == PARAMS_ERANGE, f"{name} = {value}: params_set returned {rc}"
+        assert core.get(name) == before, f"{name} changed by a rejected set"
+
+
+def test_kf_gate_zero_turns_the_gate_off(core, host_so):
+    """A 100-count jump (0.46 rad, ~30 sigma of the settled filter) is rejected with the
+    default gate (5 sigma) and taken with KF_GATE = 0."""
+    host_so.host_filter_rejects.argtypes = [ctypes.c_int]
+    host_so.host_filter_rejects.restype = ctypes.c_uint32
+    for gate, rejected in ((5.0, True), (0.0, False)):
+        core.reset(KF_GATE=gate)
+        for _ in range(100):
+            core.step(counts=[counts_at(0.0)] * 4)
+        core.step(counts=[counts_at(0.0) + 100] * 4)
+        n = host_so.host_filter_rejects(0)
+        assert (n > 0) == rejected, f"KF_GATE = {gate}: {n} rejects after the jump"
