@@ -16,8 +16,9 @@ from pivotrig.cli import main as cli_main
 from pivotrig.protocol import FLAG_BITS, K_C
 from pivotrig.runner import run_scenario
 from pivotrig.scenario import load_scenario
+from pivotrig.stepper import Stepper
 
-__all__ = ["FLAG_BITS", "K_C", "lockstep", "pivotrig_run"]
+__all__ = ["FLAG_BITS", "K_C", "Stepper", "lockstep", "pivotrig_run"]
 
 
 def _write(tmp_path: Path, scenario: dict[str, Any]) -> Path:

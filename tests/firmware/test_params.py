@@ -9,6 +9,9 @@ so these values are pinned against their documents here, on the core).
 - firmware/core/arc.h: the soft limit must be in [pi/2, 3pi/4]: ARC_LIM_DEG 90..135,
   default 130 (architecture: "no pivot ever leaves its 270° arc").
 - firmware/core/filter.h: KF_GATE 0 turns the innovation gate off.
+- docs/internals.md, Parameters: a rejected PARAM_SET is answered with a STATUSTEXT
+  saying why and the bounds (SITL, stepped): "NAME range MIN..MAX", reals with 3
+  decimals, whole-number params with none.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import ctypes
 
 import pytest
 from _core import counts_at
+from _rig import Stepper
 
 DEFAULTS = {"FS_LINK_MS": 250.0, "FS_CAN_MS": 50.0, "FS_GCS_MS": 3000.0, "STALL_MS": 500.0,
             "STALL_CMD": 0.5, "POT_MIN": 4.0, "POT_MAX": 1019.0, "ARC_LIM_DEG": 130.0,
@@ -59,3 +63,18 @@ def test_kf_gate_zero_turns_the_gate_off(core, host_so):
         core.step(counts=[counts_at(0.0) + 100] * 4)
         n = host_so.host_filter_rejects(0)
         assert (n > 0) == rejected, f"KF_GATE = {gate}: {n} rejects after the jump"
+
+
+@pytest.mark.sitl
+def test_rejected_set_names_the_bounds(sitl_binary):
+    with Stepper(binary=str(sitl_binary)) as st:
+        st.tick(2)
+        for name, value, bounds in (("STEER_KP", 60.0, "0.000..50.000"),
+                                    ("ARC_LIM_DEG", 80.0, "90.000..135.000"),
+                                    ("FS_CAN_MS", 1.0, "5..10000")):
+            st.link.param_set(name, value)
+            st.tick()
+            texts = st.texts()
+            assert any(t.startswith(name) and "out of range" in t for t in texts), texts
+            assert f"{name} range {bounds}" in texts, (
+                f"{name} = {value} rejected: no STATUSTEXT '{name} range {bounds}' in {texts}")
