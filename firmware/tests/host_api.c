@@ -135,3 +135,20 @@ uint32_t host_filter_rejects(int k)
 {
     return (k >= 0 && k < PIVOT_WHEELS) ? g_host.ctl.filter[k].rejects : 0u;
 }
+
+/* The definition of param index i (PARAM_LIST order): name (17 bytes), kind
+ * (PARAM_REAL 0, PARAM_INT 1), bounds and default. Returns 0, or -1 past the end. */
+int host_param_def(uint16_t i, char name[17], uint8_t *kind, float *min, float *max,
+                   float *def)
+{
+    const param_def_t *d = params_def(i);
+    if (d == NULL) {
+        return -1;
+    }
+    memcpy(name, d->name, sizeof d->name);
+    *kind = d->kind;
+    *min = d->min;
+    *max = d->max;
+    *def = d->def;
+    return 0;
+}

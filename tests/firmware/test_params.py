@@ -78,3 +78,37 @@ def test_rejected_set_names_the_bounds(sitl_binary):
             assert any(t.startswith(name) and "out of range" in t for t in texts), texts
             assert f"{name} range {bounds}" in texts, (
                 f"{name} = {value} rejected: no STATUSTEXT '{name} range {bounds}' in {texts}")
+
+
+def _table(so: ctypes.CDLL) -> list[tuple[str, int, float, float, float]]:
+    so.host_param_def.argtypes = [ctypes.c_uint16, ctypes.c_char_p,
+                                  ctypes.POINTER(ctypes.c_uint8)] + [
+                                      ctypes.POINTER(ctypes.c_float)] * 3
+    so.host_param_def.restype = ctypes.c_int
+    out, i = [], 0
+    while True:
+        name = ctypes.create_string_buffer(17)
+        kind, lo, hi, d = ctypes.c_uint8(), ctypes.c_float(), ctypes.c_float(), ctypes.c_float()
+        if so.host_param_def(i, name, *(ctypes.byref(v) for v in (kind, lo, hi, d))) != 0:
+            return out
+        out.append((name.value.decode(), kind.value, lo.value, hi.value, d.value))
+        i += 1
+
+
+def test_every_params_bounds_hold_its_default_and_whole_ones_are_whole(core, host_so):
+    """The table's own consistency, as the firmware holds it: min <= default <= max; a
+    whole-number param has whole bounds and default (a fractional bound would make its
+    edge value unsettable); both bounds are accepted, and beyond them nothing."""
+    table = _table(host_so)
+    assert len(table) >= 30 and len({t[0] for t in table}) == len(table)
+    for name, kind, lo, hi, d in table:
+        assert lo <= d <= hi, f"{name}: default {d} outside [{lo}, {hi}]"
+        if kind == 1:
+            assert all(float(v).is_integer() for v in (lo, hi, d)), f"{name}: {lo} {hi} {d}"
+        for value in (lo, hi):
+            core.reset()
+            assert host_so.host_param_set(name.encode(), value) == 0, f"{name} = {value}"
+        span = max(hi - lo, 1.0) * 1e-3 if kind == 0 else 1.0
+        for value in (lo - span, hi + span):
+            assert host_so.host_param_set(name.encode(), value) == PARAMS_ERANGE, (
+                f"{name} = {value} beyond [{lo}, {hi}] accepted")
