@@ -131,6 +131,7 @@ def test_failed_replay_leaves_no_half_written_out(original: Path, tmp_path: Path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "out"]  # no temp leftovers
 
 
+@pytest.mark.realtime  # a ground station paced by the wall clock: with the real-time group
 def test_record_a_ground_station_session(tmp_path: Path, sitl_binary: Path) -> None:
     from pivotrig.io.mavlink import MavLink
     from pivotrig.io.session import load_session
