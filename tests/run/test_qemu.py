@@ -27,7 +27,7 @@ from pivotrig.io.scenario import FLAGS, load_scenario
 from pivotrig.protocol import mav
 from pivotrig.run.lockstep import run_scenario
 from pivotrig.run.qemu import QemuProcess
-from pivotrig.run.rtsched import RtConfig, can_lock_memory
+from pivotrig.run.rtsched import RtConfig, can_lock_memory, fifo_permitted
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SOFT_LIMIT_DEG = 130.0  # ARC_LIM_DEG default
@@ -205,16 +205,7 @@ def test_realtime_mode_and_param_storage_on_qemu(qemu_target):
             link.close()
 
 
-def _fifo_permitted() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-@pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here")
+@pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO not permitted here")
 def test_realtime_qemu_runs_every_thread_fifo_with_its_memory_locked(qemu_target):
     """QEMU in real time: every thread it has once the firmware runs (its vCPU thread
     among them, started after the rig connected) is SCHED_FIFO at the rig's priority,

@@ -24,7 +24,7 @@ from pivotrig.io.scenario import load_scenario
 from pivotrig.protocol import FLAGS
 from pivotrig.run import rtsched
 from pivotrig.run.realtime import run_scenario_realtime
-from pivotrig.run.rtsched import DEFAULT_PRIORITY, busy_load
+from pivotrig.run.rtsched import DEFAULT_PRIORITY, busy_load, fifo_permitted
 from pivotrig.run.sitl import SitlProcess
 from pivotrig.run.targets import FirmwareTarget
 
@@ -34,16 +34,7 @@ SCENARIOS = REPO / "scenarios"
 CLI = [sys.executable, "-m", "pivotrig.cli"]
 
 
-def _fifo_permitted() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-needs_rt = pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here: "
+needs_rt = pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO not permitted here: "
                               "grant it as `pivotrig run --realtime` says (setcap/limits.d)")
 
 

@@ -162,6 +162,16 @@ def set_rttime_limit(lower_hard: bool = False) -> str | None:
         return str(e)
 
 
+def fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO at all (tried at priority 1, undone)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
 def policy_of(pid: int) -> dict[str, Any]:
     """The scheduling policy and priority the kernel reports for pid (0: this thread)."""
     try:
