@@ -243,7 +243,7 @@ def cal_args(url: str, tmp_path: Path, *extra: str) -> list[str]:
             "--history-file", str(tmp_path / "history.csv"), "--robot", "test-bot", *extra]
 
 
-def set_offsets(url: str, values: dict[str, float]) -> None:
+def set_params(url: str, values: dict[str, float]) -> None:
     link = MavLink(url)
     try:
         for name, v in values.items():
@@ -256,7 +256,7 @@ def test_per_wheel_recalibration_keeps_the_other_offsets(sitl_binary, tmp_path):
     truth = (14.0, -27.0, 33.0, -9.0)
     kept = {"POT1_OFS": 5.5, "POT3_OFS": 7.25, "POT4_OFS": -3.0}  # an earlier calibration's
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
-        set_offsets(proc.mavlink_url, kept)
+        set_params(proc.mavlink_url, kept)
         rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path, "--wheel", "2"))
         assert rc == 0, out
         assert not rt.plant.jig, "the firmware never went limp"
@@ -296,7 +296,7 @@ def test_save_load_and_read_back_after_restart(sitl_binary, tmp_path):
         assert read_offsets(again.mavlink_url) == pytest.approx(stored, abs=1e-4)
 
         # truncated and foreign files: a clear error each, nothing written to the firmware
-        set_offsets(again.mavlink_url, {"POT1_OFS": 1.0, "POT2_OFS": 2.0, "POT3_OFS": 3.0,
+        set_params(again.mavlink_url, {"POT1_OFS": 1.0, "POT2_OFS": 2.0, "POT3_OFS": 3.0,
                                         "POT4_OFS": 4.0})
         text = saved.read_text()
         cut = tmp_path / "cut.yaml"
@@ -339,7 +339,7 @@ def test_offset_moved_beyond_cal_warn_delta_is_flagged(sitl_binary, tmp_path):
                     "verdict,stored\n2026-03-01T10:00:00+00:00,test-bot,0.1.0,4,-6.0,0.2,3.0,"
                     "ok,1\n")
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
-        set_offsets(proc.mavlink_url, {"POT4_OFS": -6.0})
+        set_params(proc.mavlink_url, {"POT4_OFS": -6.0})
         # no --yes: the operator is asked and (stdin closed) does not confirm
         r = subprocess.run([sys.executable, "-m", "pivotrig.cli", *[
             a for a in cal_args(proc.mavlink_url, tmp_path, "--wheel", "4") if a != "--yes"]],
@@ -406,19 +406,25 @@ def test_sampling_waits_until_the_pots_are_still(sitl_binary, tmp_path):
 def test_refuses_while_driving(sitl_binary, tmp_path):
     truth = (10.0, -12.0, 6.0, 25.0)
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
+        # a driver thread starved past FS_LINK_MS (it shares the GIL with the plant loop)
+        # would trip the link-loss failsafe, whose throttle wait then holds the drive at 0
+        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0})
         stop = threading.Event()
+        driving = threading.Event()
         driver = MavLink(proc.mavlink_url)
 
         def drive() -> None:
             while not stop.is_set():
                 driver.heartbeat()
                 driver.manual_control(0.0, 0.5, 0.0)
-                driver.poll(0.02)
+                for m in driver.poll(0.02):
+                    if m.get_type() == "PIVOT_STATUS" and any(m.drive_cmd):
+                        driving.set()
 
         th = threading.Thread(target=drive, daemon=True)
         th.start()
         try:
-            time.sleep(0.5)
+            assert driving.wait(5.0), "the robot never drove"
             rc, out = run_cli(*cal_args(proc.mavlink_url, tmp_path))
         finally:
             stop.set()
