@@ -318,6 +318,26 @@ def flag_names(flags: int) -> list[str]:
     return [name for name, bit in FLAGS.items() if flags & bit]
 
 
+Status = tuple[int, str, str, dict[str, str]]  # one DiagnosticStatus: level, name, message, values
+
+
+def flags_status(flags: int) -> Status:
+    """/diagnostics entry for a change of the firmware's flags."""
+    level = WARN if flags & _FAULT_BITS else OK
+    return (level, "pivot_firmware/flags", " ".join(flag_names(flags)) or "none",
+            {"flags": str(flags)})
+
+
+def statustext_status(severity: int, text: str) -> Status:
+    return (severity_level(severity), "pivot_firmware/statustext", text,
+            {"severity": str(severity)})
+
+
+def ack_status(command: int, result: int) -> Status:
+    return (OK if result == 0 else WARN, "pivot_firmware/command_ack",
+            f"command {command} result {result}", {"command": str(command), "result": str(result)})
+
+
 def _run_messages(record: RunRecord, truth_stride: int | None
                   ) -> Iterator[tuple[int, str, bytes]]:
     """(t_us, topic, cdr) of a whole record, merged in time order."""
@@ -344,22 +364,16 @@ def _run_messages(record: RunRecord, truth_stride: int | None
             yield t, "/joy", encode_joy(t, (x, y, r))
 
     def diagnostics() -> Iterator[tuple[int, str, bytes]]:
-        items: list[tuple[int, tuple[int, str, str, dict[str, str]]]] = []
+        items: list[tuple[int, Status]] = []
         last = None
         for row in tel:
             if row[6] != last:
                 last = row[6]
-                names = flag_names(last)
-                level = WARN if last & _FAULT_BITS else OK
-                items.append((row[0], (level, "pivot_firmware/flags", " ".join(names) or "none",
-                                       {"flags": str(last)})))
+                items.append((row[0], flags_status(last)))
         for t, severity, text in record.statustext:
-            items.append((t, (severity_level(severity), "pivot_firmware/statustext", text,
-                              {"severity": str(severity)})))
+            items.append((t, statustext_status(severity, text)))
         for t, command, result in record.acks:
-            items.append((t, (OK if result == 0 else WARN, "pivot_firmware/command_ack",
-                              f"command {command} result {result}",
-                              {"command": str(command), "result": str(result)})))
+            items.append((t, ack_status(command, result)))
         items.sort(key=lambda item: item[0])
         for t, status in items:
             yield t, "/diagnostics", encode_diagnostics(t, [status])

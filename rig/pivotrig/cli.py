@@ -9,6 +9,8 @@ import threading
 from pathlib import Path
 
 from .errors import RigError
+from .live import add_live_args
+from .live import serving as live_serving
 
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
@@ -292,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE); "
                    "the firmware is started with it and the rig signs")
     add_rt_args(r)
+    add_live_args(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sitl", help="firmware + plant in real time for a ground station")
@@ -331,7 +334,8 @@ def main(argv: list[str] | None = None) -> int:
 
         reportworker.start()  # its imports run while this process loads and runs
     try:
-        return int(args.func(args))
+        with live_serving(args):
+            return int(args.func(args))
     except RigError as e:
         print(f"pivotrig: error: {e}", file=sys.stderr)
         return EXIT_ERROR

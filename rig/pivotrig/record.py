@@ -15,7 +15,8 @@ pass tuples or fresh lists, a list mutated later would change the record):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -41,10 +42,27 @@ _COLUMNS: dict[str, tuple[tuple[str, int, Any], ...]] = {
 }
 
 
+# A callback per recorded row, tap(record, table, row): what a live view feeds on.
+Tap = Callable[["RunRecord", str, tuple[Any, ...]], None]
+_tap: Tap | None = None
+
+
+@contextmanager
+def tapped(tap: Tap) -> Iterator[None]:
+    """Every RunRecord created inside calls ``tap`` after each row it appends."""
+    global _tap
+    prev, _tap = _tap, tap
+    try:
+        yield
+    finally:
+        _tap = prev
+
+
 class RunRecord:
     """Everything a run produced, in memory. ``metadata`` is free-form (JSON-able)."""
 
     def __init__(self, metadata: dict[str, Any] | None = None) -> None:
+        self.tap = _tap
         self.telemetry: list[tuple[Any, ...]] = []
         self.truth: list[tuple[Any, ...]] = []
         self.odom: list[tuple[Any, ...]] = []
@@ -58,26 +76,44 @@ class RunRecord:
                       drive: Sequence[float], flags: int, mode: int, orientation: int,
                       reject_count: Sequence[int], lft: int = 0, steering: int = 0) -> None:
         """One PIVOT_STATUS. lft = 0 means unknown (the report then follows the scenario)."""
-        self.telemetry.append((time_us, setpoint, estimate, pot_counts, steer, drive, flags,
-                               mode, orientation, reject_count, lft, steering))
+        row = (time_us, setpoint, estimate, pot_counts, steer, drive, flags, mode, orientation,
+               reject_count, lft, steering)
+        self.telemetry.append(row)
+        if self.tap is not None:
+            self.tap(self, "telemetry", row)
 
     def add_truth(self, time_us: int, angle_rad: Sequence[float],
                   rate_rads: Sequence[float]) -> None:
         """Plant state; copies the sequences (the plant updates its lists in place)."""
-        self.truth.append((time_us, tuple(angle_rad), tuple(rate_rads)))
+        row = (time_us, tuple(angle_rad), tuple(rate_rads))
+        self.truth.append(row)
+        if self.tap is not None:
+            self.tap(self, "truth", row)
 
     def add_odom(self, time_us: int, x: float, y: float, yaw: float, vx: float, vy: float,
                  wz: float) -> None:
-        self.odom.append((time_us, x, y, yaw, vx, vy, wz))
+        row = (time_us, x, y, yaw, vx, vy, wz)
+        self.odom.append(row)
+        if self.tap is not None:
+            self.tap(self, "odom", row)
 
     def add_joy(self, time_us: int, x: float, y: float, r: float) -> None:
-        self.joy.append((time_us, x, y, r))
+        row = (time_us, x, y, r)
+        self.joy.append(row)
+        if self.tap is not None:
+            self.tap(self, "joy", row)
 
     def add_statustext(self, time_us: int, severity: int, text: str) -> None:
-        self.statustext.append((time_us, severity, text))
+        row = (time_us, severity, text)
+        self.statustext.append(row)
+        if self.tap is not None:
+            self.tap(self, "statustext", row)
 
     def add_ack(self, time_us: int, command: int, result: int) -> None:
-        self.acks.append((time_us, command, result))
+        row = (time_us, command, result)
+        self.acks.append(row)
+        if self.tap is not None:
+            self.tap(self, "acks", row)
 
     def arrays(self) -> Arrays:
         """{table: {column: array}}; 4-vectors are (N, 4); every table also has t_s."""

@@ -825,6 +825,9 @@ def add_subcommands(sub: Any) -> None:
                                                          COMPARED.items()))
     p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from .live import add_live_args
+
+    add_live_args(p)
     p.set_defaults(func=cmd_replay)
 
     r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
