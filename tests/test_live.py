@@ -1,118 +1,38 @@
 """Live view (issue 15): a real Foxglove WebSocket client against `pivotrig ... --live`.
 
-The client speaks the protocol itself (websockets, subprotocol foxglove.sdk.v1): it
-subscribes to every advertised channel, keeps each message (logTime, CDR bytes) and the
-time broadcasts, and the test compares what it got with the bag the run wrote.
+The client (pivotrig.live_client) speaks the protocol itself (websockets, subprotocol
+foxglove.sdk.v1): it subscribes to every advertised channel, keeps each message (logTime,
+CDR bytes) and the time broadcasts; the test compares what it got with the bag the run wrote.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import socket
-import struct
 import subprocess
 import sys
-import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 from pivotrig.bag import TOPICS, TYPESTORE
+from pivotrig.live_client import LiveClient
 from rosbags.highlevel import AnyReader
-from websockets.exceptions import ConnectionClosed
-from websockets.sync import client as websockets
 
 pytest.importorskip("foxglove", reason="the 'live' extra (foxglove-sdk)")
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIO = REPO / "scenarios" / "mode_switch.yaml"  # 4 s, mode changes: every topic moves
 PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]
-SUBPROTOCOL = "foxglove.sdk.v1"
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-class LiveClient:
-    """A Foxglove WebSocket client on a thread: subscribes to every channel it is told of.
-
-    messages: [(topic, log_time_ns, payload)], times: [ns], server_info: the first JSON.
-    """
-
-    def __init__(self, port: int, connect_timeout: float = 30.0, subscribe: bool = True) -> None:
-        self.port = port
-        self.subscribe = subscribe
-        self.messages: list[tuple[str, int, bytes]] = []
-        self.times: list[int] = []
-        self.server_info: dict = {}
-        self.channels: dict[int, dict] = {}
-        self.texts: list[dict] = []
-        self._subs: dict[int, str] = {}
-        self.ws = self._connect(connect_timeout)
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _connect(self, timeout: float):
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                ws = websockets.connect(f"ws://127.0.0.1:{self.port}",
-                                        subprotocols=[SUBPROTOCOL], open_timeout=2,
-                                        max_size=None)
-                return ws.__enter__()  # what `with connect(...)` does; closed in close()
-            except (OSError, TimeoutError):
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.02)
-
-    def send(self, obj: dict) -> None:
-        self.ws.send(json.dumps(obj))
-
-    def _read(self) -> None:
-        try:
-            while True:
-                frame = self.ws.recv()
-                if isinstance(frame, str):
-                    self._on_text(json.loads(frame))
-                elif frame[0] == 0x01:  # message data: sub id u32, logTime u64, payload
-                    sub, t_ns = struct.unpack_from("<IQ", frame, 1)
-                    self.messages.append((self._subs[sub], t_ns, bytes(frame[13:])))
-                elif frame[0] == 0x02:  # time: u64
-                    self.times.append(struct.unpack_from("<Q", frame, 1)[0])
-        except (ConnectionClosed, OSError):
-            return  # the server went away: the run ended
-
-    def _on_text(self, msg: dict) -> None:
-        op = msg.get("op")
-        if op == "serverInfo":
-            self.server_info = msg
-        elif op == "advertise":
-            subs = []
-            for ch in msg["channels"]:
-                self.channels[ch["id"]] = ch
-                if self.subscribe:
-                    sub_id = len(self._subs) + 1
-                    self._subs[sub_id] = ch["topic"]
-                    subs.append({"id": sub_id, "channelId": ch["id"]})
-            if subs:
-                self.send({"op": "subscribe", "subscriptions": subs})
-        else:
-            self.texts.append(msg)
-
-    def wait_closed(self, timeout: float) -> None:
-        self._thread.join(timeout)
-        self.close()
-
-    def close(self) -> None:
-        self.ws.__exit__(None, None, None)
-
-    def vanish(self) -> None:
-        """Drop the TCP connection without a close handshake."""
-        self.ws.socket.shutdown(socket.SHUT_RDWR)
-        self.ws.socket.close()
 
 
 def bag_messages(bag: Path) -> dict[tuple[str, int], list[bytes]]:
@@ -219,3 +139,134 @@ def test_without_the_sdk_live_names_the_extra(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "'live' extra" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+# --------------------------------------------------------------------------- sitl --live
+
+
+@contextmanager
+def live_sitl(*flags: str) -> Iterator[tuple[str, LiveClient]]:
+    """`pivotrig sitl --live` (real time, free ports); yields (firmware MAVLink URL, a
+    client subscribed to everything); both always stopped."""
+    port = free_port()
+    p = subprocess.Popen(PIVOTRIG + ["sitl", "--mavlink-port", "0", "--duration", "60",
+                                     "--no-rt", "--live", str(port), *flags],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = None
+    try:
+        assert p.stdout is not None
+        url = ""
+        for _ in range(20):
+            line = p.stdout.readline()
+            m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
+            url = m[1] if m else url
+            if not line or "live view on" in line:
+                break
+        assert url, f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
+        client = LiveClient(port)
+        deadline = time.monotonic() + 10
+        while not client.server_info and time.monotonic() < deadline:
+            time.sleep(0.01)
+        yield url, client
+    finally:
+        if client is not None:
+            client.close()
+        p.terminate()
+        try:
+            p.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+
+
+def _pivots(client: LiveClient, topic: str, since_ns: int = 0) -> list[tuple[int, list[float]]]:
+    out = []
+    for t, t_ns, data in list(client.messages):
+        if t == topic and t_ns >= since_ns:
+            out.append((t_ns, list(TYPESTORE.deserialize_cdr(data, TOPICS[topic]).position)))
+    return out
+
+
+def _joy_json(x: float, y: float, r: float) -> bytes:
+    return json.dumps({"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+                       "axes": [x, y, r], "buttons": []}).encode()
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+@pytest.mark.parametrize("signing", [False, True], ids=["unsigned", "signed"])
+def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(signing):
+    # signed: the firmware drops unsigned MANUAL_CONTROL, so the pivots turn only if the
+    # rig signs what it forwards
+    flags = ["--signing-key", "5a" * 32] if signing else []
+    with live_sitl(*flags) as (_url, client):
+        caps = set(client.server_info.get("capabilities", []))
+        assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
+        assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
+        time.sleep(0.5)
+        assert client.times, "no time broadcast"
+        t_start = client.times[-1]
+        still = _pivots(client, "/pivot/truth")
+        assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
+        client.advertise(1, "/joy", "json", "sensor_msgs/msg/Joy")
+        time.sleep(0.2)
+        for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
+            client.publish(1, _joy_json(1.0, 0.0, 0.0))
+            time.sleep(0.05)
+        t_stop = client.times[-1]
+        time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
+        turned = _pivots(client, "/pivot/truth", t_start)
+        assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
+        sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
+                for t, _, d in client.messages if t == "/joy"]
+        assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
+        diags = [TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"])
+                 for t, t_ns, d in client.messages if t == "/diagnostics" and t_ns > t_stop]
+        assert any("link_loss" in s.message for m in diags for s in m.status), \
+            [s.message for m in diags for s in m.status]
+        drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
+                 for t, t_ns, d in client.messages
+                 if t == "/drive/command" and t_ns > t_stop + 500_000_000]
+        assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path):
+    from pivotrig.calibrate import read_param
+    from pivotrig.link import MavLink
+
+    with live_sitl("--params", str(tmp_path / "params.bin")) as (url, client):
+        values = client.get_parameters([])
+        assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
+        assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
+        assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
+        link = MavLink(url)
+        try:
+            assert read_param(link, "STEER_KP") == pytest.approx(7.5)
+            refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
+            assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
+            assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
+        finally:
+            link.close()
+        deadline = time.monotonic() + 2
+        while time.monotonic() < deadline and not any(
+                m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
+                for m in client.texts):
+            time.sleep(0.02)
+        status = [m for m in client.texts if m.get("op") == "status"]
+        assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
+                   for m in status), status
+
+
+def test_joy_axes_from_cdr_and_json():
+    from pivotrig.bag import encode_joy
+    from pivotrig.live import joy_axes
+
+    assert joy_axes("cdr", encode_joy(0, (0.25, -0.5, 1.0))) == (0.25, -0.5, 1.0)
+    assert joy_axes("json", _joy_json(0.1, 0.2, 0.3)) == (0.1, 0.2, 0.3)
+    assert joy_axes("json", b'{"axes": [2.0]}') == (1.0, 0.0, 0.0)  # clamped, missing = 0
+    assert joy_axes("json", b'{"axes": [NaN, 0, 0]}') is None
+    assert joy_axes("json", b"not json") is None
+    assert joy_axes("cdr", b"\x00\x01") is None
+    assert joy_axes("protobuf", b"") is None

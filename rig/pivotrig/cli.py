@@ -9,7 +9,7 @@ import threading
 from pathlib import Path
 
 from .errors import RigError
-from .live import add_live_args
+from .live import add_live_args, firmware_view
 from .live import serving as live_serving
 
 EXIT_FAIL = 1  # an expectation failed
@@ -230,7 +230,9 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, _stop)
         signal.signal(signal.SIGTERM, _stop)
         try:
-            rt.run(duration_s=args.duration, on_start=lambda got: announce_sched(got, proc, rt_cfg))
+            with firmware_view(args, proc.mavlink_url, plant, key, drive=True):
+                rt.run(duration_s=args.duration,
+                       on_start=lambda got: announce_sched(got, proc, rt_cfg))
         finally:
             bus.shutdown()
     return 0
@@ -309,6 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE): "
                    "the firmware accepts only signed MANUAL_CONTROL, COMMAND_LONG, PARAM_SET")
     add_rt_args(s)
+    add_live_args(s, pace=False)
+    s.set_defaults(live_view=True)  # its own live view (firmware_view), clients drive
     s.set_defaults(func=cmd_sitl)
 
     from .replay import add_subcommands  # replay, record

@@ -21,10 +21,11 @@ import argparse
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .bag import (
     DRIVE_NAMES,
+    JOY,
     PIVOT_NAMES,
     TOPICS,
     TYPESTORE,
@@ -39,6 +40,9 @@ from .bag import (
 )
 from .errors import RigError
 from .record import RunRecord, tapped
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 DEFAULT_PORT = 8765
 HOST = "127.0.0.1"  # loopback only
@@ -214,8 +218,8 @@ class LiveFeed:
 @contextmanager
 def serving(args: argparse.Namespace) -> Iterator[LiveServer | None]:
     """For a command's whole run: a LiveServer fed from every RunRecord (args.live set),
-    else nothing at all."""
-    if getattr(args, "live", None) is None:
+    else nothing at all. Commands with a FirmwareView (sitl, record) set live_view."""
+    if getattr(args, "live", None) is None or getattr(args, "live_view", False):
         yield None
         return
     check_live_args(args)
@@ -227,3 +231,228 @@ def serving(args: argparse.Namespace) -> Iterator[LiveServer | None]:
             yield server
     finally:
         server.stop()
+
+
+# --------------------------------------------------------------------------- sitl / record
+
+
+class FirmwareView:
+    """``pivotrig sitl|record --live``: the view of a real-time firmware, over a MAVLink
+    connection of its own (the firmware serves several), plus the plant's truth and odom.
+
+    With ``drive`` (sitl) clients are the driver station and the tuning panel:
+    - clientPublish: a client channel ``/joy`` (sensor_msgs/Joy, axes [x, y, r] in the
+      rig's convention, ``cdr`` or ``json``) is forwarded as MANUAL_CONTROL, signed with
+      ``signing_key`` if given; the firmware's deadband and link-loss failsafe apply as
+      to any ground station (the client stops publishing: the robot stops);
+    - parameters: the firmware's MAVLink parameters; a set goes through PARAM_SET and the
+      firmware's own validation, the answer is the value the firmware then holds, and a
+      refused value is also reported as a warning status.
+    """
+
+    PARAM_TIMEOUT_S = 2.0
+
+    def __init__(self, port: int, mav_url: str, plant: Any, signing_key: bytes | None = None,
+                 drive: bool = True) -> None:
+        import threading
+
+        from .link import MavLink
+
+        self.plant = plant
+        self.link = MavLink(mav_url, signing_key=signing_key)
+        self._send_lock = threading.Lock()
+        self._params: dict[str, tuple[float, int]] = {}  # name -> (value, MAV_PARAM_TYPE)
+        self._param_seen: dict[str, int] = {}  # name -> PARAM_VALUE answers so far
+        self._param_count = -1
+        self._cv = threading.Condition()
+        self._joy_channels: dict[tuple[int, int], str] = {}  # (client, channel) -> encoding
+        self._t_us = 0  # the firmware's time, from its last PIVOT_STATUS
+        self._stop = threading.Event()
+        self.server = LiveServer(port, listener=self if drive else None)
+        self.feed = LiveFeed(self.server)
+        self.record = self._fresh_record()
+        self._thread = threading.Thread(target=self._loop, name="live-firmware", daemon=True)
+
+    def _fresh_record(self) -> RunRecord:
+        rec = RunRecord()
+        rec.tap = self.feed
+        return rec
+
+    def __enter__(self) -> Self:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.server.stop()
+        self.link.close()
+
+    def _send(self, fn: Any, *args: Any) -> Any:
+        with self._send_lock:
+            return fn(*args)
+
+    # -- the firmware's side ------------------------------------------------
+    def _loop(self) -> None:
+        from .errors import LinkError
+        from .protocol import mav
+
+        self._send(self.link.send, mav.MAVLink_param_request_list_message(1, 1))
+        next_hb = 0.0
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if now >= next_hb:
+                    self._send(self.link.heartbeat)
+                    next_hb = now + 1.0
+                for m in self.link.poll(0.02):
+                    self._handle(m)
+                if len(self.record.telemetry) > 30000:  # ~10 min at 50 Hz: bound the memory
+                    self.record = self._fresh_record()
+        except LinkError as e:
+            if not self._stop.is_set():
+                self.server.server.publish_status(f"firmware link lost: {e}",
+                                                  sdk().StatusLevel.Error)
+
+    def _handle(self, m: Any) -> None:
+        t = m.get_type()
+        rec, plant = self.record, self.plant
+        if t == "PIVOT_STATUS":
+            self._t_us = t_us = int(m.time_usec)
+            rec.add_telemetry(t_us, tuple(m.setpoint_rad), tuple(m.estimate_rad),
+                              tuple(m.pot_counts), tuple(m.steer_cmd), tuple(m.drive_cmd),
+                              m.flags, m.mode, m.orientation, tuple(m.reject_count), m.lft,
+                              m.steering)
+            rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
+            rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps, plant.vy_mps,
+                         plant.wz_rads)
+        elif t == "STATUSTEXT":
+            text = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+            rec.add_statustext(self._t_us, m.severity, text.rstrip("\x00"))
+        elif t == "COMMAND_ACK":
+            rec.add_ack(self._t_us, m.command, m.result)
+        elif t == "PARAM_VALUE":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            name = name.rstrip("\x00")
+            with self._cv:
+                self._params[name] = (float(m.param_value), int(m.param_type))
+                self._param_seen[name] = self._param_seen.get(name, 0) + 1
+                self._param_count = int(m.param_count)
+                self._cv.notify_all()
+
+    # -- ServerListener: client publish ---------------------------------------
+    def on_client_advertise(self, client: Any, channel: Any) -> None:
+        if channel.topic == "/joy":
+            self._joy_channels[(client.id, channel.id)] = channel.encoding
+
+    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+        self._joy_channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+        encoding = self._joy_channels.get((client.id, client_channel_id))
+        if encoding is None:
+            return
+        axes = joy_axes(encoding, data)
+        if axes is None:
+            self.server.server.publish_status(
+                f"/joy from client {client.id}: expected sensor_msgs/Joy ({encoding}) with "
+                "finite axes [x, y, r]; message ignored", sdk().StatusLevel.Warning, "joy")
+            return
+        x, y, r = axes
+        self._send(self.link.manual_control, x, y, r)
+        self.record.add_joy(self._t_us, x, y, r)
+
+    # -- ServerListener: parameters --------------------------------------------
+    def _wait_params(self) -> None:
+        with self._cv:
+            self._cv.wait_for(lambda: 0 <= self._param_count <= len(self._params),
+                              self.PARAM_TIMEOUT_S)
+
+    def _parameter(self, name: str) -> Any:
+        value, ptype = self._params[name]
+        from .protocol import mav
+
+        if ptype == mav.MAV_PARAM_TYPE_REAL32:
+            return sdk().Parameter(name, value=value, type=sdk().ParameterType.Float64)
+        return sdk().Parameter(name, value=round(value))
+
+    def on_get_parameters(self, client: Any, param_names: list[str],
+                          request_id: str | None = None) -> list[Any]:
+        self._wait_params()
+        with self._cv:
+            names = param_names or sorted(self._params)
+            return [self._parameter(n) for n in names if n in self._params]
+
+    def on_set_parameters(self, client: Any, parameters: list[Any],
+                          request_id: str | None = None) -> list[Any]:
+        self._wait_params()
+        out = []
+        for p in parameters:
+            want = p.get_value()
+            if p.name not in self._params:
+                self._refused(f"{p.name}: no such firmware parameter")
+                continue
+            if isinstance(want, bool) or not isinstance(want, (int, float)):
+                self._refused(f"{p.name} = {want!r}: expected a number")
+            else:
+                got = self._param_set(p.name, float(want))
+                if got is None:
+                    self._refused(f"{p.name} = {want:g}: the firmware did not answer")
+                elif abs(got - want) > 1e-6 * max(1.0, abs(want)):
+                    self._refused(f"{p.name} = {want:g}: refused by the firmware (kept {got:g})")
+            with self._cv:
+                out.append(self._parameter(p.name))
+        return out
+
+    def _param_set(self, name: str, value: float) -> float | None:
+        with self._cv:
+            seen = self._param_seen.get(name, 0)
+        self._send(self.link.param_set, name, value)
+        with self._cv:
+            if not self._cv.wait_for(lambda: self._param_seen.get(name, 0) > seen,
+                                     self.PARAM_TIMEOUT_S):
+                return None
+            return self._params[name][0]
+
+    def _refused(self, text: str) -> None:
+        self.server.server.publish_status(f"parameter {text}", sdk().StatusLevel.Warning)
+        self.record.add_statustext(self._t_us, 4, f"rig: live parameter {text}")
+
+
+def joy_axes(encoding: str, data: bytes) -> tuple[float, float, float] | None:
+    """(x, y, r) of a client's sensor_msgs/Joy in cdr or json; missing axes are 0, each
+    axis within [-1, 1]; None if it does not decode or an axis is not finite."""
+    import json
+    import math
+    import struct
+
+    from rosbags.serde import SerdeError
+
+    try:
+        if encoding == "json":
+            axes = list(json.loads(data)["axes"])
+        elif encoding == "cdr":
+            axes = list(TYPESTORE.deserialize_cdr(bytes(data), JOY).axes)
+        else:
+            return None
+        x, y, r = (float(a) for a in (axes + [0.0, 0.0, 0.0])[:3])
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, SerdeError,
+            struct.error):
+        return None
+    if not all(math.isfinite(a) for a in (x, y, r)):
+        return None
+    return (max(-1.0, min(1.0, x)), max(-1.0, min(1.0, y)), max(-1.0, min(1.0, r)))
+
+
+@contextmanager
+def firmware_view(args: argparse.Namespace, mav_url: str, plant: Any,
+                  signing_key: bytes | None, drive: bool) -> Iterator[FirmwareView | None]:
+    """For `pivotrig sitl|record`: a FirmwareView while the plant runs (args.live set)."""
+    if getattr(args, "live", None) is None:
+        yield None
+        return
+    check_live_args(args)
+    with FirmwareView(args.live, mav_url, plant, signing_key, drive) as view:
+        print(f"  live view on ws://{HOST}:{view.server.port}"
+              + (" (clients drive on /joy and tune parameters)" if drive else ""), flush=True)
+        yield view

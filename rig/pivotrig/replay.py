@@ -740,6 +740,7 @@ def cmd_record(args: Any) -> int:
 
     from .canbus import PivotTcpBus
     from .cli import announce_sched, rt_config, signing_key_arg
+    from .live import firmware_view
     from .plant import Plant
     from .realtime import RealtimePlant
     from .scenario import FirmwareConfig, load_scenario
@@ -777,8 +778,9 @@ def cmd_record(args: Any) -> int:
 
             old = [signal.signal(signal.SIGINT, _stop), signal.signal(signal.SIGTERM, _stop)]
             try:
-                rt.run(duration_s=args.duration,
-                       on_start=lambda got: announce_sched(got, proc, rt_cfg))
+                with firmware_view(args, proc.mavlink_url, rt.plant, key, drive=False):
+                    rt.run(duration_s=args.duration,
+                           on_start=lambda got: announce_sched(got, proc, rt_cfg))
             finally:
                 signal.signal(signal.SIGINT, old[0])
                 signal.signal(signal.SIGTERM, old[1])
@@ -844,4 +846,5 @@ def add_subcommands(sub: Any) -> None:
     from .cli import add_rt_args
 
     add_rt_args(r)
-    r.set_defaults(func=cmd_record)
+    add_live_args(r, pace=False)
+    r.set_defaults(func=cmd_record, live_view=True)  # view only: the recording is the GCS's
