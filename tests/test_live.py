@@ -270,3 +270,21 @@ def test_joy_axes_from_cdr_and_json():
     assert joy_axes("json", b"not json") is None
     assert joy_axes("cdr", b"\x00\x01") is None
     assert joy_axes("protobuf", b"") is None
+
+
+def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
+    r = subprocess.run([sys.executable, str(REPO / "docs" / "foxglove_layout.py"), "--check"],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 0, r.stderr
+    text = (REPO / "docs" / "foxglove-layout.json").read_text()
+    doc = json.loads(text)
+    plotted = set(re.findall(r'"(/[a-z_/]+)\.', text))
+    scripts = set(re.findall(r'export const output = \\"(/[a-z_/]+)\\"', text))
+    assert scripts == {"/foxglove_script/arc_ends"}
+    assert plotted - scripts <= set(TOPICS), plotted - scripts - set(TOPICS)
+    assert {"/pivot/setpoint", "/pivot/estimate", "/pivot/truth", "/robot/odom",
+            "/drive/command"} <= plotted
+    assert '"topicToRender": "/diagnostics"' in text
+    assert [t["title"] for t in doc["content"]["tabs"]][:4] == \
+        ["pivots", "path", "drive", "diagnostics"]
+    assert "2.356194" in text  # the +-135 deg arc ends, in rad
