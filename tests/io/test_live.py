@@ -1,0 +1,291 @@
+"""Live view (issue 15): a real Foxglove WebSocket client against `pivotrig ... --live`.
+
+The client (pivotrig.io.live_client) speaks the protocol itself (websockets, subprotocol
+foxglove.sdk.v1): it subscribes to every advertised channel, keeps each message (logTime,
+CDR bytes) and the time broadcasts; the test compares what it got with the bag the run wrote.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+from pivotrig.io.bag import TOPICS
+from pivotrig.io.cdr import TYPESTORE
+from pivotrig.io.live_client import LiveClient
+
+pytest.importorskip("foxglove", reason="the 'live' extra (foxglove-sdk)")
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "scenarios" / "mode_switch.yaml"  # 4 s, mode changes: every topic moves
+PIVOTRIG = [sys.executable, "-m", "pivotrig.cli"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bag_messages(bag: Path) -> dict[tuple[str, int], list[bytes]]:
+    out: dict[tuple[str, int], list[bytes]] = {}
+    with AnyReader([bag]) as reader:
+        for conn, t_ns, raw in reader.messages():
+            out.setdefault((conn.topic, t_ns), []).append(bytes(raw))
+    return out
+
+
+def start_run(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(PIVOTRIG + ["run", str(SCENARIO), "--out", str(out),
+                                        "--no-progress", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 120) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+@pytest.mark.sitl
+def test_live_messages_equal_the_bag_and_time_follows_the_run(tmp_path):
+    port = free_port()
+    proc = start_run(tmp_path / "out", "--live", str(port), "--live-pace", "4")
+    try:
+        client = LiveClient(port)
+        client.wait_closed(120)
+    finally:
+        _out, err = finish(proc)
+    assert proc.returncode in (0, 1), err
+    info = client.server_info
+    assert {"time"} <= set(info.get("capabilities", [])), info
+    advertised = {ch["topic"]: ch for ch in client.channels.values()}
+    assert set(advertised) == set(TOPICS)
+    for topic, ch in advertised.items():
+        assert (ch["encoding"], ch["schemaEncoding"], ch["schemaName"]) == \
+            ("cdr", "ros2msg", TOPICS[topic]), ch
+    bag = bag_messages(tmp_path / "out" / "bag")
+    got_topics = {topic for topic, _, _ in client.messages}
+    assert got_topics >= set(TOPICS) - {"/diagnostics"}, got_topics
+    for topic, t_ns, data in client.messages:
+        assert data in bag.get((topic, t_ns), []), \
+            f"{topic} at {t_ns} ns: not the bag's message of that stamp"
+        msg = TYPESTORE.deserialize_cdr(data, TOPICS[topic])
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == t_ns
+    # time broadcasts: run time (firmware time, from 0), never going back
+    assert len(client.times) > 10
+    assert client.times == sorted(client.times)
+    assert client.times[0] >= 0 and client.times[-1] <= 4.0e9 + 1e6
+    assert max(t for _, t, _ in client.messages) >= client.times[-1] - 20e6
+
+
+@pytest.mark.sitl
+def test_a_client_that_vanishes_mid_run_changes_nothing(tmp_path):
+    plain = start_run(tmp_path / "plain")
+    finish(plain)
+    port = free_port()
+    proc = start_run(tmp_path / "live", "--live", str(port))
+    try:
+        steady = LiveClient(port)
+        gone = LiveClient(port)
+        deadline = time.monotonic() + 60
+        while not gone.messages and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.005)
+        gone.vanish()
+        steady.wait_closed(120)
+    finally:
+        finish(proc)
+    assert plain.returncode == proc.returncode
+    a, b = bag_messages(tmp_path / "plain" / "bag"), bag_messages(tmp_path / "live" / "bag")
+    assert a == b
+    assert steady.messages, "the client that stayed received nothing"
+    ra = json.loads((tmp_path / "plain" / "report.json").read_text())
+    rb = json.loads((tmp_path / "live" / "report.json").read_text())
+    assert ra["expectations"] == rb["expectations"] and ra["metrics"] == rb["metrics"]
+
+
+def test_port_in_use_is_one_line_exit_2(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(PIVOTRIG + ["run", str(SCENARIO), "--out", str(tmp_path / "o"),
+                                       "--live", str(port)],
+                           capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"--live {port}" in lines[0], r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_without_the_sdk_live_names_the_extra(tmp_path):
+    code = ("import sys; sys.modules['foxglove'] = None\n"
+            "from pivotrig.cli import main\n"
+            f"sys.exit(main(['run', {str(SCENARIO)!r}, '--out', {str(tmp_path / 'o')!r}, "
+            "'--live']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60, check=False)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "'live' extra" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+# --------------------------------------------------------------------------- sitl --live
+
+
+@contextmanager
+def live_sitl(*flags: str) -> Iterator[tuple[str, LiveClient]]:
+    """`pivotrig sitl --live` (real time, free ports); yields (firmware MAVLink URL, a
+    client subscribed to everything); both always stopped."""
+    port = free_port()
+    p = subprocess.Popen(PIVOTRIG + ["sitl", "--mavlink-port", "0", "--duration", "60",
+                                     "--no-rt", "--live", str(port), *flags],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = None
+    try:
+        assert p.stdout is not None
+        url = ""
+        for _ in range(20):
+            line = p.stdout.readline()
+            m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
+            url = m[1] if m else url
+            if not line or "live view on" in line:
+                break
+        assert url, f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
+        client = LiveClient(port)
+        deadline = time.monotonic() + 10
+        while not client.server_info and time.monotonic() < deadline:
+            time.sleep(0.01)
+        yield url, client
+    finally:
+        if client is not None:
+            client.close()
+        p.terminate()
+        try:
+            p.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+
+
+def _pivots(client: LiveClient, topic: str, since_ns: int = 0) -> list[tuple[int, list[float]]]:
+    out = []
+    for t, t_ns, data in list(client.messages):
+        if t == topic and t_ns >= since_ns:
+            out.append((t_ns, list(TYPESTORE.deserialize_cdr(data, TOPICS[topic]).position)))
+    return out
+
+
+def _joy_json(x: float, y: float, r: float) -> bytes:
+    return json.dumps({"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+                       "axes": [x, y, r], "buttons": []}).encode()
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+@pytest.mark.parametrize("signing", [False, True], ids=["unsigned", "signed"])
+def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(signing):
+    # signed: the firmware drops unsigned MANUAL_CONTROL, so the pivots turn only if the
+    # rig signs what it forwards
+    flags = ["--signing-key", "5a" * 32] if signing else []
+    with live_sitl(*flags) as (_url, client):
+        caps = set(client.server_info.get("capabilities", []))
+        assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
+        assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
+        time.sleep(0.5)
+        assert client.times, "no time broadcast"
+        t_start = client.times[-1]
+        still = _pivots(client, "/pivot/truth")
+        assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
+        client.advertise(1, "/joy", "json", "sensor_msgs/msg/Joy")
+        time.sleep(0.2)
+        for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
+            client.publish(1, _joy_json(1.0, 0.0, 0.0))
+            time.sleep(0.05)
+        t_stop = client.times[-1]
+        time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
+        turned = _pivots(client, "/pivot/truth", t_start)
+        assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
+        sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
+                for t, _, d in client.messages if t == "/joy"]
+        assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
+        diags = [TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"])
+                 for t, t_ns, d in client.messages if t == "/diagnostics" and t_ns > t_stop]
+        assert any("link_loss" in s.message for m in diags for s in m.status), \
+            [s.message for m in diags for s in m.status]
+        drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
+                 for t, t_ns, d in client.messages
+                 if t == "/drive/command" and t_ns > t_stop + 500_000_000]
+        assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path):
+    from pivotrig.io.mavlink import MavLink, read_param
+
+    with live_sitl("--params", str(tmp_path / "params.bin")) as (url, client):
+        values = client.get_parameters([])
+        assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
+        assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
+        assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
+        link = MavLink(url)
+        try:
+            assert read_param(link, "STEER_KP") == pytest.approx(7.5)
+            refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
+            assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
+            assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
+        finally:
+            link.close()
+        deadline = time.monotonic() + 2
+        while time.monotonic() < deadline and not any(
+                m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
+                for m in client.texts):
+            time.sleep(0.02)
+        status = [m for m in client.texts if m.get("op") == "status"]
+        assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
+                   for m in status), status
+
+
+def test_joy_axes_from_cdr_and_json():
+    from pivotrig.io.cdr import encode_joy
+    from pivotrig.io.live import joy_axes
+
+    assert joy_axes("cdr", encode_joy(0, (0.25, -0.5, 1.0))) == (0.25, -0.5, 1.0)
+    assert joy_axes("json", _joy_json(0.1, 0.2, 0.3)) == (0.1, 0.2, 0.3)
+    assert joy_axes("json", b'{"axes": [2.0]}') == (1.0, 0.0, 0.0)  # clamped, missing = 0
+    assert joy_axes("json", b'{"axes": [NaN, 0, 0]}') is None
+    assert joy_axes("json", b"not json") is None
+    assert joy_axes("cdr", b"\x00\x01") is None
+    assert joy_axes("protobuf", b"") is None
+
+
+def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
+    r = subprocess.run([sys.executable, str(REPO / "docs" / "foxglove_layout.py"), "--check"],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 0, r.stderr
+    text = (REPO / "docs" / "foxglove-layout.json").read_text()
+    doc = json.loads(text)
+    plotted = set(re.findall(r'"(/[a-z_/]+)\.', text))
+    scripts = set(re.findall(r'export const output = \\"(/[a-z_/]+)\\"', text))
+    assert scripts == {"/foxglove_script/arc_ends"}
+    assert plotted - scripts <= set(TOPICS), plotted - scripts - set(TOPICS)
+    assert {"/pivot/setpoint", "/pivot/estimate", "/pivot/truth", "/robot/odom",
+            "/drive/command"} <= plotted
+    assert '"topicToRender": "/diagnostics"' in text
+    assert [t["title"] for t in doc["content"]["tabs"]][:4] == \
+        ["pivots", "path", "drive", "diagnostics"]
+    assert "2.356194" in text  # the +-135 deg arc ends, in rad
