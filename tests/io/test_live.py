@@ -93,7 +93,7 @@ def test_live_messages_equal_the_bag_and_time_follows_the_run(tmp_path):
 
 
 @pytest.mark.sitl
-def test_a_client_that_vanishes_mid_run_changes_nothing(tmp_path):
+def test_a_client_that_vanishes_or_stalls_mid_run_changes_nothing(tmp_path):
     plain = start_run(tmp_path / "plain")
     finish(plain)
     port = free_port()
@@ -101,10 +101,13 @@ def test_a_client_that_vanishes_mid_run_changes_nothing(tmp_path):
     try:
         steady = LiveClient(port)
         gone = LiveClient(port)
+        slow = LiveClient(port)
         deadline = time.monotonic() + 60
-        while not gone.messages and time.monotonic() < deadline and proc.poll() is None:
+        while not (gone.messages and slow.messages) and time.monotonic() < deadline \
+                and proc.poll() is None:
             time.sleep(0.005)
         gone.vanish()
+        slow.stall()
         steady.wait_closed(120)
     finally:
         finish(proc)

@@ -39,6 +39,7 @@ class LiveClient:
         self.channels: dict[int, dict] = {}
         self.texts: list[dict] = []
         self._subs: dict[int, str] = {}
+        self._stalled = threading.Event()
         self.ws = self._connect(connect_timeout)
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -62,6 +63,9 @@ class LiveClient:
     def _read(self) -> None:
         try:
             while True:
+                if self._stalled.is_set():
+                    time.sleep(0.05)
+                    continue
                 frame = self.ws.recv()
                 if isinstance(frame, str):
                     self._on_text(json.loads(frame))
@@ -96,6 +100,11 @@ class LiveClient:
 
     def close(self) -> None:
         self.ws.__exit__(None, None, None)
+
+    def stall(self) -> None:
+        """Stop reading (a slow viewer): the socket's buffers fill, the server must not wait."""
+        self.ws.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        self._stalled.set()
 
     def vanish(self) -> None:
         """Drop the TCP connection without a close handshake."""
