@@ -120,17 +120,19 @@ def test_a_client_that_vanishes_or_stalls_mid_run_changes_nothing(tmp_path):
     assert ra["expectations"] == rb["expectations"] and ra["metrics"] == rb["metrics"]
 
 
-def test_port_in_use_is_one_line_exit_2(tmp_path):
+@pytest.mark.parametrize("command", ["run", pytest.param("sitl", marks=pytest.mark.sitl)])
+def test_port_in_use_is_one_line_exit_2(tmp_path, command):
+    args = (["run", str(SCENARIO), "--out", str(tmp_path / "o")] if command == "run" else
+            ["sitl", "--mavlink-port", "0", "--duration", "5", "--no-rt"])
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = subprocess.run(PIVOTRIG + ["run", str(SCENARIO), "--out", str(tmp_path / "o"),
-                                       "--live", str(port)],
+        r = subprocess.run(PIVOTRIG + args + ["--live", str(port)],
                            capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and f"--live {port}" in lines[0], r.stderr
+    assert len(lines) == 1 and f"--live {port}" in lines[0] and "in use" in lines[0], r.stderr
     assert not (tmp_path / "o").exists()
 
 

@@ -228,7 +228,6 @@ class FirmwareView:
     def __init__(self, port: int, mav_url: str, plant: Any, signing_key: bytes | None = None,
                  drive: bool = True) -> None:
         self.plant = plant
-        self.link = MavLink(mav_url, signing_key=signing_key)
         self._send_lock = threading.Lock()
         self._params: dict[str, tuple[float, int]] = {}  # name -> (value, MAV_PARAM_TYPE)
         self._param_seen: dict[str, int] = {}  # name -> PARAM_VALUE answers so far
@@ -239,6 +238,11 @@ class FirmwareView:
         self._stop = threading.Event()
         self.drives = drive
         self.server = LiveServer(port, listener=self if drive else None)
+        try:
+            self.link = MavLink(mav_url, signing_key=signing_key)
+        except BaseException:
+            self.server.stop()
+            raise
         self.feed = LiveFeed(self.server)
         self.record = self._fresh_record()
         self._thread = threading.Thread(target=self._loop, name="live-firmware", daemon=True)
