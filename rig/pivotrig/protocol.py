@@ -66,6 +66,7 @@ MODES = _enum("PIVOT_DRIVE_MODE", "PIVOT_DRIVE_MODE_")  # crab 1 .. swerve 5
 MODE_NAMES = {v: k for k, v in MODES.items()}
 STEERING = _enum("PIVOT_STEERING", "PIVOT_STEERING_")  # table 0, continuous 1
 FLAGS = _enum("PIVOT_STATUS_FLAG", "PIVOT_FLAG_")  # PIVOT_STATUS.flags bits by name
+CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION param5 of the pot-offset calibration
 
 # The robot's wiring, which no protocol file states (docs/drive-logic.md):
 WHEELS = 4

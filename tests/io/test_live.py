@@ -294,3 +294,29 @@ def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
     assert [t["title"] for t in doc["content"]["tabs"]][:4] == \
         ["pivots", "path", "drive", "diagnostics"]
     assert "2.356194" in text  # the +-135 deg arc ends, in rad
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack():
+    with live_sitl() as (_url, client):
+        assert "services" in client.server_info.get("capabilities", [])
+        deadline = time.monotonic() + 5
+        while len(client.services) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert set(client.services) == {"clear_faults", "calibrate"}
+        got = client.call_service("clear_faults")
+        assert isinstance(got, bytes), got
+        assert json.loads(got) == {"command": 31100, "result": 0, "accepted": True}
+        got = client.call_service("calibrate")
+        assert isinstance(got, bytes), got
+        answer = json.loads(got)
+        assert answer["command"] == 241 and isinstance(answer["result"], int)
+        deadline = time.monotonic() + 2
+        while True:  # the ack on /diagnostics, on the data queue, may trail the response
+            acks = [s.message for t, _, d in list(client.messages) if t == "/diagnostics"
+                    for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
+            if "command 31100 result 0" in acks or time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
+        assert "command 31100 result 0" in acks, acks

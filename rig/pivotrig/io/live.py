@@ -40,7 +40,7 @@ from pivotrig.io.cdr import (
 )
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, tapped
-from pivotrig.protocol import mav
+from pivotrig.protocol import CAL_PARAM5, mav
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -70,10 +70,12 @@ class LiveServer:
     """A Foxglove WebSocket server with one ``cdr`` channel per bag topic.
 
     ``listener`` (a foxglove ServerListener) adds the clientPublish and parameters
-    capabilities. Port in use, or any other bind failure: RigError.
+    capabilities, ``services`` (foxglove Services) the services one. Port in use, or any
+    other bind failure: RigError.
     """
 
-    def __init__(self, port: int, listener: Any = None) -> None:
+    def __init__(self, port: int, listener: Any = None, services: list[Any] | None = None
+                 ) -> None:
         fg = sdk()
         from foxglove.websocket import Capability  # the 'live' extra (sdk() checked it)
 
@@ -83,6 +85,9 @@ class LiveServer:
         if listener is not None:
             caps += [Capability.ClientPublish, Capability.Parameters]
             kw = {"server_listener": listener, "supported_encodings": ["cdr", "json"]}
+        if services:
+            caps.append(Capability.Services)
+            kw |= {"services": services, "supported_encodings": ["cdr", "json"]}
         try:
             self.server = fg.start_server(name="pivotrig", host=HOST, port=port,
                                           capabilities=caps, context=self.context, **kw)
@@ -237,7 +242,9 @@ class FirmwareView:
         self._t_us = 0  # the firmware's time, from its last PIVOT_STATUS
         self._stop = threading.Event()
         self.drives = drive
-        self.server = LiveServer(port, listener=self if drive else None)
+        self._acks: dict[int, tuple[int, int]] = {}  # command -> (answers so far, result)
+        self.server = LiveServer(port, listener=self if drive else None,
+                                 services=self._services() if drive else None)
         try:
             self.link = MavLink(mav_url, signing_key=signing_key)
         except BaseException:
@@ -304,6 +311,10 @@ class FirmwareView:
             rec.add_statustext(self._t_us, m.severity, text.rstrip("\x00"))
         elif t == "COMMAND_ACK":
             rec.add_ack(self._t_us, m.command, m.result)
+            with self._cv:
+                n = self._acks.get(m.command, (0, 0))[0]
+                self._acks[m.command] = (n + 1, int(m.result))
+                self._cv.notify_all()
         elif t == "PARAM_VALUE":
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
             name = name.rstrip("\x00")
@@ -384,6 +395,35 @@ class FirmwareView:
                                      self.PARAM_TIMEOUT_S):
                 return None
             return self._params[name][0]
+
+    # -- services ------------------------------------------------------------
+    def _services(self) -> list[Any]:
+        """clear_faults and calibrate: COMMAND_LONG, answered with the COMMAND_ACK
+        ({"command", "result", "accepted"}; a calibration's verdict follows on
+        /diagnostics as the firmware's STATUSTEXT)."""
+        sdk()  # a RigError naming the extra when it is missing
+        from foxglove.websocket import Service, ServiceSchema  # the 'live' extra
+
+        def call(command: int, *params: float) -> Any:
+            return lambda _request: self._command(command, *params)
+
+        schema = ServiceSchema(name="pivotrig/command")
+        return [Service(name="clear_faults", schema=schema,
+                        handler=call(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)),
+                Service(name="calibrate", schema=schema,
+                        handler=call(mav.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, CAL_PARAM5))]
+
+    def _command(self, command: int, *params: float) -> bytes:
+        with self._cv:
+            seen = self._acks.get(command, (0, 0))[0]
+        self._send(self.link.command_long, command, *params)
+        with self._cv:
+            if not self._cv.wait_for(lambda: self._acks.get(command, (0, 0))[0] > seen,
+                                     self.PARAM_TIMEOUT_S):
+                raise RigError(f"command {command}: no COMMAND_ACK from the firmware")
+            result = self._acks[command][1]
+        return json.dumps({"command": command, "result": result,
+                           "accepted": result == mav.MAV_RESULT_ACCEPTED}).encode()
 
     def _refused(self, text: str) -> None:
         self.server.server.publish_status(f"parameter {text}", sdk().StatusLevel.Warning)

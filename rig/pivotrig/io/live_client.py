@@ -40,6 +40,8 @@ class LiveClient:
         self.texts: list[dict] = []
         self._subs: dict[int, str] = {}
         self._stalled = threading.Event()
+        self.services: dict[str, int] = {}  # name -> id
+        self.responses: dict[int, bytes] = {}  # call id -> payload
         self.ws = self._connect(connect_timeout)
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -74,6 +76,9 @@ class LiveClient:
                     self.messages.append((self._subs[sub], t_ns, bytes(frame[13:])))
                 elif frame[0] == 0x02:  # time: u64
                     self.times.append(struct.unpack_from("<Q", frame, 1)[0])
+                elif frame[0] == 0x03:  # service call response
+                    service, call, n = struct.unpack_from("<III", frame, 1)
+                    self.responses[call] = bytes(frame[13 + n:])
         except (self._closed, OSError):
             return  # the server went away: the run ended
 
@@ -91,6 +96,8 @@ class LiveClient:
                     subs.append({"id": sub_id, "channelId": ch["id"]})
             if subs:
                 self.send({"op": "subscribe", "subscriptions": subs})
+        elif op == "advertiseServices":
+            self.services.update({sv["name"]: sv["id"] for sv in msg["services"]})
         else:
             self.texts.append(msg)
 
@@ -143,3 +150,20 @@ class LiveClient:
                           "parameters": [{"name": k, "value": v} for k, v in values.items()]},
                          timeout)
         return None if m is None else {p["name"]: p.get("value") for p in m["parameters"]}
+
+    def call_service(self, name: str, payload: bytes = b"{}", encoding: str = "json",
+                     timeout: float = 5.0) -> bytes | str | None:
+        """The response payload, a serviceCallFailure's message (str), or None."""
+        call = len(self.responses) + 1000 + int(time.monotonic_ns() % 1000)
+        enc = encoding.encode()
+        self.ws.send(struct.pack("<BIII", 0x02, self.services[name], call, len(enc)) + enc
+                     + payload)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if call in self.responses:
+                return self.responses.pop(call)
+            for m in list(self.texts):
+                if m.get("op") == "serviceCallFailure" and m.get("callId") == call:
+                    return str(m.get("message"))
+            time.sleep(0.01)
+        return None

@@ -16,10 +16,9 @@ from typing import Any
 from pivotrig.errors import RigError
 from pivotrig.io.mavlink import MavLink, read_param, set_param
 from pivotrig.io.scenario import PlantConfig
-from pivotrig.protocol import mav
+from pivotrig.protocol import CAL_PARAM5, mav
 from pivotrig.sim.plant import Plant
 
-CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION slot of the pot-offset calibration
 # Fixed phases of the firmware's run besides CAL_TIME_MS (calibrate.h): settle 0.5 s,
 # move out 0.12 s, pause 0.1 s, measure 0.1 s, move back 0.12 s, rest 0.2 s.
 FIXED_PHASES_S = 1.14
