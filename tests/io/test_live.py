@@ -320,3 +320,14 @@ def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack():
                 break
             time.sleep(0.02)
         assert "command 31100 result 0" in acks, acks
+
+
+@pytest.mark.parametrize("flags,says", [
+    (["--live-pace", "2"], "--live-pace needs --live"),
+    (["--live", "8765", "--live-pace", "0"], "--live-pace 0: expected a factor > 0"),
+    (["--live", "70000"], "--live 70000: expected a TCP port 0..65535"),
+])
+def test_bad_live_flags_are_one_line_exit_2(tmp_path, flags, says):
+    r = subprocess.run(PIVOTRIG + ["run", str(SCENARIO), "--out", str(tmp_path / "o"), *flags],
+                       capture_output=True, text=True, timeout=60, check=False)
+    assert r.returncode == 2 and r.stderr.strip() == f"pivotrig: error: {says}", r.stderr
