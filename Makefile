@@ -94,7 +94,7 @@ fuzz: $(BUILD)/.deps $(VENV)/.stamp
 # the benchmarks' own tools (universalmutator for bench/mutation); not part of make test
 bench-deps: $(VENV)/.bench-stamp
 $(VENV)/.bench-stamp: $(VENV)/.stamp pyproject.toml
-	$(VPY) -m pip install -q -e '.[test,bench]'
+	$(VPY) -m pip install -q -e '.[test,live,bench]'
 	@touch $@
 
 # mutation testing of firmware/core/ (MUTANTS=N, SEED=, REF=): minutes to hours
