@@ -13,7 +13,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -209,9 +209,12 @@ def record(out_dir: str | Path, mavlink_port: int = 5760, scenario: str | None =
            duration_s: float | None = None,
            on_ready: Callable[[SitlProcess, TlogRecorder, FirmwareConfig], None] | None = None,
            rt: RtConfig | None = None, signing_key: bytes | None = None,
-           on_start: Callable[[Any], None] | None = None) -> Recording:
+           on_start: Callable[[Any], None] | None = None,
+           around: Callable[[SitlProcess, RealtimePlant], AbstractContextManager[Any]]
+           | None = None) -> Recording:
     """Real-time SITL + plant, with a recording proxy where the ground station connects;
-    DIR/session.tlog and DIR/session.json, in place only when the recording reads back."""
+    DIR/session.tlog and DIR/session.json, in place only when the recording reads back.
+    around(proc, plant): a context held while the plant runs (a live view)."""
     out = Path(out_dir)
     with atomic_dir(out, "record") as staging:
         tlog = staging / "session.tlog"
@@ -220,7 +223,8 @@ def record(out_dir: str | Path, mavlink_port: int = 5760, scenario: str | None =
                 TlogRecorder(proc.mavlink_url, tlog, mavlink_port) as rec:
             if on_ready is not None:
                 on_ready(proc, rec, fw)
-            run_until_stopped(plant_rt, duration_s, on_start)
+            with around(proc, plant_rt) if around is not None else nullcontext():
+                run_until_stopped(plant_rt, duration_s, on_start)
         session = load_session(tlog)  # an empty or unreadable recording is an error
         write_json(staging / "session.json", {
             "frames": rec.frames, "manual_control": rec.manual_control,
