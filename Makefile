@@ -14,7 +14,19 @@ APT_PKGS := cmake gcc make valgrind gcc-arm-none-eabi libnewlib-arm-none-eabi qe
 BENCH_SCENARIO ?= scenarios/crab_steps.yaml
 BENCH_OUT ?= out/bench
 
-.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz bench benchmarks clean lint
+# JUnit XML of the pytest runs; SHARD=K/N runs the K-th of N shards (pivotrig.ci).
+JUNIT := out/junit
+SHARD ?=
+DURATIONS := .test_durations
+PYTEST_SHARD := $(if $(SHARD),--pivotrig-shard $(SHARD) --durations-path $(DURATIONS))
+# PIVOTRIG_OUT=DIR: scenario and session items write their outputs there (default: pytest's tmp)
+PIVOTRIG_OUT ?=
+PYTEST_SHARD += $(if $(PIVOTRIG_OUT),--pivotrig-out $(PIVOTRIG_OUT))
+# a shard may hold no real-time item (or, with many shards, nothing else): pytest's exit 5
+NO_TESTS_OK := $(if $(SHARD),|| [ $$? = 5 ])
+
+.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz fuzz-build \
+  durations bench benchmarks clean lint
 
 all: venv gen firmware
 
@@ -58,40 +70,53 @@ firmware-m4: $(BUILD)/.deps $(VENV)/.stamp
 bench: all
 	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
 
-test: all firmware-m4 test-c test-py test-realtime fuzz
+# The C unit tests and the fuzzers are pytest items (tests/firmware/), so that one split
+# shards all of it and every result is in $(JUNIT)/.
+test: all firmware-m4 fuzz-build test-py test-realtime
 
 test-c: firmware
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
 
-test-py: all
-	$(VPY) -m pytest -n $(JOBS) -q -m "not realtime"
+test-py: all fuzz-build
+	$(VPY) -m pytest -n $(JOBS) -q -m "not realtime" $(PYTEST_SHARD) --junitxml=$(JUNIT)/pytest.xml $(NO_TESTS_OK)
 
 # real-time runs measure their own deadlines: alone, not beside the xdist workers
 test-realtime: all
-	$(VPY) -m pytest -q -m realtime
+	$(VPY) -m pytest -q -m realtime $(PYTEST_SHARD) --junitxml=$(JUNIT)/realtime.xml $(NO_TESTS_OK)
+
+# Measure every item's duration (pytest-split) into $(DURATIONS), which is committed: the
+# shards are split by it. The first run drops items that no longer exist.
+durations: all firmware-m4 fuzz-build
+	$(VPY) -m pytest -n $(JOBS) -q -m "not realtime" --store-durations --clean-durations --durations-path $(DURATIONS)
+	$(VPY) -m pytest -q -m realtime --store-durations --durations-path $(DURATIONS)
 
 # libFuzzer (clang, ASan + UBSan) on the MAVLink input path and the CAN handler,
 # FUZZ_SECONDS each, from the committed corpus; any finding fails.
 FUZZ_SECONDS ?= 30
+export FUZZ_SECONDS
 FUZZ_BUILD := build-fuzz
-fuzz: $(BUILD)/.deps $(VENV)/.stamp
+# (the runs themselves are tests/firmware/test_fuzz.py, part of test-py)
+fuzz-build: $(BUILD)/.deps $(VENV)/.stamp gen
 	@test -f $(FUZZ_BUILD)/CMakeCache.txt || CC=clang cmake -S firmware -B $(FUZZ_BUILD) -DPIVOT_FUZZ=ON -DPIVOT_PYTHON=$(abspath $(VPY)) > /dev/null
 	cmake --build $(FUZZ_BUILD) -j$(JOBS) --target fuzz_mavlink fuzz_can
-	@for t in mavlink can; do \
-	  work=$$(mktemp -d); \
-	  echo "fuzz_$$t: $(FUZZ_SECONDS) s"; \
-	  $(FUZZ_BUILD)/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 -artifact_prefix=$(FUZZ_BUILD)/ \
-	    $$work firmware/tests/fuzz/corpus_$$t > $(FUZZ_BUILD)/fuzz_$$t.log 2>&1 \
-	    || { tail -40 $(FUZZ_BUILD)/fuzz_$$t.log; rm -rf $$work; exit 1; }; \
-	  grep -E "stat::number_of_executed_units|Done" $(FUZZ_BUILD)/fuzz_$$t.log | tail -2; \
-	  rm -rf $$work; \
-	done
+
+fuzz: fuzz-build
+	$(VPY) -m pytest -q -m fuzz tests/firmware/test_fuzz.py
 
 benchmarks: all
 	@for b in bench/*; do [ -x "$$b" ] && echo "== $$b" && "$$b"; done
 
-lint: venv
+# actionlint (a Go tool) checks the CI workflow; built from the Go module proxy at a pinned
+# version into .tools/ on first use.
+ACTIONLINT_VERSION := v1.7.12
+GO ?= $(or $(shell command -v go),/usr/local/go/bin/go)
+TOOLS := .tools
+$(TOOLS)/actionlint:
+	GOBIN=$(abspath $(TOOLS)) $(GO) install github.com/rhysd/actionlint/cmd/actionlint@$(ACTIONLINT_VERSION)
+
+lint: venv $(TOOLS)/actionlint
 	$(VENV)/bin/ruff check rig tests bench
+	$(TOOLS)/actionlint .github/workflows/ci.yml
 
 clean:
 	rm -rf $(BUILD) $(BUILD_M4) $(GEN_PY) out

@@ -40,6 +40,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                 help="output folder of scenario and session items (default: pytest's tmp)")
     g.addoption("--pivotrig-firmware", metavar="BIN",
                 help="pivot-sitl binary (default: $PIVOT_SITL, else build/bin/pivot-sitl)")
+    g.addoption("--pivotrig-shard", metavar="K/N",
+                help="run only the K-th of N shards, split by pytest-split's stored durations "
+                     "(--durations-path); the realtime items stay together (pivotrig.ci)")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -68,10 +71,13 @@ def _sim_seconds(item: pytest.Item) -> float | None:
     return seconds if math.isfinite(seconds) else None
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Under pytest-xdist, hand out the pivotrig items longest first (then the rest in
-    their order): the classic longest-processing-time rule, so the workers finish
-    together instead of one running a 150 s session while the other idles."""
+    """--pivotrig-shard first (see _select_shard). Then, under pytest-xdist, hand out the
+    pivotrig items longest first (then the rest in their order): the classic
+    longest-processing-time rule, so the workers finish together instead of one running
+    a 150 s session while the other idles."""
+    _select_shard(config, items)
     if not os.environ.get("PYTEST_XDIST_WORKER"):  # only xdist workers collect there
         return
     known = [(s, i) for i, s in enumerate(_sim_seconds(it) for it in items) if s is not None]
@@ -80,6 +86,36 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     first = [items[i] for _s, i in sorted(known, key=lambda k: (-k[0], k[1]))]
     chosen = {i for _s, i in known}
     items[:] = first + [it for i, it in enumerate(items) if i not in chosen]
+
+
+def _select_shard(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """--pivotrig-shard K/N: keep the K-th shard's items. Before -m deselects any (the
+    hook runs first), so that every run of a shard (the xdist part, the real-time part)
+    plans over the same items."""
+    text = config.getoption("--pivotrig-shard")
+    if not text:
+        return
+    from . import ci
+
+    try:
+        k, n = ci.parse_shard(text)
+        durations = ci.load_durations(Path(config.getoption("durations_path")))
+    except (ValueError, TypeError) as e:
+        raise pytest.UsageError(f"--pivotrig-shard: {e}") from None
+    keep = ci.shard_items(items, [it.get_closest_marker("realtime") is not None
+                                  for it in items], durations, k, n)
+    config.hook.pytest_deselected(items=[it for it in items if it.nodeid not in keep])
+    items[:] = [it for it in items if it.nodeid in keep]
+
+
+def _record_figures(item: pytest.Item, out: Path, plot: Path) -> None:
+    """The run's key figures and where to look, as JUnit properties of the item."""
+    from .ci import item_figures
+
+    for key, value in item_figures(out).items():
+        item.user_properties.append((key, value))
+    item.user_properties += [("bag", str(out / "bag")), ("plot", str(plot)),
+                             ("report", str(out / "report.json"))]
 
 
 def _under_scenarios(path: Path) -> bool:
@@ -168,6 +204,7 @@ class ScenarioItem(_Item):
         out = _out_dir(self, self.name)
         _result, rep = run_scenario(scn, out, progress=False, binary=_firmware(self.config))
         assert rep is not None
+        _record_figures(self, out, out / "report.png")
         if not rep.get("passed"):
             lines = [f"scenario {scn.name} ({self.target}): FAIL"]
             for e in rep.get("expectations", []):
@@ -198,6 +235,7 @@ class SessionItem(_Item):
                      **{k: v for k, v in opts.items() if v is not None})
         cmp = res.comparison
         assert cmp is not None
+        _record_figures(self, out, out / "compare.png")
         if not cmp["passed"]:
             lines = [(f"session {self.name} ({self.target}) vs baseline {baseline}: "
                       f"{cmp['verdict']}")]
