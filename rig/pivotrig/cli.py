@@ -164,6 +164,14 @@ def sched_summary(sched: dict) -> str:
     return Obtained(**sched).summary()
 
 
+def can_log_arg(path: str | None):  # -> a context manager giving a CanLog or None
+    import contextlib
+
+    from .canlog import CanLog
+
+    return CanLog(path) if path else contextlib.nullcontext()
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_scenario
     from .scenario import load_scenario
@@ -172,10 +180,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     key = signing_key_arg(args.signing_key)
     if args.realtime or args.target == "board":
+        if args.can_log:
+            raise RigError("--can-log records lockstep runs; a real-time run does not yet")
         return cmd_run_realtime(args, scn, out, key)
-    result, rep = run_scenario(scn, out, progress=not args.no_progress, binary=args.firmware,
-                               on_firmware_loss=args.on_firmware_loss, signing_key=key,
-                               target=args.target)
+    with can_log_arg(args.can_log) as can_log:
+        result, rep = run_scenario(scn, out, progress=not args.no_progress,
+                                   binary=args.firmware, on_firmware_loss=args.on_firmware_loss,
+                                   signing_key=key, target=args.target, can_log=can_log)
     assert rep is not None
     sim_s = scn.duration_s
     rep_run = rep.get("run", {})
@@ -286,6 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl), or "
                    "with --target qemu the M4 ELF (default: build-m4/pivot-m4.elf)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--can-log", metavar="FILE", help="write every CAN frame, both ways, in "
+                   "firmware time (python-can Logger: .asc, .blf, .log candump, .csv)")
     r.add_argument("--on-firmware-loss", choices=("abort", "restart"),
                    help="when the firmware dies mid-run: abort or restart it and go on "
                    "(default: the scenario's on_firmware_loss, else abort)")

@@ -319,7 +319,7 @@ class LockstepRun:
     def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
                  target: FirmwareTarget, progress: bool = True, label: str = "",
                  on_firmware_loss: str = "abort", signing_key: bytes | None = None,
-                 telemetry_hz: int | None = None) -> None:
+                 telemetry_hz: int | None = None, can_log: Any = None) -> None:
         if on_firmware_loss not in ("abort", "restart"):
             raise ValueError(f"on_firmware_loss must be abort or restart, got {on_firmware_loss!r}")
         self.on_firmware_loss = on_firmware_loss
@@ -354,6 +354,7 @@ class LockstepRun:
         self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
+        self.can_log = can_log  # a canlog.CanLog: every frame both ways (--can-log)
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -568,10 +569,12 @@ class LockstepRun:
 
     def _exchange(self, wire: bytes) -> tuple[bytes, bytes]:
         """One tick on CAN: send, then the firmware's STEER_CMD and DRIVE_CMD."""
-        bus = self.bus
+        bus, log = self.bus, self.can_log
         assert bus is not None
         try:
             bus.send_many(wire)
+            if log is not None:
+                log.sent_wire(self._t_us, wire)
             got_s = got_d = None
             while got_s is None or got_d is None:
                 fr = bus.recv_raw(REPLY_TIMEOUT_S, SPIN_S)
@@ -579,6 +582,8 @@ class LockstepRun:
                     self.target.wait_exit(0.5)
                     raise FirmwareLost("no answer to the tick")
                 fid, data = fr
+                if log is not None:
+                    log.received(self._t_us, fid, data)
                 if fid == STEER_ID:
                     got_s = data
                 elif fid == DRIVE_ID:
@@ -745,10 +750,11 @@ def _json_default(o: Any) -> Any:
 def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress: bool = True,
                  binary: str | None = None, on_firmware_loss: str | None = None,
                  signing_key: bytes | None = None, params_file: str | None = None,
-                 target: FirmwareTarget | QemuTarget | str | None = None
-                 ) -> tuple[RunResult, dict[str, Any] | None]:
+                 target: FirmwareTarget | QemuTarget | str | None = None,
+                 can_log: Any = None) -> tuple[RunResult, dict[str, Any] | None]:
     """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
-    default pivot-sitl); write outputs if out_dir."""
+    default pivot-sitl); write outputs if out_dir; every CAN frame to can_log (a
+    canlog.CanLog) if given."""
     from . import report
 
     if target is None or isinstance(target, str):
@@ -757,7 +763,7 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
     run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name,
                       on_firmware_loss=on_firmware_loss or scn.on_firmware_loss,
-                      signing_key=signing_key)
+                      signing_key=signing_key, can_log=can_log)
     with gc_paused():  # the run and its outputs
         result = run.run()
         result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
