@@ -25,17 +25,52 @@ def _pytest(*args: str, cwd: Path = REPO, timeout: float = 300) -> subprocess.Co
                           check=False)
 
 
-def _collected(*args: str) -> list[str]:
-    r = _pytest("--collect-only", "-q", *args)
-    assert r.returncode in (0, 5), r.stdout[-3000:] + r.stderr[-3000:]
-    return [ln for ln in r.stdout.splitlines() if "::" in ln and not ln.startswith(" ")]
+COLLECT = """
+import json, sys
+import pytest
+
+class Dump:
+    def __init__(self):
+        self.items = []
+    def pytest_collection_finish(self, session):
+        self.items = [(i.nodeid, i.get_closest_marker("realtime") is not None)
+                      for i in session.items]
+
+out = {}
+for name, args in json.loads(sys.argv[1]).items():
+    dump = Dump()
+    code = pytest.main(["--collect-only", "-q", "-p", "no:cacheprovider", *args], plugins=[dump])
+    out[name] = {"code": int(code), "items": dump.items}
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _collect_runs(runs: dict[str, list[str]]) -> dict[str, list[tuple[str, bool]]]:
+    """Collect (only) the suite once per entry of runs (name -> pytest arguments), all in
+    one subprocess: (nodeid, marked realtime) of the items each selects."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
+    r = subprocess.run([sys.executable, "-c", COLLECT, json.dumps(runs)], cwd=REPO,
+                       capture_output=True, text=True, timeout=600, env=env, check=False)
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")), None)
+    assert line, r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads(line.removeprefix("RESULT "))
+    for name, res in out.items():
+        assert res["code"] in (0, 5), (name, r.stdout[-3000:])
+    return {name: [tuple(i) for i in res["items"]] for name, res in out.items()}
 
 
 @pytest.fixture(scope="module")
-def suite() -> tuple[list[str], set[str]]:
+def collected() -> dict[str, list[tuple[str, bool]]]:
+    shard = ["--durations-path", str(DURATIONS)]
+    return _collect_runs({"all": [], **{f"{k}/3": ["--pivotrig-shard", f"{k}/3", *shard]
+                                        for k in (1, 2, 3)}})
+
+
+@pytest.fixture(scope="module")
+def suite(collected) -> tuple[list[str], set[str]]:
     """Every item of the suite in collection order, and the real-time ones."""
-    items = _collected()
-    realtime = set(_collected("-m", "realtime"))
+    items = [i for i, _rt in collected["all"]]
+    realtime = {i for i, rt in collected["all"] if rt}
     assert len(items) > 50 and realtime and realtime < set(items)
     return items, realtime
 
@@ -73,12 +108,11 @@ def test_split_covers_everything_once_and_balances(suite, n: int) -> None:
                                          f"{total / n:.0f} s")
 
 
-def test_plugin_selects_the_planned_shards(suite) -> None:
+def test_plugin_selects_the_planned_shards(suite, collected) -> None:
     """--pivotrig-shard K/N through pytest itself: the three shards of N=3 are disjoint,
     together the suite, and one of them holds the real-time group."""
     items, realtime = suite
-    shards = [_collected("--pivotrig-shard", f"{k}/3", "--durations-path", str(DURATIONS))
-              for k in (1, 2, 3)]
+    shards = [[i for i, _rt in collected[f"{k}/3"]] for k in (1, 2, 3)]
     assert sorted(i for s in shards for i in s) == sorted(items)
     assert sorted(len(realtime & set(s)) for s in shards) == [0, 0, len(realtime)]
 
@@ -135,7 +169,7 @@ def test_junit_of_a_real_run(tmp_path: Path, sitl_binary: Path) -> None:
     rows = ci.merge_junit([xml, xml], tmp_path / "merged.xml")
     assert len(rows) == 4 and sum(r.verdict == "failed" for r in rows) == 2
     table = ci.summary_markdown(rows)
-    assert "turn_bad" in table and "❌ FAIL" in table and "✅ pass" in table
+    assert "turn_bad" in table and "❌ FAIL" in table and "✅ pass" in table, table
     row = next(r for r in rows if r.item.endswith("turn_ok"))
     assert f"| {row.properties['max_abs_angle_deg']} |" in table
     assert ci.failed_outputs(rows) == {next(r.item for r in rows if "turn_bad" in r.item):

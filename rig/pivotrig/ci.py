@@ -177,7 +177,7 @@ class Row:
 
 def merge_junit(files: Sequence[Path], merged: Path | None = None) -> list[Row]:
     """The shards' JUnit files merged (junitparser), one row per test case."""
-    from junitparser import Error, Failure, JUnitXml, Skipped
+    from junitparser import Error, Failure, JUnitXml, Properties, Property, Skipped
 
     if not files:
         raise ValueError("no JUnit files given")
@@ -197,12 +197,12 @@ def merge_junit(files: Sequence[Path], merged: Path | None = None) -> list[Row]:
             for r in case.result:
                 if isinstance(r, (Failure, Error)):
                     verdict = "failed" if isinstance(r, Failure) else "error"
-                    message = r.message or ""
+                    message = r.text or r.message or ""  # text: the whole report
                     break
                 if isinstance(r, Skipped):
                     verdict = "skipped"
-            props = {p.name: p.value for p in case.properties()} if hasattr(
-                case, "properties") else {}
+            props = {p.name: p.value for ps in case.iterchildren(Properties)
+                     for p in ps.iterchildren(Property)}
             name = f"{case.classname}::{case.name}" if case.classname else case.name
             rows.append(Row(name, verdict, props, message))
     return rows
@@ -210,7 +210,7 @@ def merge_junit(files: Sequence[Path], merged: Path | None = None) -> list[Row]:
 
 _MARK = {"passed": "✅ pass", "failed": "❌ FAIL", "error": "💥 error", "skipped": "⏭ skip"}
 _HEAD = {"tracking_rms_deg": "tracking RMS °", "settle_s": "settle s",
-         "max_abs_angle_deg": "max |angle| °", "filter_rms_deg": "filter RMS °",
+         "max_abs_angle_deg": "max \\|angle\\| °", "filter_rms_deg": "filter RMS °",
          "first_divergence_s": "first divergence s", "worst_deviation": "worst dev ×tol"}
 
 

@@ -46,6 +46,13 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # pytest-split's --store-durations writes the file at the end of every session;
+        # an xdist worker's holds only its own items and may land after the controller's
+        # (the whole run). Only the controller writes it.
+        split_cache = config.pluginmanager.get_plugin("pytestsplitcacheplugin")
+        if split_cache is not None:
+            config.pluginmanager.unregister(split_cache)
     config.addinivalue_line("markers", "scenario: a scenario YAML or recorded session "
                             "collected by the pivotrig plugin")
     config.addinivalue_line("markers", "sitl: needs the built pivot-sitl firmware")
