@@ -50,10 +50,14 @@ $(VENV)/.stamp: pyproject.toml
 	@touch $@
 
 # --- code generated from protocol/ ----------------------------------------------
-gen: $(GEN_PY)/pivot_mavlink.py
+# The package's copies (shipped as package data, so pivotrig installs as a wheel); git
+# ignores $(GEN_PY): protocol/ stays the one source.
+gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc
 $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
 	$(VPY) -m compileall -q $(GEN_PY)
+$(GEN_PY)/pivot.dbc: protocol/pivot.dbc $(GEN_PY)/pivot_mavlink.py
+	cp protocol/pivot.dbc $@
 
 # --- firmware (CMake) -------------------------------------------------------------
 firmware: $(BUILD)/.deps $(VENV)/.stamp
@@ -71,8 +75,9 @@ bench: all
 	$(VENV)/bin/pivotrig run $(BENCH_SCENARIO) --out $(BENCH_OUT)
 
 # The C unit tests and the fuzzers are pytest items (tests/firmware/), so that one split
-# shards all of it and every result is in $(JUNIT)/.
-test: all firmware-m4 fuzz-build test-py test-realtime
+# shards all of it and every result is in $(JUNIT)/. A shard leaves lint out: CI lints
+# once, in a job of its own.
+test: all firmware-m4 $(if $(SHARD),,lint) fuzz-build test-py test-realtime
 
 test-c: firmware
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)

@@ -18,11 +18,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
-from pivotrig.link import MavLink
-from pivotrig.protocol import mav
-from pivotrig.realtime import read_param
-from pivotrig.sitl import SitlProcess
 from test_params_sitl import _expect, mavproxy  # the MAVProxy driver of the params tests
+
+from pivotrig.io.mavlink import MavLink, read_param
+from pivotrig.protocol import mav
+from pivotrig.run.sitl import SitlProcess
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
 REPO = Path(__file__).resolve().parent.parent

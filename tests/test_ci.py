@@ -12,6 +12,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+
 from pivotrig import ci
 
 REPO = Path(__file__).resolve().parent.parent

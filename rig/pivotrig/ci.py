@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
+import shutil
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -107,7 +109,7 @@ def plan(units: Sequence[Unit], durations: Mapping[str, float], n: int
          ) -> list[tuple[list[Unit], float]]:
     """N shards of the units (each once), with their estimated seconds, by pytest-split's
     least_duration algorithm."""
-    from pytest_split.algorithms import Algorithms
+    from pytest_split.algorithms import Algorithms  # a test-only package: when planning
 
     groups = Algorithms.least_duration.value(n, list(units), unit_durations(units, durations))
     return [(list(g.selected), float(g.duration)) for g in groups]
@@ -116,7 +118,7 @@ def plan(units: Sequence[Unit], durations: Mapping[str, float], n: int
 def shard_items(items: Sequence[_HasNodeid], realtime: Sequence[bool],
                 durations: Mapping[str, float], k: int, n: int) -> set[str]:
     """The nodeids of the items that shard K of N runs."""
-    units = units_of(zip((it.nodeid for it in items), realtime))
+    units = units_of(zip((it.nodeid for it in items), realtime, strict=True))
     chosen, _secs = plan(units, durations, n)[k - 1]
     return {m for u in chosen for m in u.members}
 
@@ -177,6 +179,7 @@ class Row:
 
 def merge_junit(files: Sequence[Path], merged: Path | None = None) -> list[Row]:
     """The shards' JUnit files merged (junitparser), one row per test case."""
+    # a test-only package (CI's summary job installs it alone): when merging
     from junitparser import Error, Failure, JUnitXml, Properties, Property, Skipped
 
     if not files:
@@ -252,9 +255,6 @@ def failed_outputs(rows: Sequence[Row]) -> dict[str, Path]:
 
 
 def _copy_outputs(found: Mapping[str, Path], dest: Path) -> None:
-    import re
-    import shutil
-
     for item, folder in found.items():
         if not folder.is_dir():
             print(f"pivotrig.ci: {item}: {folder} is missing", file=sys.stderr)

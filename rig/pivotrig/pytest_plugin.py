@@ -60,6 +60,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def _sim_seconds(item: pytest.Item) -> float | None:
     """How much simulated time the item runs, from its file (None: not known)."""
+    # start-up: pytest loads this plugin in every session; the rig on first use
     import yaml
 
     target = getattr(item, "target", None)
@@ -102,7 +103,7 @@ def _select_shard(config: pytest.Config, items: list[pytest.Item]) -> None:
     text = config.getoption("--pivotrig-shard")
     if not text:
         return
-    from . import ci
+    from . import ci  # only with --pivotrig-shard (pytest_split loads with it)
 
     try:
         k, n = ci.parse_shard(text)
@@ -117,7 +118,7 @@ def _select_shard(config: pytest.Config, items: list[pytest.Item]) -> None:
 
 def _record_figures(item: pytest.Item, out: Path, plot: Path) -> None:
     """The run's key figures and where to look, as JUnit properties of the item."""
-    from .ci import item_figures
+    from .ci import item_figures  # as the rig's other imports here: when an item runs
 
     for key, value in item_figures(out).items():
         item.user_properties.append((key, value))
@@ -159,7 +160,8 @@ class PivotrigFailure(Exception):
 
 
 def _firmware(config: pytest.Config) -> str:
-    from .protocol import REPO_DIR
+    # start-up: pytest loads this plugin in every session; the rig on first use
+    from pivotrig.protocol import REPO_DIR
 
     opt = config.getoption("--pivotrig-firmware")
     path = Path(opt or os.environ.get("PIVOT_SITL", REPO_DIR / "build" / "bin" / "pivot-sitl"))
@@ -190,7 +192,8 @@ class _Item(pytest.Item):
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
                      style: Any = None) -> str | Any:
-        from .errors import RigError
+        # start-up: pytest loads this plugin in every session; the rig on first use
+        from pivotrig.errors import RigError
 
         if isinstance(excinfo.value, PivotrigFailure):
             return str(excinfo.value)
@@ -204,8 +207,9 @@ class _Item(pytest.Item):
 
 class ScenarioItem(_Item):
     def runtest(self) -> None:
-        from .runner import run_scenario
-        from .scenario import load_scenario
+        # start-up: pytest loads this plugin in every session; the rig on first use
+        from pivotrig.io.scenario import load_scenario
+        from pivotrig.run.lockstep import run_scenario
 
         scn = load_scenario(self.target)
         out = _out_dir(self, self.name)
@@ -226,7 +230,8 @@ class SessionItem(_Item):
     kind = "session"
 
     def runtest(self) -> None:
-        from .replay import replay
+        # start-up: pytest loads this plugin in every session; the rig on first use
+        from pivotrig.replay import ReplayOptions, replay
 
         baseline = _baseline_of(self.target)
         assert baseline is not None
@@ -238,8 +243,9 @@ class SessionItem(_Item):
         except (OSError, ValueError):
             pass  # a baseline without report.json: the defaults
         out = _out_dir(self, self.name)
-        res = replay(self.target, out, baseline=baseline, binary=_firmware(self.config),
-                     **{k: v for k, v in opts.items() if v is not None})
+        res = replay(self.target, out, ReplayOptions(
+            baseline=baseline, binary=_firmware(self.config),
+            **{k: v for k, v in opts.items() if v is not None}))
         cmp = res.comparison
         assert cmp is not None
         _record_figures(self, out, out / "compare.png")

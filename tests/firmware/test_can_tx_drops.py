@@ -15,6 +15,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
+
 from pivotrig.protocol import mav
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]

@@ -31,7 +31,8 @@ def test_fuzz(target: str, tmp_path: Path) -> None:
         proc = subprocess.run([str(binary), f"-max_total_time={seconds}",
                                "-print_final_stats=1", f"-artifact_prefix={FUZZ_BUILD}/",
                                str(tmp_path), str(corpus)],
-                              stdout=out, stderr=subprocess.STDOUT, timeout=seconds + 300, check=False)
+                              stdout=out, stderr=subprocess.STDOUT, timeout=seconds + 300,
+                              check=False)
     text = log.read_text(errors="replace")
     assert proc.returncode == 0, (f"fuzz_{target}: exit {proc.returncode}, log {log}:\n"
                                   + "\n".join(text.splitlines()[-40:]))
