@@ -90,9 +90,10 @@ test-realtime: all
 	$(VPY) -m pytest -q -m realtime $(PYTEST_SHARD) --junitxml=$(JUNIT)/realtime.xml $(NO_TESTS_OK)
 
 # Measure every item's duration (pytest-split) into $(DURATIONS), which is committed: the
-# shards are split by it. The first run drops items that no longer exist.
+# shards are split by it. The first run drops items that no longer exist; a failing item
+# is measured all the same (and the run goes on to the real-time part).
 durations: all firmware-m4 fuzz-build
-	$(VPY) -m pytest -n $(JOBS) -q -m "not realtime" --store-durations --clean-durations --durations-path $(DURATIONS)
+	-$(VPY) -m pytest -n $(JOBS) -q -m "not realtime" --store-durations --clean-durations --durations-path $(DURATIONS)
 	$(VPY) -m pytest -q -m realtime --store-durations --durations-path $(DURATIONS)
 
 # libFuzzer (clang, ASan + UBSan) on the MAVLink input path and the CAN handler,
