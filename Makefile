@@ -26,7 +26,7 @@ PYTEST_SHARD += $(if $(PIVOTRIG_OUT),--pivotrig-out $(PIVOTRIG_OUT))
 NO_TESTS_OK := $(if $(SHARD),|| [ $$? = 5 ])
 
 .PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz fuzz-build \
-  durations bench benchmarks clean lint
+  durations bench bench-deps benchmarks mutation clean lint
 
 all: venv gen firmware
 
@@ -109,7 +109,17 @@ fuzz-build: $(BUILD)/.deps $(VENV)/.stamp gen
 fuzz: fuzz-build
 	$(VPY) -m pytest -q -m fuzz tests/firmware/test_fuzz.py
 
-benchmarks: all
+# the benchmarks' own tools (universalmutator for bench/mutation); not part of make test
+bench-deps: $(VENV)/.bench-stamp
+$(VENV)/.bench-stamp: $(VENV)/.stamp pyproject.toml
+	$(VPY) -m pip install -q -e '.[test,bench]'
+	@touch $@
+
+# mutation testing of firmware/core/ (MUTANTS=N, SEED=, REF=): minutes to hours
+mutation: all bench-deps
+	bench/mutation
+
+benchmarks: all bench-deps
 	@for b in bench/*; do [ -x "$$b" ] && echo "== $$b" && "$$b"; done
 
 # actionlint (a Go tool) checks the CI workflow; built from the Go module proxy at a pinned

@@ -84,11 +84,15 @@ def test_parse_shard() -> None:
 
 
 def test_durations_file_is_committed_and_covers_the_suite(suite) -> None:
+    """Most items have a measured duration. New ones count the mean until the next `make
+    durations` (pytest-split's rule), so adding a test does not break the suite; a file
+    that has fallen far behind does."""
     items, _rt = suite
     durations = ci.load_durations(DURATIONS)
     missing = [i for i in items if i not in durations]
-    assert not missing, f"{len(missing)} items without a duration (make durations): " \
-                        f"{missing[:5]}"
+    assert len(missing) <= 0.1 * len(items), (
+        f"{len(missing)} of {len(items)} items have no duration in {DURATIONS.name}: run "
+        f"`make durations` and commit it (e.g. {missing[:3]})")
 
 
 @pytest.mark.parametrize("n", [2, 3, 4])
