@@ -79,7 +79,7 @@ set(SAN_FLAGS "")
 if(PIVOT_SANITIZE)
   set(SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
 endif()
-file(GLOB C_TESTS ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_*.c)
+file(GLOB C_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_*.c)  # a new test file is built without a re-configure
 foreach(src ${C_TESTS})
   get_filename_component(tname ${src} NAME_WE)
   add_executable(${tname} ${src} ${CORE_SOURCES} ${GEN_DIR}/can/pivot_can.c tests/hal_stub.c)
