@@ -46,7 +46,7 @@ venv: $(VENV)/.stamp
 $(VENV)/.stamp: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e '.[test]'
+	$(VPY) -m pip install -q -e '.[test,live]'
 	@touch $@
 
 # --- code generated from protocol/ ----------------------------------------------
@@ -112,7 +112,7 @@ fuzz: fuzz-build
 # the benchmarks' own tools (universalmutator for bench/mutation); not part of make test
 bench-deps: $(VENV)/.bench-stamp
 $(VENV)/.bench-stamp: $(VENV)/.stamp pyproject.toml
-	$(VPY) -m pip install -q -e '.[test,bench]'
+	$(VPY) -m pip install -q -e '.[test,live,bench]'
 	@touch $@
 
 # mutation testing of firmware/core/ (MUTANTS=N, SEED=, REF=): minutes to hours

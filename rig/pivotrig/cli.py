@@ -7,6 +7,7 @@ import contextlib
 import signal
 import sys
 import threading
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,7 @@ from pivotrig.errors import RigError
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
 EXIT_TIMING = 3  # real time: the run's timing was not good enough for a verdict
+LIVE_PORT = 8765  # --live: the Foxglove WebSocket default
 
 
 def _print_report(rep: dict, out: Path) -> None:
@@ -86,6 +88,41 @@ def add_rt_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="real time: the SCHED_FIFO priority of the plant loop and the "
                    "firmware process (1..99, default 20)")
+
+
+def add_live_args(p: argparse.ArgumentParser, pace: bool = True) -> None:
+    """--live [PORT] (and --live-pace F on lockstep commands): io/live.py."""
+    p.add_argument("--live", nargs="?", type=int, const=LIVE_PORT, default=None,
+                   metavar="PORT", help="serve the run on a Foxglove WebSocket on 127.0.0.1 "
+                   f"(default port {LIVE_PORT}); needs the 'live' extra")
+    if pace:
+        p.add_argument("--live-pace", type=float, default=None, metavar="F",
+                       help="with --live: run the lockstep run at F x real time for watching "
+                       "(default: full speed, feed thinned)")
+
+
+def check_live_args(args: argparse.Namespace) -> None:
+    live, pace = getattr(args, "live", None), getattr(args, "live_pace", None)
+    if pace is not None and live is None:
+        raise RigError("--live-pace needs --live")
+    if pace is not None and not pace > 0:
+        raise RigError(f"--live-pace {pace:g}: expected a factor > 0")
+    if live is not None and not 0 <= live <= 65535:
+        raise RigError(f"--live {live}: expected a TCP port 0..65535")
+
+
+def live_view(args: argparse.Namespace, *view: Any) -> AbstractContextManager[Any]:
+    """The live view a command holds while it runs: with view = (MAVLink URL, plant,
+    signing key, drive) a FirmwareView (sitl, record), else the run's records (run,
+    replay); nothing without --live."""
+    if getattr(args, "live", None) is None:
+        return nullcontext()
+    # start-up: only --live loads the view (and the SDK)
+    from pivotrig.io.live import FirmwareView, serving
+
+    if view:
+        return FirmwareView(args.live, *view)
+    return serving(args.live, getattr(args, "live_pace", None))
 
 
 def rt_config(args: argparse.Namespace):  # -> rtsched.RtConfig
@@ -214,8 +251,9 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                   "sha256(PASSPHRASE))")
         print("  Ctrl-C stops")
         sys.stdout.flush()
-        run_until_stopped(rt, args.duration,
-                          on_start=lambda got: announce_sched(got, proc, rt_cfg))
+        with live_view(args, proc.mavlink_url, rt.plant, key, True):
+            run_until_stopped(rt, args.duration,
+                              on_start=lambda got: announce_sched(got, proc, rt_cfg))
     return 0
 
 
@@ -312,7 +350,9 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
                  args.duration, on_ready=ready, rt=rt_cfg, signing_key=key,
-                 on_start=lambda got: announce_sched(got, procs[0], rt_cfg))
+                 on_start=lambda got: announce_sched(got, procs[0], rt_cfg),
+                 around=lambda proc, rt: live_view(args, proc.mavlink_url, rt.plant, key,
+                                                   False))
     out = res.out_dir
     print(f"recorded {res.manual_control} MANUAL_CONTROL over {res.duration_s:.1f} s "
           f"({res.frames['gcs']} frames from the ground station, {res.frames['firmware']} "
@@ -348,6 +388,7 @@ def _add_replay_record(sub: Any) -> None:
                                                          COMPARED.items()))
     p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_live_args(p)
     p.set_defaults(func=cmd_replay)
 
     r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
@@ -362,7 +403,8 @@ def _add_replay_record(sub: Any) -> None:
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE) the "
                    "firmware is started with: the ground station must sign")
     add_rt_args(r)
-    r.set_defaults(func=cmd_record)
+    add_live_args(r, pace=False)
+    r.set_defaults(func=cmd_record, own_live_view=True)  # view only: the GCS records
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -396,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE); "
                    "the firmware is started with it and the rig signs")
     add_rt_args(r)
+    add_live_args(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sitl", help="firmware + plant in real time for a ground station")
@@ -410,7 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE): "
                    "the firmware accepts only signed MANUAL_CONTROL, COMMAND_LONG, PARAM_SET")
     add_rt_args(s)
-    s.set_defaults(func=cmd_sitl)
+    add_live_args(s, pace=False)
+    s.set_defaults(func=cmd_sitl, own_live_view=True)  # clients drive and tune
 
     _add_replay_record(sub)
 
@@ -434,7 +478,9 @@ def main(argv: list[str] | None = None) -> int:
 
         worker.start()  # its imports run while this process loads and runs
     try:
-        return int(args.func(args))
+        check_live_args(args)
+        with nullcontext() if getattr(args, "own_live_view", False) else live_view(args):
+            return int(args.func(args))
     except RigError as e:
         print(f"pivotrig: error: {e}", file=sys.stderr)
         return EXIT_ERROR
