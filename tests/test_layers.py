@@ -1,7 +1,7 @@
 """The rig package is layered: every import points down (docs/internals.md, "Layers").
 
 errors, protocol -> io/ -> sim/ -> report/ -> run/ -> replay, driver_model, cli,
-pytest_plugin. A module may import its own layer and the ones below, never one above,
+pytest_plugin, ci. A module may import its own layer and the ones below, never one above,
 and the imports inside a layer form no cycle. Function-local imports count too: moving
 an upward import into a function hides it from Python's import order, not from here.
 """
@@ -15,7 +15,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "rig" / "pivotrig"
 LAYERS = {"errors": 0, "protocol": 0, "_generated": 0, "io": 1, "sim": 2, "report": 3,
-          "run": 4, "replay": 5, "driver_model": 5, "cli": 5, "pytest_plugin": 5}
+          "run": 4, "replay": 5, "driver_model": 5, "cli": 5, "pytest_plugin": 5,
+          "ci": 5}
 
 
 def _modules() -> dict[str, Path]:
