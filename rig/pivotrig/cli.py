@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import signal
+import socket
 import sys
 import threading
 from contextlib import AbstractContextManager, nullcontext
@@ -265,27 +266,173 @@ def announce_sched(got, proc, cfg) -> None:
     print(f"  {got.summary()}", flush=True)
 
 
+def _wheel(text: str) -> int:
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k not in (1, 2, 3, 4):
+        raise argparse.ArgumentTypeError(f"a wheel is 1..4 (1 right-rear, 2 left-rear, "
+                                         f"3 left-front, 4 right-front), got {text!r}")
+    return k
+
+
+def _add_calibrate_args(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--url", default="tcp:127.0.0.1:5760",
+                   help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")
+    c.add_argument("--wheel", type=_wheel, action="append", metavar="K",
+                   help="calibrate only wheel K (repeatable); the others keep their offsets")
+    c.add_argument("--yes", action="store_true", help="no prompts (automation): do not wait for "
+                   "Enter, store an offset that moved more than --warn-delta")
+    v = c.add_mutually_exclusive_group()
+    v.add_argument("--verify", dest="verify", action="store_true", default=None,
+                   help="after storing, drive each pivot to 0, +-45, +-90 deg (wheels off the "
+                   "ground, drive held at 0) and judge it (default on a terminal)")
+    v.add_argument("--no-verify", dest="verify", action="store_false", help="skip the check drive")
+    c.add_argument("--save", metavar="FILE", help="write the stored offsets with sigma, noise, "
+                   "firmware version, time and robot name to this YAML file")
+    c.add_argument("--robot", default=socket.gethostname(),
+                   help="the robot's name for the records (default: this host's name)")
+    c.add_argument("--history", action="store_true", help="print the calibration history and "
+                   "plot each wheel's offset over time (--plot), then exit")
+    c.add_argument("--history-file", metavar="CSV", help="the history every calibration "
+                   "appends to (default $XDG_DATA_HOME/pivotrig/calibration_history.csv)")
+    c.add_argument("--plot", metavar="PNG", default="calibration_history.png",
+                   help="--history: the plot (default calibration_history.png)")
+    c.add_argument("--warn-delta", type=float, metavar="COUNTS",
+                   help="CAL_WARN_DELTA: flag an offset that moved more than this since the "
+                   "last stored one (default: run/calguide.py CAL_WARN_DELTA, 20 counts)")
+    c.add_argument("--settle-s", type=float, help="the pots must be still this long before "
+                   "sampling (default: run/calguide.py SETTLE_S, 1 s)")
+    c.add_argument("--cal-time-ms", type=int, help="set CAL_TIME_MS (sampling time) first")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware (64 hex digits "
+                   "or @FILE): the rig signs what it sends")
+
+
+def _add_params_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="offsets file written by `pivotrig calibrate --save`")
+    p.add_argument("--url", default="tcp:127.0.0.1:5760",
+                   help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware")
+
+
+def _history_file(args: argparse.Namespace) -> Path:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.calrecord import default_history_file
+
+    return Path(args.history_file) if args.history_file else default_history_file()
+
+
+def _calibration_history(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.calrecord import format_history, read_history
+    from pivotrig.report.plot import plot_calibration_history
+
+    path = _history_file(args)
+    rows = read_history(path, robot=None)
+    print(f"calibration history {path}:")
+    print(format_history(rows))
+    n = plot_calibration_history(rows, Path(args.plot))
+    print(f"plot: {args.plot} ({n} stored offsets)")
+    return 0
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     # start-up: a subcommand loads only what it runs
+    from pivotrig.io import calrecord as rec
     from pivotrig.io.mavlink import MavLink
-    from pivotrig.run.calibrate import calibrate, format_result
+    from pivotrig.run import calguide as guide
+    from pivotrig.run.board import firmware_version
+    from pivotrig.run.calibrate import calibrate
 
-    if not args.yes:
-        try:
-            input("align all four wheels straight, then press Enter (Ctrl-C cancels) ")
-        except EOFError:
-            raise RigError("calibrate: no operator input (stdin closed): use --yes to skip "
-                           "the prompt") from None
+    if args.history:
+        return _calibration_history(args)
+    settle_s = guide.SETTLE_S if args.settle_s is None else args.settle_s
+    warn_delta = guide.CAL_WARN_DELTA if args.warn_delta is None else args.warn_delta
+    wheels = sorted(set(args.wheel or (1, 2, 3, 4)))
+    hist_path = _history_file(args)
+    history = rec.read_history(hist_path, robot=args.robot)  # a bad file fails before all else
+    verify = sys.stdout.isatty() if args.verify is None else args.verify
     link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
-    progress = None if args.no_progress else Progress(sys.stdout)
     try:
-        res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
+        version = firmware_version(link)
+        old = guide.read_offsets(link)
+        named = ", ".join(map(str, wheels))
+        print(f"pivotrig calibrate: firmware {version} on {args.url}, wheel(s) {named}")
+        print(f"  align wheel(s) {named} straight; sampling starts once the pots are still "
+              f"for {settle_s:g} s" + ("" if args.yes else " after you press Enter"))
+        readout = None if args.no_progress else guide.Readout(sys.stdout, settle_s)
+        try:
+            guide.align(link, readout, wait_enter=not args.yes, settle_s=settle_s)
+        finally:
+            if readout is not None:
+                readout.close()
+        progress = None if args.no_progress else Progress(sys.stdout)
+        try:
+            res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
+        finally:
+            if progress is not None:
+                progress.close()
+        st = guide.apply_wheels(link, res, wheels, old)
+        flagged = guide.check_deltas(st, res, history, warn_delta)
+        for w in st.warnings:
+            print(f"WARNING: {w}")
+        if flagged and not args.yes and not guide.ask_yes("store anyway? [y/N] "):
+            guide.revert(link, st, flagged)
+            print(f"  wheel(s) {', '.join(map(str, flagged))}: old offsets put back")
+        print(guide.format_wheels(res, st))
+        when = rec.now_iso()
+        by = {w.wheel: w for w in res.wheels}
+        measured = [rec.Measured(k, by[k].offset_counts, by[k].sigma_counts,
+                                 by[k].noise_counts, by[k].verdict_text, st.stored.get(k, False))
+                    for k in wheels]
+        rec.append_history(hist_path, args.robot, when, version, measured)
+        print(f"  history: {hist_path}")
+        if args.save and st.all_stored:
+            rec.save_offsets(Path(args.save), rec.OffsetsRecord(args.robot, when, version,
+                                                                st.final, measured))
+            print(f"  saved: {args.save}")
+        elif args.save:
+            print(f"  not saved to {args.save}: nothing was stored")
+        rc = 0 if st.all_stored else EXIT_FAIL
+        if verify and st.all_stored and not args.yes and not guide.ask_yes(
+                "check drive next: each pivot turns to +-90 deg, the drive held at 0. Wheels "
+                "off the ground? [y/N] "):
+            print("  check drive skipped (run it later with the robot on blocks)")
+        elif verify and st.all_stored:
+            # start-up: a subcommand loads only what it runs
+            from pivotrig.run.calverify import format_verify, verify_drive
+
+            rep = verify_drive(link, progress=None if args.no_progress else print)
+            print(format_verify(rep))
+            if not rep.ok:
+                rc = EXIT_FAIL
+        return rc
     finally:
-        if progress is not None:
-            progress.close()
         link.close()
-    print(format_result(res))
-    return 0 if res.stored else EXIT_FAIL
+
+
+def cmd_params_load(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.calrecord import load_offsets
+    from pivotrig.io.mavlink import MavLink
+    from pivotrig.run.calguide import read_offsets, write_offsets
+
+    rec = load_offsets(Path(args.file))  # checked whole before anything is sent
+    link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
+    try:
+        write_offsets(link, rec.offsets)
+        back = read_offsets(link)
+    finally:
+        link.close()
+    bad = [p for p in rec.offsets if abs(back[p] - rec.offsets[p]) > 1e-3]
+    if bad:
+        raise RigError(f"{args.file}: read back differs for {', '.join(bad)}")
+    print(f"{args.file}: loaded offsets of {rec.robot} ({rec.time}, firmware "
+          f"{rec.firmware_version}) into {args.url}; read back: "
+          + ", ".join(f"{p} = {back[p]:+.2f}" for p in rec.offsets))
+    return 0
 
 
 def _tolerance_args(items: list[str] | None) -> dict[str, float] | None:
@@ -458,15 +605,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_replay_record(sub)
 
-    c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
-    c.add_argument("--url", default="tcp:127.0.0.1:5760",
-                   help="MAVLink link to the firmware (default tcp:127.0.0.1:5760)")
-    c.add_argument("--yes", action="store_true", help="skip the alignment prompt (automation)")
-    c.add_argument("--cal-time-ms", type=int, help="set CAL_TIME_MS (sampling time) first")
-    c.add_argument("--no-progress", action="store_true", help="no progress bar")
-    c.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware (64 hex digits "
-                   "or @FILE): the rig signs what it sends")
+    c = sub.add_parser("calibrate", help="calibrate the pot offsets (guided, per wheel, "
+                       "verified, kept on record)")
+    _add_calibrate_args(c)
     c.set_defaults(func=cmd_calibrate)
+
+    pa = sub.add_parser("params", help="firmware parameters: load an offsets file")
+    psub = pa.add_subparsers(dest="params_command", required=True)
+    pl = psub.add_parser("load", help="restore offsets saved by `pivotrig calibrate --save` "
+                         "(PARAM_SET, then read back)")
+    _add_params_args(pl)
+    pl.set_defaults(func=cmd_params_load)
     return p
 
 
