@@ -147,16 +147,17 @@ def can_lock_memory() -> bool:
     return resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY
 
 
-def set_rttime_limit(lower_hard: bool = False) -> str | None:
+def set_rttime_limit(pid: int = 0, lower_hard: bool = False) -> str | None:
     """Bound a real-time thread's CPU time between blocking calls: SIGXCPU (which ends
-    the process) after RTTIME_SOFT_US. ``lower_hard`` also sets the SIGKILL limit, for a
-    child about to exec (an unprivileged process could not raise it back)."""
+    the process) after RTTIME_SOFT_US. pid 0 is this process. ``lower_hard`` also sets the
+    SIGKILL limit, for a firmware process the rig started (this process keeps its own hard
+    limit: unprivileged, it could not raise it back). None, or why it was refused."""
     try:
-        _soft, hard = resource.getrlimit(resource.RLIMIT_RTTIME)
+        _soft, hard = resource.prlimit(pid, resource.RLIMIT_RTTIME)
         if lower_hard:
             hard = RTTIME_HARD_US if hard == resource.RLIM_INFINITY else min(hard, RTTIME_HARD_US)
         soft = RTTIME_SOFT_US if hard == resource.RLIM_INFINITY else min(RTTIME_SOFT_US, hard)
-        resource.setrlimit(resource.RLIMIT_RTTIME, (soft, hard))
+        resource.prlimit(pid, resource.RLIMIT_RTTIME, (soft, hard))
         return None
     except (ValueError, OSError) as e:
         return str(e)
@@ -260,12 +261,7 @@ def apply_to_process(pid: int, cfg: RtConfig) -> str | None:
     to connect when it is called, before it has started its vCPU threads."""
     if not cfg.enabled:
         return None
-    try:
-        _soft, hard = resource.prlimit(pid, resource.RLIMIT_RTTIME)
-        hard = RTTIME_HARD_US if hard == resource.RLIM_INFINITY else min(hard, RTTIME_HARD_US)
-        resource.prlimit(pid, resource.RLIMIT_RTTIME, (min(RTTIME_SOFT_US, hard), hard))
-    except (OSError, ValueError):
-        pass  # the guard of last resort: each loop still sleeps every tick
+    set_rttime_limit(pid, lower_hard=True)  # refused: each loop still sleeps every tick
     try:
         tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
     except OSError:
