@@ -52,10 +52,15 @@ $(VENV)/.stamp: pyproject.toml
 # --- code generated from protocol/ ----------------------------------------------
 # The package's copies (shipped as package data, so pivotrig installs as a wheel); git
 # ignores $(GEN_PY): protocol/ stays the one source.
-gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc
+gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc $(VENV)/.pivot-dialect
 $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
 	$(VPY) -m compileall -q $(GEN_PY)
+# the same module as pymavlink's own dialect `pivot`, so that pymavlink's tools in the venv
+# (mavlogdump.py --dialect pivot, MAVProxy's --dialect pivot) decode the rig's tlogs
+$(VENV)/.pivot-dialect: $(GEN_PY)/pivot_mavlink.py
+	$(VPY) -m compileall -q "$$($(VPY) protocol/gen.py pymavlink $(GEN_PY)/pivot_mavlink.py)"
+	@touch $@
 $(GEN_PY)/pivot.dbc: protocol/pivot.dbc $(GEN_PY)/pivot_mavlink.py
 	cp protocol/pivot.dbc $@
 

@@ -3,6 +3,11 @@
 
     gen.py c OUTDIR        MAVLink C headers -> OUTDIR/mavlink, cantools C -> OUTDIR/can
     gen.py python OUTDIR   the pymavlink dialect module -> OUTDIR/pivot_mavlink.py
+    gen.py pymavlink [MODULE]
+                           the dialect as pymavlink's own `pivot` (dialects/v20/pivot.py and
+                           pivot.xml in the installed pymavlink), so that its tools load it:
+                           mavlogdump.py --dialect pivot, mavproxy.py --dialect pivot;
+                           MODULE: an already generated pivot_mavlink.py to install
 
 The dialect includes common.xml; it is taken from the installed pymavlink,
 so the generated code always matches the pymavlink the rig runs with.
@@ -68,7 +73,28 @@ def gen_python(outdir: Path) -> None:
         shutil.copy(tmp_out, outdir / "pivot_mavlink.py")
 
 
+def install_pymavlink(module: Path | None) -> Path:
+    """pymavlink's tools load a dialect NAME as pymavlink.dialects.v20.NAME (MAVLink 2,
+    the default of mavlogdump and MAVProxy): the module and its XML go there."""
+    import pymavlink
+
+    dest = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    with tempfile.TemporaryDirectory() as t:
+        if module is None:
+            module = Path(t) / "pivot.py"
+            _mavgen("Python3", _staged_xml(Path(t)), module)
+        try:
+            shutil.copy(module, dest / "pivot.py")
+            shutil.copy(XML, dest / "pivot.xml")
+        except OSError as e:
+            sys.exit(f"gen.py: cannot install the pivot dialect into {dest}: {e}")
+    return dest / "pivot.py"
+
+
 def main(argv: list[str]) -> int:
+    if argv[1:2] == ["pymavlink"] and len(argv) in (2, 3):
+        print(install_pymavlink(Path(argv[2]) if len(argv) == 3 else None))
+        return 0
     if len(argv) != 3 or argv[1] not in ("c", "python"):
         print(__doc__, file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from __future__ import annotations
 import select
 import socket
 import time
+from collections.abc import Callable
 from typing import Any
 
 from pivotrig.errors import LinkError
@@ -114,6 +115,13 @@ class MavLink:
         self.rx_bad = 0
         self.seq_gaps = 0
         self._last_rx_seq: int | None = None
+        self._frames: list[tuple[int, bytes]] | None = None  # the run's tlog (log_frames)
+        self._clock_us: Callable[[], int] = lambda: 0
+
+    def log_frames(self, frames: list[tuple[int, bytes]], clock_us: Callable[[], int]) -> None:
+        """From now on every frame sent and every good frame received is appended to
+        frames as (clock_us(), the frame's bytes): a tlog both ways, as MAVProxy logs."""
+        self._frames, self._clock_us = frames, clock_us
 
     @staticmethod
     def _connect(url: str, host: str, port: int, timeout: float) -> socket.socket:
@@ -165,6 +173,8 @@ class MavLink:
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.write(buf)
+        if self._frames is not None:
+            self._frames.append((self._clock_us(), bytes(buf)))
         return self.last_seq
 
     def write(self, buf: bytes) -> None:
@@ -250,10 +260,14 @@ class MavLink:
             self.rx_bad += 1
             raise LinkError(f"{self.url}: bad MAVLink data: {e}") from e
         out = []
+        frames = self._frames
+        t_us = self._clock_us() if frames is not None else 0
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.rx_bad += 1
                 continue
+            if frames is not None:
+                frames.append((t_us, bytes(m.get_msgbuf())))
             self.rx_msgs += 1
             seq = m.get_seq()
             if self._last_rx_seq is not None and seq != (self._last_rx_seq + 1) & 0xFF:

@@ -11,6 +11,9 @@ pass tuples or fresh lists, a list mutated later would change the record):
 - joy: (time_us, x, y, r), as sent, note convention
 - statustext: (time_us, severity, text)
 - acks: (time_us, command, result)
+
+``mavlink`` holds every MAVLink frame both ways as (time_us, bytes), the run's
+``run.tlog`` (not a table: written as it is).
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ class RunRecord:
         self.joy: list[tuple[Any, ...]] = []
         self.statustext: list[tuple[Any, ...]] = []
         self.acks: list[tuple[Any, ...]] = []
+        self.mavlink: list[tuple[int, bytes]] = []  # MAVLink frames both ways -> run.tlog
         self.metadata: dict[str, Any] = dict(metadata or {})
 
     def add_telemetry(self, time_us: int, setpoint: Sequence[float], estimate: Sequence[float],

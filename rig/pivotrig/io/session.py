@@ -29,7 +29,7 @@ import json
 import math
 import struct
 from bisect import bisect_right
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,6 +41,7 @@ from pivotrig.io.bag import MODE_KEY, RUN_KEY
 from pivotrig.io.bag_read import bag_custom_data, open_topics
 from pivotrig.io.cdr import TYPESTORE, decode_joy_buttons
 from pivotrig.io.scenario import DriveInput, Event, FirmwareConfig, PlantConfig, PotDropout
+from pivotrig.io.tlog import write_frames
 from pivotrig.protocol import MODE_NAMES, MODES, mav
 
 if TYPE_CHECKING:
@@ -532,8 +533,11 @@ def write_tlog(path: str | Path, messages: Iterable[tuple[int, Any]],
                sysid: int = 255, compid: int = 190) -> None:
     """Write (unix_time_us, MAVLink message) pairs as a tlog (tests, the driver model)."""
     enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-    with open(path, "wb") as f:
+
+    def packets() -> Iterator[tuple[int, bytes]]:
         for t_us, msg in messages:
             buf = msg.pack(enc)
             enc.seq = (enc.seq + 1) % 256
-            f.write(struct.pack(">Q", int(t_us)) + buf)
+            yield int(t_us), buf
+
+    write_frames(path, packets())

@@ -15,6 +15,7 @@ from typing import Any
 from pivotrig.io import bag
 from pivotrig.io.bag import run_metadata
 from pivotrig.io.record import RunResult, json_default
+from pivotrig.io.tlog import write_frames
 from pivotrig.report import worker
 from pivotrig.sim.estimator import ideal_pots
 
@@ -43,7 +44,7 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
                   evaluate: Callable[[Any], dict[str, Any]], title: str,
                   finish: Callable[[Path, dict[str, Any]], None] | None = None
                   ) -> dict[str, Any]:
-    """Bag, report.json and report.png of a run into out_dir, atomically. finish(folder,
+    """Bag, run.tlog, report.json and report.png of a run into out_dir, atomically. finish(folder,
     report) adds to the folder and the report before report.json is written (once)."""
     with atomic_dir(out_dir) as tmp:
         arrays = result.record.arrays()
@@ -53,6 +54,7 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
                                        not ideal_pots(meta.get("plant")),
                                        tmp / "report.png", title)
         bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
+        write_frames(tmp / "run.tlog", result.record.mavlink)
         arrays["estimator"] = job.result()
         rep = evaluate(arrays)
         rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),

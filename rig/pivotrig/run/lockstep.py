@@ -281,6 +281,8 @@ class LockstepRun:
         # a board the user named may be on a robot network; what the rig starts is loopback
         self.link = MavLink(mav_url, signing_key=self.signing_key,
                             remote_ok=self.target.remote_ok)
+        # run.tlog: every frame both ways, in the run's (firmware) time
+        self.link.log_frames(self.record.mavlink, lambda: self._t_us)
         self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
         self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import select
 import signal
 import socket
-import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -22,6 +21,7 @@ from pivotrig.errors import RigError
 from pivotrig.io.can import PivotTcpBus
 from pivotrig.io.scenario import FirmwareConfig, PlantConfig, load_scenario
 from pivotrig.io.session import load_session
+from pivotrig.io.tlog import tlog_frame
 from pivotrig.protocol import mav
 from pivotrig.report.outputs import atomic_dir, write_json
 from pivotrig.run.calibrate import JigPlant
@@ -88,7 +88,7 @@ class TlogRecorder:
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     continue
-                self._file.write(struct.pack(">Q", now_us) + bytes(m.get_msgbuf()))
+                self._file.write(tlog_frame(now_us, bytes(m.get_msgbuf())))
                 self.frames[who] += 1
                 if who == "gcs" and m.get_type() == "MANUAL_CONTROL":
                     self.manual_control += 1
