@@ -179,8 +179,10 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
-        _result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
-                                             signing_key=key, stop_event=stop, rt=rt)
+        with can_log_arg(args.can_log) as can_log:
+            _result, rep = run_scenario_realtime(scn, out, target,
+                                                 progress=not args.no_progress, signing_key=key,
+                                                 stop_event=stop, rt=rt, can_log=can_log)
     finally:
         signal.signal(signal.SIGINT, prev)
     _print_report(rep, out)
@@ -205,6 +207,11 @@ def sched_summary(sched: dict) -> str:
     return Obtained(**sched).summary()
 
 
+def add_can_log_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--can-log", metavar="FILE", help="write every CAN frame, both ways, in "
+                   "firmware time (python-can Logger: .asc, .blf, .log candump, .csv)")
+
+
 def can_log_arg(path: str | None):  # -> a context manager giving a CanLog or None
     from .io.canlog import CanLog  # as every command's imports here: when it runs
 
@@ -220,8 +227,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     key = signing_key_arg(args.signing_key)
     if args.realtime or args.target == "board":
-        if args.can_log:
-            raise RigError("--can-log records lockstep runs; a real-time run does not yet")
         return cmd_run_realtime(args, scn, out, key)
     with can_log_arg(args.can_log) as can_log:
         result, rep = run_scenario(scn, out, progress=not args.no_progress,
@@ -241,8 +246,10 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
     rt_cfg = rt_config(args)
     key = signing_key_arg(args.signing_key)
-    with realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
-                       jig=args.jig, rt=rt_cfg, signing_key=key) as (proc, rt, fw):
+    with can_log_arg(args.can_log) as can_log, \
+            realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
+                          jig=args.jig, rt=rt_cfg, signing_key=key, can_log=can_log) as (
+                proc, rt, fw):
         print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
               f"plant on CAN {proc.can_channel}")
         print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
@@ -451,10 +458,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     # start-up: a subcommand loads only what it runs
     from pivotrig.replay import ReplayOptions, replay
 
-    res = replay(args.session, args.out, ReplayOptions(
-        baseline=args.baseline, mode=args.mode, joy_map=args.joy_map, topic=args.topic,
-        binary=args.firmware, progress=not args.no_progress,
-        tolerances=_tolerance_args(args.tol)))
+    with can_log_arg(args.can_log) as can_log:
+        res = replay(args.session, args.out, ReplayOptions(
+            baseline=args.baseline, mode=args.mode, joy_map=args.joy_map, topic=args.topic,
+            binary=args.firmware, progress=not args.no_progress,
+            tolerances=_tolerance_args(args.tol), can_log=can_log))
     rep, out = res.report, res.out_dir
     info = rep["replay"]
     print(f"{rep.get('scenario')}: replay of {info['session']} ({info['kind']}, "
@@ -495,11 +503,12 @@ def cmd_record(args: argparse.Namespace) -> int:
         print(f"  recording to {Path(args.out) / 'session.tlog'}; Ctrl-C stops")
         sys.stdout.flush()
 
-    res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
-                 args.duration, on_ready=ready, rt=rt_cfg, signing_key=key,
-                 on_start=lambda got: announce_sched(got, procs[0], rt_cfg),
-                 around=lambda proc, rt: live_view(args, proc.mavlink_url, rt.plant, key,
-                                                   False))
+    with can_log_arg(args.can_log) as can_log:
+        res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
+                     args.duration, on_ready=ready, rt=rt_cfg, signing_key=key,
+                     on_start=lambda got: announce_sched(got, procs[0], rt_cfg),
+                     around=lambda proc, rt: live_view(args, proc.mavlink_url, rt.plant, key,
+                                                       False), can_log=can_log)
     out = res.out_dir
     print(f"recorded {res.manual_control} MANUAL_CONTROL over {res.duration_s:.1f} s "
           f"({res.frames['gcs']} frames from the ground station, {res.frames['firmware']} "
@@ -535,6 +544,7 @@ def _add_replay_record(sub: Any) -> None:
                                                          COMPARED.items()))
     p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_can_log_arg(p)
     add_live_args(p)
     p.set_defaults(func=cmd_replay)
 
@@ -550,6 +560,7 @@ def _add_replay_record(sub: Any) -> None:
     r.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE) the "
                    "firmware is started with: the ground station must sign")
     add_rt_args(r)
+    add_can_log_arg(r)
     add_live_args(r, pace=False)
     r.set_defaults(func=cmd_record, own_live_view=True)  # view only: the GCS records
 
@@ -577,8 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl), or "
                    "with --target qemu the M4 ELF (default: build-m4/pivot-m4.elf)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--can-log", metavar="FILE", help="write every CAN frame, both ways, in "
-                   "firmware time (python-can Logger: .asc, .blf, .log candump, .csv)")
+    add_can_log_arg(r)
     r.add_argument("--on-firmware-loss", choices=("abort", "restart"),
                    help="when the firmware dies mid-run: abort or restart it and go on "
                    "(default: the scenario's on_firmware_loss, else abort)")
@@ -600,6 +610,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE): "
                    "the firmware accepts only signed MANUAL_CONTROL, COMMAND_LONG, PARAM_SET")
     add_rt_args(s)
+    add_can_log_arg(s)
     add_live_args(s, pace=False)
     s.set_defaults(func=cmd_sitl, own_live_view=True)  # clients drive and tune
 

@@ -47,6 +47,7 @@ class ReplayOptions:
     progress: bool = False
     params: dict[str, float] | None = None
     tolerances: dict[str, float] | None = None
+    can_log: Any = None  # an io.canlog.CanLog: every CAN frame both ways (--can-log)
 
 
 @dataclass
@@ -91,7 +92,7 @@ def replay(session_path: str | Path, out_dir: str | Path,
                        expect=expect, joy_hz=drive.joy_hz)
         target = FirmwareTarget(fw.rate_hz, binary=opts.binary)
         result = LockstepRun(fw, plant, drive, target, progress=opts.progress,
-                             label=scn.name).run()
+                             label=scn.name, can_log=opts.can_log).run()
         info = {"session": str(session.path), "kind": session.kind, "topic": session.topic,
                 "joy_map": session.joy_map, "mode_option": opts.mode, "start_mode": fw.mode,
                 "joy_map_option": opts.joy_map, "params": dict(opts.params or {}),

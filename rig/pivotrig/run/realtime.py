@@ -46,9 +46,11 @@ class RealtimePlant:
     """Drive a Plant from the wall clock on a CAN bus until stop() or duration."""
 
     def __init__(self, plant: Plant, bus: can.BusABC, physics_hz: int = 1000,
-                 rt: RtConfig | None = None) -> None:
+                 rt: RtConfig | None = None, can_log: Any = None) -> None:
         self.plant = plant
         self.bus = bus
+        self.can_log = can_log  # an io.canlog.CanLog: every frame both ways (--can-log)
+        self.t_us = 0  # the plant's time since its start: what can_log stamps
         self.period_s = 1.0 / physics_hz
         self.rt = rt if rt is not None else RtConfig()
         self.sched = Obtained()  # what the tick loop got (set by run)
@@ -70,11 +72,14 @@ class RealtimePlant:
         """POT_FEEDBACK of the plant now."""
         data = self._pot.encode_raw(self.plant.pot_counts())
         self.bus.send(can.Message(arbitration_id=POT_ID, data=data, is_extended_id=False))
+        if self.can_log is not None:
+            self.can_log.sent(self.t_us, POT_ID, data)
 
     def drain(self) -> None:
         """Read and drop what arrived (CAN 'lost' on the way to the plant)."""
-        while self.bus.recv(0.0) is not None:
-            pass
+        while (m := self.bus.recv(0.0)) is not None:
+            if self.can_log is not None:
+                self.can_log.received(self.t_us, m.arbitration_id, bytes(m.data))
 
     def poll_commands(self) -> None:
         """Latch every STEER_CMD and DRIVE_CMD that arrived into the plant."""
@@ -85,6 +90,8 @@ class RealtimePlant:
                 return
             fid, data = m.arbitration_id, bytes(m.data)
             self.frames_rx += 1
+            if self.can_log is not None:
+                self.can_log.received(self.t_us, fid, data)
             if fid == STEER_ID and len(data) == 8:
                 self.plant.set_commands([v * inv for v in self._steer.decode_raw(data)], None)
             elif fid == DRIVE_ID and len(data) == 8:
@@ -104,6 +111,7 @@ class RealtimePlant:
             n = 0
             while not self._stop.is_set():
                 now, late_us = pacer.wait(n)
+                self.t_us = round(n * self.period_s * 1e6)
                 if late_us > int(self.period_s * 1e6):
                     self.lateness.missed += 1
                 self.lateness.samples_us.append(late_us)
@@ -165,7 +173,7 @@ class RealtimeRun(LockstepRun):
         self._check_configured()
         self._wait_first_status()
         rec.telemetry.clear()
-        rt = RealtimePlant(plant, self.bus, self.physics_hz, rt=self.rt)
+        rt = RealtimePlant(plant, self.bus, self.physics_hz, rt=self.rt, can_log=self.can_log)
         period_s = 1.0 / self.physics_hz
         joy_every = max(1, round(self.physics_hz / self.drive.joy_hz))
         truth_every = max(1, round(self.physics_hz / self.fw.rate_hz))
@@ -218,7 +226,7 @@ class RealtimeRun(LockstepRun):
             if late_us > period_s * 1e6:
                 self.lateness.missed += 1
             t_us = n * 1000000 // self.physics_hz
-            self._t_us = t_us
+            self._t_us = rt.t_us = t_us
             can_up = not self._can_down(t_us)
             if can_up:
                 rt.poll_commands()
@@ -254,13 +262,15 @@ class RealtimeRun(LockstepRun):
 def run_scenario_realtime(scn: Any, out_dir: Any, target: Any, progress: bool = True,
                           signing_key: bytes | None = None,
                           stop_event: threading.Event | None = None,
-                          rt: RtConfig | None = None) -> tuple[RunResult, dict]:
+                          rt: RtConfig | None = None,
+                          can_log: Any = None) -> tuple[RunResult, dict]:
     """A scenario in real time against target (SITL --realtime, QEMU, a board); a bench
     profile is the target's (it checks the firmware before anything moves); rt is what
-    the tick loop asks for (default SCHED_FIFO 20, ``NO_RT`` for ``--no-rt``)."""
+    the tick loop asks for (default SCHED_FIFO 20, ``NO_RT`` for ``--no-rt``); every CAN
+    frame to can_log (an io.canlog.CanLog) if given, stamped in the run's time."""
     run = RealtimeRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name, signing_key=signing_key,
-                      on_firmware_loss="abort", rt=rt)
+                      on_firmware_loss="abort", rt=rt, can_log=can_log)
     if stop_event is not None:
         threading.Thread(target=lambda: (stop_event.wait(), run.stop()), daemon=True).start()
 

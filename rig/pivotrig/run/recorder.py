@@ -170,11 +170,12 @@ def sitl_settings(scenario: str | None) -> tuple[FirmwareConfig, PlantConfig, in
 @contextmanager
 def realtime_sitl(scenario: str | None, firmware: str | None, params: str | None,
                   mavlink_port: int = 0, jig: bool = False, rt: RtConfig | None = None,
-                  signing_key: bytes | None = None
+                  signing_key: bytes | None = None, can_log: Any = None
                   ) -> Iterator[tuple[SitlProcess, RealtimePlant, FirmwareConfig]]:
     """pivot-sitl against the wall clock with the plant on its CAN link (``pivotrig sitl``
     and ``pivotrig record``); jig: an alignment jig holds the pivots (calibrate.py); rt:
-    the real-time scheduling both ask for; signing_key: the firmware signs and checks."""
+    the real-time scheduling both ask for; signing_key: the firmware signs and checks;
+    can_log: an io.canlog.CanLog for every CAN frame, stamped in the plant's time."""
     fw, plant_cfg, lft = sitl_settings(scenario)
     extra = ["--signing-key", signing_key.hex()] if signing_key else None
     with SitlProcess(binary=firmware, rate_hz=fw.rate_hz, lockstep=False,
@@ -183,7 +184,7 @@ def realtime_sitl(scenario: str | None, firmware: str | None, params: str | None
         bus = PivotTcpBus(channel=proc.can_channel)
         try:
             plant = JigPlant(plant_cfg, lft) if jig else Plant(plant_cfg, lft)
-            yield proc, RealtimePlant(plant, bus, rt=rt), fw
+            yield proc, RealtimePlant(plant, bus, rt=rt, can_log=can_log), fw
         finally:
             bus.shutdown()
 
@@ -211,14 +212,15 @@ def record(out_dir: str | Path, mavlink_port: int = 5760, scenario: str | None =
            rt: RtConfig | None = None, signing_key: bytes | None = None,
            on_start: Callable[[Any], None] | None = None,
            around: Callable[[SitlProcess, RealtimePlant], AbstractContextManager[Any]]
-           | None = None) -> Recording:
+           | None = None, can_log: Any = None) -> Recording:
     """Real-time SITL + plant, with a recording proxy where the ground station connects;
     DIR/session.tlog and DIR/session.json, in place only when the recording reads back.
     around(proc, plant): a context held while the plant runs (a live view)."""
     out = Path(out_dir)
     with atomic_dir(out, "record") as staging:
         tlog = staging / "session.tlog"
-        with realtime_sitl(scenario, firmware, params, rt=rt, signing_key=signing_key) as (
+        with realtime_sitl(scenario, firmware, params, rt=rt, signing_key=signing_key,
+                           can_log=can_log) as (
                 proc, plant_rt, fw), \
                 TlogRecorder(proc.mavlink_url, tlog, mavlink_port) as rec:
             if on_ready is not None:
