@@ -518,6 +518,36 @@ def cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay_suite(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig import replay_suite as suite
+
+    if args.merge:
+        if args.sessions_dir or args.baselines or args.shard:
+            raise RigError("replay-suite --merge DIR... --out DIR takes no SESSIONS_DIR, "
+                           "--baselines or --shard")
+        summary = suite.merge(args.merge, args.out)
+    else:
+        if not args.sessions_dir or not args.baselines:
+            raise RigError("replay-suite: expected SESSIONS_DIR --baselines DIR --out DIR "
+                           "(or --merge DIR... --out DIR)")
+        summary = suite.run_suite(args.sessions_dir, args.baselines, args.out,
+                                  suite.workers_arg(args.n), args.shard, args.firmware)
+    c = summary["counts"]
+    for r in summary["sessions"]:
+        if r["verdict"] != "pass":
+            why = r.get("error") or next(iter(r.get("failures") or []), "") or ", ".join(
+                r.get("failed_expectations") or [])
+            print(f"  {r['verdict'].upper():5} {r['name']}: {why}")
+    shard = f" (shard {summary['shard']})" if summary.get("shard") else ""
+    print(f"replay-suite{shard}: {len(summary['sessions'])} sessions, {c['pass']} pass, "
+          f"{c['fail']} fail, {c['error']} error, {len(summary['skipped'])} skipped (no "
+          f"baseline) in {summary['wall_s']:.1f} s")
+    print(f"  index:   {Path(args.out) / 'index.html'}")
+    print(f"  summary: {Path(args.out) / 'summary.json'}")
+    return 0 if summary["passed"] else EXIT_FAIL
+
+
 def _add_replay_record(sub: Any) -> None:
     """`pivotrig replay` and `pivotrig record`."""
     # start-up: a subcommand loads only what it runs
@@ -547,6 +577,23 @@ def _add_replay_record(sub: Any) -> None:
     add_can_log_arg(p)
     add_live_args(p)
     p.set_defaults(func=cmd_replay)
+
+    q = sub.add_parser("replay-suite", help="replay every session that has a baseline: "
+                       "index.html and summary.json (shardable, mergeable)")
+    q.add_argument("sessions_dir", nargs="?", metavar="SESSIONS_DIR",
+                   help="folder of sessions (rosbag2 folders, run folders, .bag, .tlog)")
+    q.add_argument("--baselines", metavar="DIR", help="folder of baseline run folders "
+                   "(NAME.baseline/ or NAME/ per session NAME)")
+    q.add_argument("--out", required=True, help="output folder (index.html, summary.json, "
+                   "sessions/NAME/)")
+    q.add_argument("-n", metavar="N|auto", help="worker processes (auto: one per CPU; "
+                   "default 1)")
+    q.add_argument("--shard", metavar="K/N", help="only the K-th of N shards (a "
+                   "deterministic split balanced by the baselines' durations)")
+    q.add_argument("--merge", nargs="+", metavar="DIR", help="merge shards' output folders "
+                   "into --out instead of replaying")
+    q.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    q.set_defaults(func=cmd_replay_suite)
 
     r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
                        "it sends as a session (DIR/session.tlog)")
