@@ -19,18 +19,6 @@ from pivotrig.protocol import K_C, mav
 
 REPO = Path(__file__).resolve().parents[2]
 
-
-SCENARIO = """\
-name: canlog
-duration_s: 2.0
-firmware: {mode: crab, orientation: 1, lft: 1, steering: table, telemetry_hz: 100}
-plant: {seed: 1, pot_noise_counts: 0.0}
-joystick:
-  - {t_s: 0.0, x: 0.0, y: 0.6}
-  - {t_s: 0.5, x: 0.0, y: 0.6}
-  - {t_s: 0.5, x: -0.6, y: 0.0}
-"""
-
 pytestmark = pytest.mark.sitl
 
 
@@ -81,9 +69,9 @@ def _check_log_is_the_run(frames: Frames, out: Path, duration_s: float) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv"])
-def test_can_log_reads_back_as_the_run(tmp_path: Path, sitl_binary: Path, suffix: str) -> None:
-    scn = tmp_path / "canlog.yaml"
-    scn.write_text(SCENARIO)
+def test_can_log_reads_back_as_the_run(tmp_path: Path, sitl_binary: Path, suffix: str,
+                                       step_scenario) -> None:
+    scn = step_scenario("canlog", 2.0, 100)
     log, out = tmp_path / f"run{suffix}", tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "pivotrig.cli", "run", str(scn), "--out",
                         str(out), "--firmware", str(sitl_binary), "--no-progress",
@@ -128,9 +116,8 @@ def test_can_log_of_realtime_sitl_has_both_ways_in_plant_time(tmp_path: Path,
         assert len(stamps) > 50 and stamps[0] >= 0 and stamps[-1] <= pots[-1], key
 
 
-def test_unknown_suffix_is_a_clear_error(tmp_path: Path) -> None:
-    scn = tmp_path / "canlog.yaml"
-    scn.write_text(SCENARIO)
+def test_unknown_suffix_is_a_clear_error(tmp_path: Path, step_scenario) -> None:
+    scn = step_scenario("canlog", 2.0, 100)
     r = subprocess.run([sys.executable, "-m", "pivotrig.cli", "run", str(scn), "--out",
                         str(tmp_path / "out"), "--can-log", str(tmp_path / "x.nope")],
                        capture_output=True, text=True, timeout=60, check=False)

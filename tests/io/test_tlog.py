@@ -15,17 +15,6 @@ from pivotrig.io.bag_read import read_bag
 from pivotrig.io.session import load_session
 from pivotrig.io.tlog import tlog_frame, write_frames
 
-SCENARIO = """\
-name: tlog
-duration_s: 1.5
-firmware: {mode: crab, orientation: 1, lft: 1, steering: table, telemetry_hz: 50}
-plant: {seed: 1, pot_noise_counts: 0.0}
-joystick:
-  - {t_s: 0.0, x: 0.0, y: 0.6}
-  - {t_s: 0.5, x: 0.0, y: 0.6}
-  - {t_s: 0.5, x: -0.6, y: 0.0}
-"""
-
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 
 
@@ -43,10 +32,9 @@ def test_tlog_frame_is_a_big_endian_microsecond_stamp_and_the_packet(tmp_path: P
 
 
 @pytest.mark.sitl
-def test_run_tlog_opens_in_mavlogdump_with_the_pivot_dialect(tmp_path: Path,
-                                                             sitl_binary: Path) -> None:
-    scn = tmp_path / "tlog.yaml"
-    scn.write_text(SCENARIO)
+def test_run_tlog_opens_in_mavlogdump_with_the_pivot_dialect(tmp_path: Path, sitl_binary: Path,
+                                                             step_scenario) -> None:
+    scn = step_scenario("tlog", 1.5, 50)
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "pivotrig.cli", "run", str(scn), "--out", str(out),
                         "--firmware", str(sitl_binary), "--no-progress"],
