@@ -112,18 +112,38 @@ def check_live_args(args: argparse.Namespace) -> None:
         raise RigError(f"--live {live}: expected a TCP port 0..65535")
 
 
-def live_view(args: argparse.Namespace, *view: Any) -> AbstractContextManager[Any]:
-    """The live view a command holds while it runs: with view = (MAVLink URL, plant,
-    signing key, drive) a FirmwareView (sitl, record), else the run's records (run,
-    replay); nothing without --live."""
+def live_view(args: argparse.Namespace) -> AbstractContextManager[Any]:
+    """The live view run and replay hold while they run (the run's records); nothing
+    without --live."""
     if getattr(args, "live", None) is None:
         return nullcontext()
     # start-up: only --live loads the view (and the SDK)
-    from pivotrig.io.live import FirmwareView, serving
+    from pivotrig.io.live import serving
 
-    if view:
-        return FirmwareView(args.live, *view)
     return serving(args.live, getattr(args, "live_pace", None))
+
+
+@contextlib.contextmanager
+def firmware_view(args: argparse.Namespace, plant: Any, drive: bool, link: Any = None,
+                  url: str = "", key: bytes | None = None) -> Any:
+    """The live view sitl and record hold while the plant runs: a FirmwareView over
+    ``link`` (a board's one MAVLink link, the caller's), or over a connection of its own
+    to ``url`` (pivot-sitl serves several), signed with ``key``, closed after it; drive:
+    clients drive and tune. Nothing without --live."""
+    if args.live is None:
+        yield None
+        return
+    # start-up: only --live loads the view (and the SDK)
+    from pivotrig.io.live import FirmwareView
+    from pivotrig.io.mavlink import MavLink
+
+    own = MavLink(url, signing_key=key) if link is None else None
+    try:
+        with FirmwareView(args.live, link or own, plant, drive) as view:
+            yield view
+    finally:
+        if own is not None:
+            own.close()
 
 
 def rt_config(args: argparse.Namespace):  # -> rtsched.RtConfig
@@ -150,25 +170,45 @@ def _confirm(what: str, yes: bool) -> None:
         raise RigError("cancelled by the operator; nothing was moved")
 
 
+def add_board_args(p: argparse.ArgumentParser) -> None:
+    """--mavlink, --can, --profile and --yes of --target board (run, sitl)."""
+    p.add_argument("--mavlink", help="--target board: the board's MAVLink URL, e.g. "
+                   "serial:/dev/ttyACM0:115200")
+    p.add_argument("--can", help="--target board: INTERFACE:CHANNEL[@BITRATE], e.g. "
+                   "socketcan:can0@500000, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM1")
+    p.add_argument("--profile", help="bench profile YAML (mavlink, can, geometry, "
+                   "firmware_version) standing in for the flags")
+    p.add_argument("--yes", action="store_true", help="do not ask before a board run")
+
+
+def board_target(args: argparse.Namespace, profile: dict, key: bytes | None):
+    """(BoardTarget, signing key) of --target board: links from the flags, else the
+    profile; the key from --signing-key, else the profile."""
+    from pivotrig.run.board import BoardTarget  # start-up: only board runs need it
+
+    mav_url = args.mavlink or profile.get("mavlink")
+    can_spec = args.can or profile.get("can")
+    if not mav_url or not can_spec:
+        raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
+                       "[@BITRATE] (or a --profile with mavlink and can)")
+    return (BoardTarget(mav_url, can_spec, profile),
+            key or signing_key_arg(profile.get("signing_key")))
+
+
 def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None) -> int:
     # start-up: a subcommand loads only what it runs
-    from pivotrig.run.board import BoardTarget, load_profile
+    from pivotrig.run.board import load_profile
     from pivotrig.run.realtime import run_scenario_realtime
     from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target
 
     rt = rt_config(args)
     profile = load_profile(args.profile) if args.profile else {}
     if args.target == "board":
-        mav_url = args.mavlink or profile.get("mavlink")
-        can_spec = args.can or profile.get("can")
-        if not mav_url or not can_spec:
-            raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
-                           "[@BITRATE] (or a --profile with mavlink and can)")
-        key = key or signing_key_arg(profile.get("signing_key"))
-        target: Target = BoardTarget(mav_url, can_spec, profile)
-        _confirm(f"About to drive the board on {mav_url} (CAN {can_spec}) in real time for "
-                 f"{scn.duration_s:g} s with scenario {scn.name}: pivots and wheels WILL move. "
-                 "Robot on blocks, area clear?", args.yes)
+        target: Target
+        target, key = board_target(args, profile, key)
+        _confirm(f"About to drive the board on {target.mavlink_url} (CAN {target.can_spec}) "
+                 f"in real time for {scn.duration_s:g} s with scenario {scn.name}: pivots and "
+                 "wheels WILL move. Robot on blocks, area clear?", args.yes)
     elif args.target == "sitl":
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
                                 lockstep=False, rt=rt)
@@ -239,6 +279,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     # start-up: a subcommand loads only what it runs
     from pivotrig.run.recorder import realtime_sitl, run_until_stopped
 
+    if args.target == "board":
+        return cmd_sitl_board(args)
     rt_cfg = rt_config(args)
     key = signing_key_arg(args.signing_key)
     with realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
@@ -252,9 +294,51 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                   "sha256(PASSPHRASE))")
         print("  Ctrl-C stops")
         sys.stdout.flush()
-        with live_view(args, proc.mavlink_url, rt.plant, key, True):
+        with firmware_view(args, rt.plant, True, url=proc.mavlink_url, key=key):
             run_until_stopped(rt, args.duration,
                               on_start=lambda got: announce_sched(got, proc, rt_cfg))
+    return 0
+
+
+def cmd_sitl_board(args: argparse.Namespace) -> int:
+    """``pivotrig sitl --target board``: the plant in real time on a board's CAN bus, the
+    board's own firmware; with --live the viewer drives and tunes over the board's
+    MAVLink link (the rig's one connection to it)."""
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.mavlink import MavLink
+    from pivotrig.run.board import load_profile
+    from pivotrig.run.recorder import realtime_board, run_until_stopped
+
+    if args.params or args.firmware:
+        raise RigError("--target board: the board keeps its own firmware and parameter "
+                       "storage (no --params, --firmware)")
+    rt_cfg = rt_config(args)
+    board, key = board_target(args, load_profile(args.profile) if args.profile else {},
+                              signing_key_arg(args.signing_key))
+    link = MavLink(board.mavlink_url, signing_key=key, remote_ok=True)
+    try:
+        checked = board.preflight(link)
+        _confirm(f"About to run the plant of the board on {board.mavlink_url} (CAN "
+                 f"{board.can_spec}) in real time" + (
+                     ", driven from the live view: pivots and wheels WILL move when a client "
+                     "publishes" if args.live is not None else "") +
+                 ". Robot on blocks, area clear?", args.yes)
+        with realtime_board(board.can_spec, args.scenario, jig=args.jig, rt=rt_cfg) as rt:
+            print(f"pivotrig sitl: board on {board.mavlink_url} (real time), plant on CAN "
+                  f"{board.can_spec}" + (f"; preflight: {', '.join(checked)}" if checked else ""))
+            print("  Ctrl-C stops" + ("" if args.live is not None else
+                                       "; drive from a ground station on the board's link"))
+            sys.stdout.flush()
+            try:
+                with firmware_view(args, rt.plant, True, link=link):
+                    run_until_stopped(rt, args.duration,
+                                      on_start=lambda got: announce_sched(got, board, rt_cfg))
+            finally:
+                if args.live is not None:  # the viewer drove: leave neutral sticks
+                    with contextlib.suppress(RigError):
+                        link.manual_control(0.0, 0.0, 0.0)
+    finally:
+        link.close()
     return 0
 
 
@@ -498,8 +582,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
                  args.duration, on_ready=ready, rt=rt_cfg, signing_key=key,
                  on_start=lambda got: announce_sched(got, procs[0], rt_cfg),
-                 around=lambda proc, rt: live_view(args, proc.mavlink_url, rt.plant, key,
-                                                   False))
+                 around=lambda proc, rt: firmware_view(args, rt.plant, False,
+                                                       url=proc.mavlink_url, key=key))
     out = res.out_dir
     print(f"recorded {res.manual_control} MANUAL_CONTROL over {res.duration_s:.1f} s "
           f"({res.frames['gcs']} frames from the ground station, {res.frames['firmware']} "
@@ -564,13 +648,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png)")
     r.add_argument("--realtime", action="store_true",
                    help="real time instead of lockstep (the firmware keeps its own clock)")
-    r.add_argument("--mavlink", help="--target board: the board's MAVLink URL, e.g. "
-                   "serial:/dev/ttyACM0:115200")
-    r.add_argument("--can", help="--target board: INTERFACE:CHANNEL[@BITRATE], e.g. "
-                   "socketcan:can0@500000, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM1")
-    r.add_argument("--profile", help="bench profile YAML (mavlink, can, geometry, "
-                   "firmware_version) standing in for the flags")
-    r.add_argument("--yes", action="store_true", help="do not ask before a board run")
+    add_board_args(r)
     r.add_argument("--target", choices=("sitl", "qemu", "board"), default="sitl",
                    help="where the firmware runs: sitl (pivot-sitl, default) or qemu "
                    "(the STM32F405 image build-m4/pivot-m4.elf under qemu-system-arm)")
@@ -599,6 +677,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "limp for a calibration (rehearse `pivotrig calibrate`)")
     s.add_argument("--signing-key", help="MAVLink 2 signing key (64 hex digits or @FILE): "
                    "the firmware accepts only signed MANUAL_CONTROL, COMMAND_LONG, PARAM_SET")
+    s.add_argument("--target", choices=("sitl", "board"), default="sitl",
+                   help="sitl: start pivot-sitl (default); board: the plant for a board on "
+                   "--mavlink/--can (or --profile), which keeps its own firmware; with --live "
+                   "the viewer drives and tunes it")
+    add_board_args(s)
     add_rt_args(s)
     add_live_args(s, pace=False)
     s.set_defaults(func=cmd_sitl, own_live_view=True)  # clients drive and tune

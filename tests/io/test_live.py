@@ -14,15 +14,17 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
 from rosbags.highlevel import AnyReader
 
 from pivotrig.io.bag import TOPICS
-from pivotrig.io.cdr import TYPESTORE
+from pivotrig.io.cdr import TYPESTORE, encode_joy
 from pivotrig.io.live_client import LiveClient
+from pivotrig.run.rtsched import NO_RT
+from pivotrig.run.sitl import SitlProcess
 
 pytest.importorskip("foxglove", reason="the 'live' extra (foxglove-sdk)")
 
@@ -152,38 +154,52 @@ def test_without_the_sdk_live_names_the_extra(tmp_path):
 
 
 @contextmanager
-def live_sitl(*flags: str) -> Iterator[tuple[str, LiveClient]]:
-    """`pivotrig sitl --live` (real time, free ports); yields (firmware MAVLink URL, a
-    client subscribed to everything); both always stopped."""
+def live_sitl(target: str = "sitl", key: str | None = None, params: Path | None = None
+              ) -> Iterator[tuple[str, LiveClient]]:
+    """`pivotrig sitl --live` (real time, free ports), or with target "board" `pivotrig
+    sitl --target board --live` against a real-time pivot-sitl standing in for a board
+    on its own links (as the board runs of tests/run/test_realtime.py); key: the
+    firmware's signing key, given to the rig too; params: the firmware's storage file.
+    Yields (the firmware's MAVLink URL, a client subscribed to everything); all stopped."""
     port = free_port()
-    p = subprocess.Popen(PIVOTRIG + ["sitl", "--mavlink-port", "0", "--duration", "60",
-                                     "--no-rt", "--live", str(port), *flags],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    client = None
-    try:
-        assert p.stdout is not None
-        url = ""
-        for _ in range(20):
-            line = p.stdout.readline()
-            m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
-            url = m[1] if m else url
-            if not line or "live view on" in line:
-                break
-        assert url, f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
-        client = LiveClient(port)
-        deadline = time.monotonic() + 10
-        while not client.server_info and time.monotonic() < deadline:
-            time.sleep(0.01)
-        yield url, client
-    finally:
-        if client is not None:
-            client.close()
-        p.terminate()
+    sign = ["--signing-key", key] if key else []
+    with ExitStack() as stack:
+        if target == "board":
+            board = stack.enter_context(SitlProcess(lockstep=False, params_file=params,
+                                                    extra_args=sign, rt=NO_RT))
+            cmd = ["--target", "board", "--mavlink", board.mavlink_url, "--can",
+                   f"pivot_tcp:{board.can_channel}", "--yes"]
+        else:
+            cmd = ["--mavlink-port", "0", *(["--params", str(params)] if params else [])]
+        p = subprocess.Popen(PIVOTRIG + ["sitl", *cmd, "--duration", "60", "--no-rt",
+                                         "--live", str(port), *sign],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        client = None
         try:
-            p.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.communicate()
+            assert p.stdout is not None
+            url = board.mavlink_url if target == "board" else ""
+            for _ in range(20):
+                line = p.stdout.readline()
+                m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
+                url = m[1] if m else url
+                if not line or "live view on" in line:
+                    break
+            assert url and "live view on" in line, \
+                f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
+            client = LiveClient(port)
+            deadline = time.monotonic() + 10
+            while not client.server_info and time.monotonic() < deadline:
+                time.sleep(0.01)
+            yield url, client
+        finally:
+            if client is not None:
+                client.close()
+            p.terminate()
+            try:
+                p.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate()
 
 
 def _pivots(client: LiveClient, topic: str, since_ns: int = 0) -> list[tuple[int, list[float]]]:
@@ -199,14 +215,40 @@ def _joy_json(x: float, y: float, r: float) -> bytes:
                        "axes": [x, y, r], "buttons": []}).encode()
 
 
-@pytest.mark.sitl
-@pytest.mark.realtime
-@pytest.mark.parametrize("signing", [False, True], ids=["unsigned", "signed"])
-def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(signing):
+def _twist(encoding: str, vx: float, vy: float, wz: float) -> bytes:
+    """A geometry_msgs/Twist as Foxglove's Teleop panel sends it (CDR made by rosbags)."""
+    if encoding == "json":
+        return json.dumps({"linear": {"x": vx, "y": vy, "z": 0.0},
+                           "angular": {"x": 0.0, "y": 0.0, "z": wz}}).encode()
+    vec = TYPESTORE.types["geometry_msgs/msg/Vector3"]
+    msg = TYPESTORE.types["geometry_msgs/msg/Twist"](linear=vec(x=vx, y=vy, z=0.0),
+                                                      angular=vec(x=0.0, y=0.0, z=wz))
+    return bytes(TYPESTORE.serialize_cdr(msg, "geometry_msgs/msg/Twist"))
+
+
+# (target, signing key, topic, schema, encoding) of a client's full-right stick
+STICKS = {
+    "sitl-joy-json": ("sitl", None, "/joy", "sensor_msgs/msg/Joy", "json"),
     # signed: the firmware drops unsigned MANUAL_CONTROL, so the pivots turn only if the
     # rig signs what it forwards
-    flags = ["--signing-key", "5a" * 32] if signing else []
-    with live_sitl(*flags) as (_url, client):
+    "sitl-joy-json-signed": ("sitl", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "json"),
+    "board-joy-cdr-signed": ("board", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "cdr"),
+    # Foxglove's Teleop panel: a Twist on /cmd_vel, linear.y = -1 (to the right) is x = +1
+    "sitl-teleop-twist-cdr": ("sitl", None, "/cmd_vel", "geometry_msgs/msg/Twist", "cdr"),
+}
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+@pytest.mark.parametrize("case", list(STICKS))
+def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(case):
+    target, key, topic, schema, encoding = STICKS[case]
+    if schema.endswith("Joy"):
+        full_right = _joy_json(1.0, 0.0, 0.0) if encoding == "json" else \
+            encode_joy(0, (1.0, 0.0, 0.0))
+    else:
+        full_right = _twist(encoding, 0.0, -1.0, 0.0)
+    with live_sitl(target, key) as (_url, client):
         caps = set(client.server_info.get("capabilities", []))
         assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
         assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
@@ -215,10 +257,10 @@ def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(sign
         t_start = client.times[-1]
         still = _pivots(client, "/pivot/truth")
         assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
-        client.advertise(1, "/joy", "json", "sensor_msgs/msg/Joy")
+        client.advertise(1, topic, encoding, schema)
         time.sleep(0.2)
         for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
-            client.publish(1, _joy_json(1.0, 0.0, 0.0))
+            client.publish(1, full_right)
             time.sleep(0.05)
         t_stop = client.times[-1]
         time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
@@ -239,10 +281,11 @@ def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(sign
 
 @pytest.mark.sitl
 @pytest.mark.realtime
-def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path):
+@pytest.mark.parametrize("target", ["sitl", "board"])
+def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path, target):
     from pivotrig.io.mavlink import MavLink, read_param
 
-    with live_sitl("--params", str(tmp_path / "params.bin")) as (url, client):
+    with live_sitl(target, params=tmp_path / "params.bin") as (url, client):
         values = client.get_parameters([])
         assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
         assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
@@ -266,7 +309,6 @@ def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_pa
 
 
 def test_joy_axes_from_cdr_and_json():
-    from pivotrig.io.cdr import encode_joy
     from pivotrig.io.live import joy_axes
 
     assert joy_axes("cdr", encode_joy(0, (0.25, -0.5, 1.0))) == (0.25, -0.5, 1.0)
@@ -276,6 +318,24 @@ def test_joy_axes_from_cdr_and_json():
     assert joy_axes("json", b"not json") is None
     assert joy_axes("cdr", b"\x00\x01") is None
     assert joy_axes("protobuf", b"") is None
+
+
+def test_twist_axes_map_the_teleop_panel_to_the_sticks():
+    from pivotrig.io.live import TWIST_FULL_MPS, TWIST_FULL_RADS, twist_axes
+
+    assert (TWIST_FULL_MPS, TWIST_FULL_RADS) == (1.0, 1.0)  # the panel's default +-1: full
+    # forward (linear.x) is the stick's y, left (linear.y) its -x, counter-clockwise
+    # (angular.z) its r
+    assert twist_axes("cdr", _twist("cdr", 1.0, 0.0, 0.0)) == (0.0, 1.0, 0.0)
+    assert twist_axes("json", _twist("json", 0.0, 0.5, -1.0)) == (-0.5, 0.0, -1.0)
+    assert twist_axes("cdr", _twist("cdr", -3.0, -2.0, 5.0)) == (1.0, -1.0, 1.0)  # clamped
+    assert twist_axes("json", b'{"angular": {"z": 0.25}}') == (0.0, 0.0, 0.25)  # missing: 0
+    assert twist_axes("json", b'{"linear": {"x": NaN}}') is None
+    assert twist_axes("json", b'{"linear": {"x": "fast"}}') is None
+    assert twist_axes("json", b"[1, 2]") is None
+    assert twist_axes("cdr", b"\x00\x01\x00\x00" + bytes(40)) is None  # truncated
+    assert twist_axes("cdr", b"\x00\x00\x00\x00" + bytes(48)) is None  # big-endian
+    assert twist_axes("protobuf", b"") is None
 
 
 def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
@@ -298,8 +358,9 @@ def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
 
 @pytest.mark.sitl
 @pytest.mark.realtime
-def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack():
-    with live_sitl() as (_url, client):
+@pytest.mark.parametrize("target", ["sitl", "board"])
+def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack(target):
+    with live_sitl(target) as (_url, client):
         assert "services" in client.server_info.get("capabilities", [])
         deadline = time.monotonic() + 5
         while len(client.services) < 2 and time.monotonic() < deadline:

@@ -262,6 +262,14 @@ def decode_joy(raw: bytes) -> tuple[int, tuple[float, ...]]:
     return t, struct.unpack_from(f"<{n}f", raw, o + 4)
 
 
+def decode_twist(raw: bytes) -> tuple[float, float, float, float, float, float]:
+    """(linear x, y, z, angular x, y, z) of a little-endian CDR geometry_msgs/msg/Twist
+    (two Vector3 of float64, no header); ValueError if it is not one."""
+    if len(raw) < 4 + _TWIST.size or raw[:2] != _ENCAPSULATION[:2]:
+        raise ValueError("not a little-endian CDR geometry_msgs/msg/Twist")
+    return _TWIST.unpack_from(raw, 4)
+
+
 def decode_odometry(raw: bytes) -> tuple[int, tuple[float, float, float]]:
     t, o = _skip_header(raw)
     o = _align(o, 4)

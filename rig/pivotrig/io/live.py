@@ -33,6 +33,7 @@ from pivotrig.io.cdr import (
     PIVOT_NAMES,
     TYPESTORE,
     decode_joy,
+    decode_twist,
     encode_diagnostics,
     encode_joint_state,
     encode_joy,
@@ -215,13 +216,16 @@ def serving(port: int, pace: float | None = None) -> Iterator[LiveServer]:
 
 
 class FirmwareView:
-    """``pivotrig sitl|record --live``: the view of a real-time firmware, over a MAVLink
-    connection of its own (the firmware serves several), plus the plant's truth and odom.
+    """``pivotrig sitl|record --live``: the view of a real-time firmware (pivot-sitl, or a
+    board with ``sitl --target board``) over ``link``, plus the plant's truth and odom.
+    ``link`` is the caller's (a connection of its own to pivot-sitl, which serves
+    several; a board's one link): the view uses it from its thread and never closes it.
 
     With ``drive`` (sitl) clients are the driver station and the tuning panel:
     - clientPublish: a client channel ``/joy`` (sensor_msgs/Joy, axes [x, y, r] in the
-      rig's convention, ``cdr`` or ``json``) is forwarded as MANUAL_CONTROL, signed with
-      ``signing_key`` if given; the firmware's deadband and link-loss failsafe apply as
+      rig's convention) or any channel of schema geometry_msgs/Twist (Foxglove's Teleop
+      panel, :func:`twist_axes`), ``cdr`` or ``json``, is forwarded as MANUAL_CONTROL,
+      signed if the link signs; the firmware's deadband and link-loss failsafe apply as
       to any ground station (the client stops publishing: the robot stops);
     - parameters: the firmware's MAVLink parameters; a set goes through PARAM_SET and the
       firmware's own validation, the answer is the value the firmware then holds, and a
@@ -230,26 +234,22 @@ class FirmwareView:
 
     PARAM_TIMEOUT_S = 2.0
 
-    def __init__(self, port: int, mav_url: str, plant: Any, signing_key: bytes | None = None,
-                 drive: bool = True) -> None:
+    def __init__(self, port: int, link: MavLink, plant: Any, drive: bool = True) -> None:
         self.plant = plant
+        self.link = link
         self._send_lock = threading.Lock()
         self._params: dict[str, tuple[float, int]] = {}  # name -> (value, MAV_PARAM_TYPE)
         self._param_seen: dict[str, int] = {}  # name -> PARAM_VALUE answers so far
         self._param_count = -1
         self._cv = threading.Condition()
-        self._joy_channels: dict[tuple[int, int], str] = {}  # (client, channel) -> encoding
+        # (client, channel) -> (its stick_axes() decoder, encoding, schema for a warning)
+        self._stick_channels: dict[tuple[int, int], tuple[Any, str, str]] = {}
         self._t_us = 0  # the firmware's time, from its last PIVOT_STATUS
         self._stop = threading.Event()
         self.drives = drive
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (answers so far, result)
         self.server = LiveServer(port, listener=self if drive else None,
                                  services=self._services() if drive else None)
-        try:
-            self.link = MavLink(mav_url, signing_key=signing_key)
-        except BaseException:
-            self.server.stop()
-            raise
         self.feed = LiveFeed(self.server)
         self.record = self._fresh_record()
         self._thread = threading.Thread(target=self._loop, name="live-firmware", daemon=True)
@@ -269,7 +269,6 @@ class FirmwareView:
         self._stop.set()
         self._thread.join(2.0)
         self.server.stop()
-        self.link.close()
 
     def _send(self, fn: Any, *args: Any) -> Any:
         with self._send_lock:
@@ -327,20 +326,27 @@ class FirmwareView:
     # -- ServerListener: client publish ---------------------------------------
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         if channel.topic == "/joy":
-            self._joy_channels[(client.id, channel.id)] = channel.encoding
+            stick = (joy_axes, channel.encoding, "sensor_msgs/Joy with finite axes [x, y, r]")
+        elif channel.schema_name in TWIST_SCHEMAS:
+            stick = (twist_axes, channel.encoding,
+                     "geometry_msgs/Twist with finite linear and angular")
+        else:
+            return
+        self._stick_channels[(client.id, channel.id)] = stick
 
     def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
-        self._joy_channels.pop((client.id, client_channel_id), None)
+        self._stick_channels.pop((client.id, client_channel_id), None)
 
     def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
-        encoding = self._joy_channels.get((client.id, client_channel_id))
-        if encoding is None:
+        stick = self._stick_channels.get((client.id, client_channel_id))
+        if stick is None:
             return
-        axes = joy_axes(encoding, data)
+        decode, encoding, expected = stick
+        axes = decode(encoding, data)
         if axes is None:
             self.server.server.publish_status(
-                f"/joy from client {client.id}: expected sensor_msgs/Joy ({encoding}) with "
-                "finite axes [x, y, r]; message ignored", sdk().StatusLevel.Warning, "joy")
+                f"client {client.id}, channel {client_channel_id}: expected {expected} "
+                f"({encoding}); message ignored", sdk().StatusLevel.Warning, "joy")
             return
         x, y, r = axes
         self._send(self.link.manual_control, x, y, r)
@@ -430,7 +436,22 @@ class FirmwareView:
         self.record.add_statustext(self._t_us, 4, f"rig: live parameter {text}")
 
 
-def joy_axes(encoding: str, data: bytes) -> tuple[float, float, float] | None:
+Sticks = tuple[float, float, float]
+DECODE_ERRORS = (ValueError, TypeError, KeyError, IndexError, struct.error)
+
+
+def _sticks(x: Any, y: Any, r: Any) -> Sticks | None:
+    """The rig's (x, y, r), each clamped into [-1, 1]; None if one is not a finite number."""
+    try:
+        axes = tuple(float(a) for a in (x, y, r))
+    except DECODE_ERRORS:
+        return None
+    if not all(math.isfinite(a) for a in axes):
+        return None
+    return tuple(max(-1.0, min(1.0, a)) for a in axes)  # type: ignore[return-value]
+
+
+def joy_axes(encoding: str, data: bytes) -> Sticks | None:
     """(x, y, r) of a client's sensor_msgs/Joy in cdr or json; missing axes are 0, each
     axis within [-1, 1]; None if it does not decode or an axis is not finite."""
     try:
@@ -440,9 +461,32 @@ def joy_axes(encoding: str, data: bytes) -> tuple[float, float, float] | None:
             axes = list(decode_joy(bytes(data))[1])
         else:
             return None
-        x, y, r = (float(a) for a in (axes + [0.0, 0.0, 0.0])[:3])
-    except (ValueError, TypeError, KeyError, IndexError, struct.error):
+        return _sticks(*(axes + [0.0, 0.0, 0.0])[:3])
+    except DECODE_ERRORS:
         return None
-    if not all(math.isfinite(a) for a in (x, y, r)):
+
+
+TWIST_SCHEMAS = ("geometry_msgs/Twist", "geometry_msgs/msg/Twist")  # ROS 1, ROS 2 names
+TWIST_FULL_MPS = 1.0  # |linear.x|, |linear.y| giving a full stick (the Teleop panel's +-1)
+TWIST_FULL_RADS = 1.0  # |angular.z| giving a full rotate stick
+
+
+def twist_axes(encoding: str, data: bytes) -> Sticks | None:
+    """(x, y, r) of a client's geometry_msgs/Twist (Foxglove's Teleop panel; REP 103 body
+    frame: linear.x forward, linear.y left, angular.z counter-clockwise) in cdr or json:
+    y = linear.x / TWIST_FULL_MPS, x = -linear.y / TWIST_FULL_MPS (the stick's x is
+    right +), r = angular.z / TWIST_FULL_RADS, each clamped into [-1, 1]; a missing field
+    is 0. None if it does not decode or a value is not finite."""
+    try:
+        if encoding == "json":
+            msg = json.loads(data)
+            lin, ang = msg.get("linear") or {}, msg.get("angular") or {}
+            vx, vy, wz = lin.get("x", 0.0), lin.get("y", 0.0), ang.get("z", 0.0)
+        elif encoding == "cdr":
+            vx, vy, _vz, _wx, _wy, wz = decode_twist(bytes(data))
+        else:
+            return None
+        return _sticks(-float(vy) / TWIST_FULL_MPS, float(vx) / TWIST_FULL_MPS,
+                       float(wz) / TWIST_FULL_RADS)
+    except (*DECODE_ERRORS, AttributeError):
         return None
-    return (max(-1.0, min(1.0, x)), max(-1.0, min(1.0, y)), max(-1.0, min(1.0, r)))

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import RigError
-from pivotrig.io.can import PivotTcpBus
+from pivotrig.io.can import PivotTcpBus, open_can
 from pivotrig.io.scenario import FirmwareConfig, PlantConfig, load_scenario
 from pivotrig.io.session import load_session
 from pivotrig.protocol import mav
@@ -179,13 +179,32 @@ def realtime_sitl(scenario: str | None, firmware: str | None, params: str | None
     extra = ["--signing-key", signing_key.hex()] if signing_key else None
     with SitlProcess(binary=firmware, rate_hz=fw.rate_hz, lockstep=False,
                      mavlink_port=mavlink_port, params_file=params, rt=rt,
-                     extra_args=extra) as proc:
-        bus = PivotTcpBus(channel=proc.can_channel)
-        try:
-            plant = JigPlant(plant_cfg, lft) if jig else Plant(plant_cfg, lft)
-            yield proc, RealtimePlant(plant, bus, rt=rt), fw
-        finally:
-            bus.shutdown()
+                     extra_args=extra) as proc, \
+            _realtime_plant(PivotTcpBus(channel=proc.can_channel), plant_cfg, lft, jig,
+                            rt) as plant_rt:
+        yield proc, plant_rt, fw
+
+
+@contextmanager
+def realtime_board(can_spec: str, scenario: str | None, jig: bool = False,
+                   rt: RtConfig | None = None) -> Iterator[RealtimePlant]:
+    """The plant in real time on a board's CAN bus (``pivotrig sitl --target board``):
+    the board runs its own firmware, parameters and clock; the scenario gives only the
+    plant's settings."""
+    _fw, plant_cfg, lft = sitl_settings(scenario)
+    with _realtime_plant(open_can(can_spec), plant_cfg, lft, jig, rt) as plant_rt:
+        yield plant_rt
+
+
+@contextmanager
+def _realtime_plant(bus: Any, plant_cfg: PlantConfig, lft: int, jig: bool,
+                    rt: RtConfig | None) -> Iterator[RealtimePlant]:
+    """A RealtimePlant on bus (shut down after it); jig: an alignment jig holds it."""
+    try:
+        plant = JigPlant(plant_cfg, lft) if jig else Plant(plant_cfg, lft)
+        yield RealtimePlant(plant, bus, rt=rt)
+    finally:
+        bus.shutdown()
 
 
 def run_until_stopped(rt: RealtimePlant, duration_s: float | None,
