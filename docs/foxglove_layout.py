@@ -6,7 +6,8 @@ a run's bag/ (built with foxglove-sdk's foxglove.layouts, the 'live' extra).
     .venv/bin/python docs/foxglove_layout.py --check  # exit 1 if the file is stale
 
 Tabs: the four pivots (setpoint, estimate, truth against the +-135 deg arc ends, drawn by
-a user script from each setpoint message), the path from /robot/odom, the drive commands,
+a user script from each setpoint message), the path from /robot/odom, the drive commands
+with /joy and a Teleop pad (sitl --live: up/down drive, left/right strafe in crab),
 diagnostics, and the firmware's parameters (sitl --live).
 """
 
@@ -22,6 +23,7 @@ import foxglove.layouts as fl
 OUT = Path(__file__).resolve().parent / "foxglove-layout.json"
 ARC_END_RAD = math.radians(135.0)  # the pivot's hard arc: +-135 deg from straight ahead
 ARC_TOPIC = "/foxglove_script/arc_ends"
+TELEOP_HZ = 20.0  # well above 1 / FS_LINK_MS (250 ms): a held button never trips link loss
 
 ARC_SCRIPT = f"""// The pivots' arc ends (+-135 deg = +-{ARC_END_RAD:.4f} rad), one sample per setpoint
 // message, so the pivot plots can draw them as lines.
@@ -77,6 +79,16 @@ def layout() -> fl.Layout:
                for i, (name, color) in enumerate(zip("xyr", ("#1f77b4", "#ff7f0e",
                                                              "#2ca02c")))],
         min_y_value=-1.05, max_y_value=1.05, show_legend=True, is_synced=True))
+    # Twist -> sticks (io/live.py twist_axes): linear.x is y (forward), -linear.y is x
+    # (right), so up/down drive and left/right strafe in crab; +-1 is a full stick
+    teleop = fl.TeleopPanel(title="teleop (/cmd_vel)", config=fl.TeleopConfig(
+        topic="/cmd_vel", publish_rate=TELEOP_HZ,
+        up_button=fl.TeleopButton(field="linear-x", value=1.0),
+        down_button=fl.TeleopButton(field="linear-x", value=-1.0),
+        left_button=fl.TeleopButton(field="linear-y", value=1.0),
+        right_button=fl.TeleopButton(field="linear-y", value=-1.0),
+        stop_button=fl.TeleopButton(field="linear-x", value=0.0),
+        auto_send_stop_on_release=True))
     diagnostics = fl.SplitContainer(direction="row", items=[
         fl.SplitItem(content=fl.DiagnosticsSummaryPanel(config=fl.DiagnosticsSummaryConfig(
             topic_to_render="/diagnostics"))),
@@ -88,7 +100,9 @@ def layout() -> fl.Layout:
             fl.TabItem(title="pivots", content=pivots),
             fl.TabItem(title="path", content=path),
             fl.TabItem(title="drive", content=fl.SplitContainer(direction="column", items=[
-                fl.SplitItem(content=drive), fl.SplitItem(content=joy)])),
+                fl.SplitItem(content=drive), fl.SplitItem(content=fl.SplitContainer(
+                    direction="row", items=[fl.SplitItem(content=joy, proportion=3),
+                                            fl.SplitItem(content=teleop)]))])),
             fl.TabItem(title="diagnostics", content=diagnostics),
             fl.TabItem(title="parameters", content=fl.ParametersPanel()),
         ]),

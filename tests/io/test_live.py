@@ -354,6 +354,31 @@ def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
     assert [t["title"] for t in doc["content"]["tabs"]][:4] == \
         ["pivots", "path", "drive", "diagnostics"]
     assert "2.356194" in text  # the +-135 deg arc ends, in rad
+    # the Teleop pad publishes Twist on /cmd_vel faster than FS_LINK_MS (250 ms) runs out,
+    # so a held button never trips link loss; up is forward, right is x = +1 (twist_axes)
+    def panels(node: object) -> Iterator[dict]:
+        if isinstance(node, dict):
+            if "panelType" in node:
+                yield node
+            for v in node.values():
+                yield from panels(v)
+        elif isinstance(node, list):
+            for v in node:
+                yield from panels(v)
+
+    teleop = [pn["config"] for pn in panels(doc) if pn["panelType"] == "Teleop"]
+    assert len(teleop) == 1, "no Teleop panel"
+    cfg = teleop[0]
+    assert cfg["topic"] == "/cmd_vel" and cfg["publishRate"] * 0.250 > 2
+    from pivotrig.io.live import twist_axes
+
+    def stick(button: str) -> tuple[float, float, float] | None:
+        field, value = cfg[button]["field"], cfg[button]["value"]
+        kind, axis = field.split("-")
+        return twist_axes("json", json.dumps({kind: {axis: value}}).encode())
+
+    assert (stick("upButton"), stick("rightButton"), stick("stopButton")) == \
+        ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
 @pytest.mark.sitl
