@@ -8,6 +8,7 @@ CDR bytes) and the time broadcasts; the test compares what it got with the bag t
 from __future__ import annotations
 
 import json
+import math
 import re
 import socket
 import subprocess
@@ -233,8 +234,8 @@ STICKS = {
     # rig signs what it forwards
     "sitl-joy-json-signed": ("sitl", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "json"),
     "board-joy-cdr-signed": ("board", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "cdr"),
-    # Foxglove's Teleop panel: a Twist on /cmd_vel, linear.y = -1 (to the right) is x = +1
-    "sitl-teleop-twist-cdr": ("sitl", None, "/cmd_vel", "geometry_msgs/msg/Twist", "cdr"),
+    # a Twist (Foxglove's Teleop panel) on /cmd_vel, linear.y = -1 (to the right) is x = +1
+    "sitl-twist-json": ("sitl", None, "/cmd_vel", "geometry_msgs/Twist", "json"),
 }
 
 
@@ -277,6 +278,54 @@ def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(case
                  for t, t_ns, d in client.messages
                  if t == "/drive/command" and t_ns > t_stop + 500_000_000]
         assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+
+
+def _diag_messages(client: LiveClient, since_ns: int, until_ns: float = math.inf
+                   ) -> list[str]:
+    return [s.message for t, t_ns, d in list(client.messages)
+            if t == "/diagnostics" and since_ns < t_ns < until_ns
+            for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_the_teleop_pad_drives_its_stop_holds_the_sticks_and_a_vanished_pad_trips_link_loss():
+    """Foxglove's Teleop pad publishes only while a button is held, then its stop once:
+    the rig holds that stop, so a second press after a pause drives at once (a link loss
+    would have left the firmware waiting for centred sticks); a pad that vanishes
+    trips the firmware's link-loss failsafe."""
+    with live_sitl() as (_url, watch):
+        pad = LiveClient(watch.port, subscribe=False)
+        pad.advertise(1, "/cmd_vel", "cdr", "geometry_msgs/msg/Twist")
+        time.sleep(0.3)
+
+        def press(vx: float, vy: float, seconds: float) -> None:
+            for _ in range(round(seconds * 20)):  # held: 20 Hz (the layout's rate)
+                pad.publish(1, _twist("cdr", vx, vy, 0.0))
+                time.sleep(0.05)
+            pad.publish(1, _twist("cdr", 0.0, 0.0, 0.0))  # released: the stop, once
+
+        try:
+            t_start = watch.times[-1]
+            press(0.0, -1.0, 1.5)  # right: crab turns every pivot
+            time.sleep(1.0)  # released four times longer than FS_LINK_MS
+            t_second = watch.times[-1]
+            press(1.0, 0.0, 1.0)  # up: forward
+            time.sleep(0.5)
+            t_gone = watch.times[-1]
+        finally:
+            pad.vanish()
+        time.sleep(1.0)
+        turned = _pivots(watch, "/pivot/truth", t_start)
+        assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
+        held = _diag_messages(watch, t_start + 300_000_000, t_gone)
+        assert not [m for m in held if "link_loss" in m or "throttle" in m.lower()], held
+        drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
+                 for t, t_ns, d in list(watch.messages)
+                 if t == "/drive/command" and t_second < t_ns < t_gone]
+        assert max(abs(v) for cmd in drive for v in cmd) > 0.5, drive[-3:]
+        after = _diag_messages(watch, t_gone)
+        assert any("link_loss" in m for m in after), after
 
 
 @pytest.mark.sitl

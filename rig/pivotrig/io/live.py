@@ -244,6 +244,9 @@ class FirmwareView:
         self._cv = threading.Condition()
         # (client, channel) -> (its stick_axes() decoder, encoding, schema for a warning)
         self._stick_channels: dict[tuple[int, int], tuple[Any, str, str]] = {}
+        # the channel whose Teleop stop (an all-zero Twist) is held, and when sticks last went
+        self._held: tuple[int, int] | None = None
+        self._stick_sent = 0.0
         self._t_us = 0  # the firmware's time, from its last PIVOT_STATUS
         self._stop = threading.Event()
         self.drives = drive
@@ -286,6 +289,7 @@ class FirmwareView:
                     next_hb = now + 1.0
                 for m in self.link.poll(0.02):
                     self._handle(m)
+                self._hold_stop(time.monotonic())
                 if len(self.record.telemetry) > 30000:  # ~10 min at 50 Hz: bound the memory
                     self.record = self._fresh_record()
         except LinkError as e:
@@ -335,10 +339,16 @@ class FirmwareView:
         self._stick_channels[(client.id, channel.id)] = stick
 
     def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
-        self._stick_channels.pop((client.id, client_channel_id), None)
+        # also called for each channel of a client that disconnects (or vanishes)
+        key = (client.id, client_channel_id)
+        with self._send_lock:
+            self._stick_channels.pop(key, None)
+            if self._held == key:
+                self._held = None
 
     def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
-        stick = self._stick_channels.get((client.id, client_channel_id))
+        key = (client.id, client_channel_id)
+        stick = self._stick_channels.get(key)
         if stick is None:
             return
         decode, encoding, expected = stick
@@ -348,9 +358,28 @@ class FirmwareView:
                 f"client {client.id}, channel {client_channel_id}: expected {expected} "
                 f"({encoding}); message ignored", sdk().StatusLevel.Warning, "joy")
             return
-        x, y, r = axes
-        self._send(self.link.manual_control, x, y, r)
-        self.record.add_joy(self._t_us, x, y, r)
+        with self._send_lock:
+            if key not in self._stick_channels:  # unadvertised meanwhile
+                return
+            self._held = key if decode is twist_axes and not any(axes) else None
+            self._forward(axes)
+
+    def _forward(self, axes: Sticks) -> None:
+        """MANUAL_CONTROL of the sticks, and /joy as sent (under the send lock)."""
+        self.link.manual_control(*axes)
+        self._stick_sent = time.monotonic()
+        self.record.add_joy(self._t_us, *axes)
+
+    def _hold_stop(self, now: float) -> None:
+        """Foxglove's Teleop pad publishes only while a button is held and sends its stop
+        (an all-zero Twist) once on release. Held at HOLD_S while the last stick message
+        of any client is that stop and its channel stays advertised, the release leaves
+        the sticks centred, not the link lost, so the next press drives at once (after a
+        link loss the firmware waits for centred sticks). A moving stick is never
+        repeated: a client that stops mid-press, or vanishes, trips link loss."""
+        with self._send_lock:
+            if self._held is not None and now - self._stick_sent >= HOLD_S:
+                self._forward((0.0, 0.0, 0.0))
 
     # -- ServerListener: parameters --------------------------------------------
     def _wait_params(self) -> None:
@@ -466,6 +495,7 @@ def joy_axes(encoding: str, data: bytes) -> Sticks | None:
         return None
 
 
+HOLD_S = 0.05  # a held Teleop stop goes out at 20 Hz, well inside FS_LINK_MS (250 ms)
 TWIST_SCHEMAS = ("geometry_msgs/Twist", "geometry_msgs/msg/Twist")  # ROS 1, ROS 2 names
 TWIST_FULL_MPS = 1.0  # |linear.x|, |linear.y| giving a full stick (the Teleop panel's +-1)
 TWIST_FULL_RADS = 1.0  # |angular.z| giving a full rotate stick
