@@ -94,3 +94,18 @@ def test_pivot_sitl_rejects_bad_arguments(sitl_binary):
     r = subprocess.run([str(sitl_binary), "--rate-hz", "5"], capture_output=True, text=True,
                        timeout=10, check=False)
     assert r.returncode == 2 and "--rate-hz" in r.stderr
+
+
+@pytest.mark.parametrize("flags,says", [
+    ([], "--target board needs --mavlink URL and --can INTERFACE:CHANNEL"),
+    (["--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1", "--params", "p.bin"],
+     "--target board: the board keeps its own firmware and parameter storage"),
+    (["--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1"], "tcp:127.0.0.1:1"),
+])
+def test_bad_board_bench_is_one_line_exit_2(flags, says):
+    """`pivotrig sitl --target board`: missing links, flags a board has no use for, and a
+    board that does not answer are one line naming what was wrong."""
+    r = _cli("sitl", "--target", "board", "--yes", "--no-rt", *flags)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and says in lines[0], r.stderr

@@ -123,15 +123,23 @@ def test_a_client_that_vanishes_or_stalls_mid_run_changes_nothing(tmp_path):
     assert ra["expectations"] == rb["expectations"] and ra["metrics"] == rb["metrics"]
 
 
-@pytest.mark.parametrize("command", ["run", pytest.param("sitl", marks=pytest.mark.sitl)])
+@pytest.mark.parametrize("command", ["run", *(pytest.param(c, marks=pytest.mark.sitl)
+                                              for c in ("sitl", "record", "board"))])
 def test_port_in_use_is_one_line_exit_2(tmp_path, command):
-    args = (["run", str(SCENARIO), "--out", str(tmp_path / "o")] if command == "run" else
-            ["sitl", "--mavlink-port", "0", "--duration", "5", "--no-rt"])
-    with socket.socket() as s:
+    args = {"run": ["run", str(SCENARIO), "--out", str(tmp_path / "o")],
+            "sitl": ["sitl", "--mavlink-port", "0", "--duration", "5", "--no-rt"],
+            "record": ["record", "--out", str(tmp_path / "o"), "--mavlink-port", "0",
+                       "--duration", "5", "--no-rt"],
+            "board": ["sitl", "--target", "board", "--duration", "5", "--no-rt", "--yes"]}
+    with socket.socket() as s, ExitStack() as stack:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = subprocess.run(PIVOTRIG + args + ["--live", str(port)],
+        if command == "board":  # a real-time pivot-sitl standing in for the board
+            board = stack.enter_context(SitlProcess(lockstep=False, rt=NO_RT))
+            args["board"] += ["--mavlink", board.mavlink_url,
+                              "--can", f"pivot_tcp:{board.can_channel}"]
+        r = subprocess.run(PIVOTRIG + args[command] + ["--live", str(port)],
                            capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
