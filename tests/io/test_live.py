@@ -235,57 +235,59 @@ def _twist(encoding: str, vx: float, vy: float, wz: float) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, "geometry_msgs/msg/Twist"))
 
 
-# (target, signing key, topic, schema, encoding) of a client's full-right stick
-STICKS = {
-    "sitl-joy-json": ("sitl", None, "/joy", "sensor_msgs/msg/Joy", "json"),
+@pytest.mark.sitl
+@pytest.mark.realtime
+@pytest.mark.parametrize("signing", [False, True], ids=["unsigned", "signed"])
+def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(signing):
     # signed: the firmware drops unsigned MANUAL_CONTROL, so the pivots turn only if the
     # rig signs what it forwards
-    "sitl-joy-json-signed": ("sitl", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "json"),
-    "board-joy-cdr-signed": ("board", "5a" * 32, "/joy", "sensor_msgs/msg/Joy", "cdr"),
-    # a Twist (Foxglove's Teleop panel) on /cmd_vel, linear.y = -1 (to the right) is x = +1
-    "sitl-twist-json": ("sitl", None, "/cmd_vel", "geometry_msgs/Twist", "json"),
-}
+    with live_sitl(key="5a" * 32 if signing else None) as (_url, client):
+        _drive_and_let_go(client, "json")
+
+
+def _drive_and_let_go(client: LiveClient, encoding: str) -> None:
+    """A client publishes a full-right /joy for 2 s, then stops: the pivots turn, and the
+    firmware's link-loss failsafe stops the drive."""
+    caps = set(client.server_info.get("capabilities", []))
+    assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
+    assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
+    time.sleep(0.5)
+    assert client.times, "no time broadcast"
+    t_start = client.times[-1]
+    still = _pivots(client, "/pivot/truth")
+    assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
+    client.advertise(1, "/joy", encoding, "sensor_msgs/msg/Joy")
+    time.sleep(0.2)
+    full_right = _joy_json(1.0, 0.0, 0.0) if encoding == "json" else \
+        encode_joy(0, (1.0, 0.0, 0.0))
+    for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
+        client.publish(1, full_right)
+        time.sleep(0.05)
+    t_stop = client.times[-1]
+    time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
+    turned = _pivots(client, "/pivot/truth", t_start)
+    assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
+    sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
+            for t, _, d in list(client.messages) if t == "/joy"]
+    assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
+    after = _diag_messages(client, t_stop)
+    assert any("link_loss" in m for m in after), after
+    drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
+             for t, t_ns, d in list(client.messages)
+             if t == "/drive/command" and t_ns > t_stop + 500_000_000]
+    assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
 
 
 @pytest.mark.sitl
 @pytest.mark.realtime
-@pytest.mark.parametrize("case", list(STICKS))
-def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(case):
-    target, key, topic, schema, encoding = STICKS[case]
-    if schema.endswith("Joy"):
-        full_right = _joy_json(1.0, 0.0, 0.0) if encoding == "json" else \
-            encode_joy(0, (1.0, 0.0, 0.0))
-    else:
-        full_right = _twist(encoding, 0.0, -1.0, 0.0)
-    with live_sitl(target, key) as (_url, client):
-        caps = set(client.server_info.get("capabilities", []))
-        assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
-        assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
-        time.sleep(0.5)
-        assert client.times, "no time broadcast"
-        t_start = client.times[-1]
-        still = _pivots(client, "/pivot/truth")
-        assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
-        client.advertise(1, topic, encoding, schema)
-        time.sleep(0.2)
-        for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
-            client.publish(1, full_right)
-            time.sleep(0.05)
-        t_stop = client.times[-1]
-        time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
-        turned = _pivots(client, "/pivot/truth", t_start)
-        assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
-        sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
-                for t, _, d in client.messages if t == "/joy"]
-        assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
-        diags = [TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"])
-                 for t, t_ns, d in client.messages if t == "/diagnostics" and t_ns > t_stop]
-        assert any("link_loss" in s.message for m in diags for s in m.status), \
-            [s.message for m in diags for s in m.status]
-        drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
-                 for t, t_ns, d in client.messages
-                 if t == "/drive/command" and t_ns > t_stop + 500_000_000]
-        assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+def test_a_board_is_driven_tuned_and_serviced_from_the_viewer(tmp_path):
+    """`pivotrig sitl --target board --live`, signed, over the board's one link: /joy
+    (cdr) drives and letting go trips the failsafe; a parameter set reaches the board and
+    an out-of-range one is refused; the services answer with the board's ack."""
+    with live_sitl("board", "5a" * 32, params=tmp_path / "params.bin") as (url, client):
+        _drive_and_let_go(client, "cdr")
+        _tune(url, client)
+        _call_services(client)
 
 
 def _diag_messages(client: LiveClient, since_ns: int, until_ns: float = math.inf
@@ -301,24 +303,27 @@ def test_the_teleop_pad_drives_its_stop_holds_the_sticks_and_a_vanished_pad_trip
     """Foxglove's Teleop pad publishes only while a button is held, then its stop once:
     the rig holds that stop, so a second press after a pause drives at once (a link loss
     would have left the firmware waiting for centred sticks); a pad that vanishes
-    trips the firmware's link-loss failsafe."""
+    trips the firmware's link-loss failsafe. Both encodings, both schema names (the
+    panel says geometry_msgs/msg/Twist to a ROS 2 source, geometry_msgs/Twist else)."""
     with live_sitl() as (_url, watch):
         pad = LiveClient(watch.port, subscribe=False)
         pad.advertise(1, "/cmd_vel", "cdr", "geometry_msgs/msg/Twist")
+        pad.advertise(2, "/teleop", "json", "geometry_msgs/Twist")
         time.sleep(0.3)
 
-        def press(vx: float, vy: float, seconds: float) -> None:
+        def press(chan: int, vx: float, vy: float, seconds: float) -> None:
+            encoding = "cdr" if chan == 1 else "json"
             for _ in range(round(seconds * 20)):  # held: 20 Hz (the layout's rate)
-                pad.publish(1, _twist("cdr", vx, vy, 0.0))
+                pad.publish(chan, _twist(encoding, vx, vy, 0.0))
                 time.sleep(0.05)
-            pad.publish(1, _twist("cdr", 0.0, 0.0, 0.0))  # released: the stop, once
+            pad.publish(chan, _twist(encoding, 0.0, 0.0, 0.0))  # released: the stop, once
 
         try:
             t_start = watch.times[-1]
-            press(0.0, -1.0, 1.5)  # right: crab turns every pivot
+            press(1, 0.0, -1.0, 1.5)  # right: crab turns every pivot
             time.sleep(1.0)  # released four times longer than FS_LINK_MS
             t_second = watch.times[-1]
-            press(1.0, 0.0, 1.0)  # up: forward
+            press(2, 1.0, 0.0, 1.0)  # up: forward
             time.sleep(0.5)
             t_gone = watch.times[-1]
         finally:
@@ -338,31 +343,36 @@ def test_the_teleop_pad_drives_its_stop_holds_the_sticks_and_a_vanished_pad_trip
 
 @pytest.mark.sitl
 @pytest.mark.realtime
-@pytest.mark.parametrize("target", ["sitl", "board"])
-def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path, target):
+def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path):
+    with live_sitl(params=tmp_path / "params.bin") as (url, client):
+        _tune(url, client)
+
+
+def _tune(url: str, client: LiveClient) -> None:
+    """The Parameters panel: the firmware's values; a set reaches the firmware (read back
+    on a link of the test's own), an out-of-range one is refused with a warning."""
     from pivotrig.io.mavlink import MavLink, read_param
 
-    with live_sitl(target, params=tmp_path / "params.bin") as (url, client):
-        values = client.get_parameters([])
-        assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
-        assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
-        assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
-        link = MavLink(url)
-        try:
-            assert read_param(link, "STEER_KP") == pytest.approx(7.5)
-            refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
-            assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
-            assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
-        finally:
-            link.close()
-        deadline = time.monotonic() + 2
-        while time.monotonic() < deadline and not any(
-                m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
-                for m in client.texts):
-            time.sleep(0.02)
-        status = [m for m in client.texts if m.get("op") == "status"]
-        assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
-                   for m in status), status
+    values = client.get_parameters([])
+    assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
+    assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
+    assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
+    link = MavLink(url)
+    try:
+        assert read_param(link, "STEER_KP") == pytest.approx(7.5)
+        refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
+        assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
+        assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
+    finally:
+        link.close()
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and not any(
+            m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
+            for m in client.texts):
+        time.sleep(0.02)
+    status = [m for m in client.texts if m.get("op") == "status"]
+    assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
+               for m in status), status
 
 
 def test_joy_axes_from_cdr_and_json():
@@ -440,29 +450,32 @@ def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
 
 @pytest.mark.sitl
 @pytest.mark.realtime
-@pytest.mark.parametrize("target", ["sitl", "board"])
-def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack(target):
-    with live_sitl(target) as (_url, client):
-        assert "services" in client.server_info.get("capabilities", [])
-        deadline = time.monotonic() + 5
-        while len(client.services) < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert set(client.services) == {"clear_faults", "calibrate"}
-        got = client.call_service("clear_faults")
-        assert isinstance(got, bytes), got
-        assert json.loads(got) == {"command": 31100, "result": 0, "accepted": True}
-        got = client.call_service("calibrate")
-        assert isinstance(got, bytes), got
-        answer = json.loads(got)
-        assert answer["command"] == 241 and isinstance(answer["result"], int)
-        deadline = time.monotonic() + 2
-        while True:  # the ack on /diagnostics, on the data queue, may trail the response
-            acks = [s.message for t, _, d in list(client.messages) if t == "/diagnostics"
-                    for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
-            if "command 31100 result 0" in acks or time.monotonic() > deadline:
-                break
-            time.sleep(0.02)
-        assert "command 31100 result 0" in acks, acks
+def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack():
+    with live_sitl() as (_url, client):
+        _call_services(client)
+
+
+def _call_services(client: LiveClient) -> None:
+    assert "services" in client.server_info.get("capabilities", [])
+    deadline = time.monotonic() + 5
+    while len(client.services) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert set(client.services) == {"clear_faults", "calibrate"}
+    got = client.call_service("clear_faults")
+    assert isinstance(got, bytes), got
+    assert json.loads(got) == {"command": 31100, "result": 0, "accepted": True}
+    got = client.call_service("calibrate")
+    assert isinstance(got, bytes), got
+    answer = json.loads(got)
+    assert answer["command"] == 241 and isinstance(answer["result"], int)
+    deadline = time.monotonic() + 2
+    while True:  # the ack on /diagnostics, on the data queue, may trail the response
+        acks = [s.message for t, _, d in list(client.messages) if t == "/diagnostics"
+                for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
+        if "command 31100 result 0" in acks or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert "command 31100 result 0" in acks, acks
 
 
 @pytest.mark.parametrize("flags,says", [
