@@ -407,8 +407,11 @@ def test_refuses_while_driving(sitl_binary, tmp_path):
     truth = (10.0, -12.0, 6.0, 25.0)
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
         # a driver thread starved past FS_LINK_MS (it shares the GIL with the plant loop)
-        # would trip the link-loss failsafe, whose throttle wait then holds the drive at 0
-        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0})
+        # would trip the link-loss failsafe, whose throttle wait then holds the drive at 0;
+        # and the jig holds wheel 4 (6.8 deg off in the firmware's eyes, steered at ~0.7):
+        # STALL_MS (500) after the drive starts its stall failsafe would set the drive to 0,
+        # before a calibrate started on a loaded machine has read its first status
+        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0, "STALL_MS": 10000.0})
         stop = threading.Event()
         driving = threading.Event()
         driver = MavLink(proc.mavlink_url)
