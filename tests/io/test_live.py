@@ -8,21 +8,24 @@ CDR bytes) and the time broadcasts; the test compares what it got with the bag t
 from __future__ import annotations
 
 import json
+import math
 import re
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
 from rosbags.highlevel import AnyReader
 
 from pivotrig.io.bag import TOPICS
-from pivotrig.io.cdr import TYPESTORE
+from pivotrig.io.cdr import TYPESTORE, encode_joy
 from pivotrig.io.live_client import LiveClient
+from pivotrig.run.rtsched import NO_RT
+from pivotrig.run.sitl import SitlProcess
 
 pytest.importorskip("foxglove", reason="the 'live' extra (foxglove-sdk)")
 
@@ -120,15 +123,23 @@ def test_a_client_that_vanishes_or_stalls_mid_run_changes_nothing(tmp_path):
     assert ra["expectations"] == rb["expectations"] and ra["metrics"] == rb["metrics"]
 
 
-@pytest.mark.parametrize("command", ["run", pytest.param("sitl", marks=pytest.mark.sitl)])
+@pytest.mark.parametrize("command", ["run", *(pytest.param(c, marks=pytest.mark.sitl)
+                                              for c in ("sitl", "record", "board"))])
 def test_port_in_use_is_one_line_exit_2(tmp_path, command):
-    args = (["run", str(SCENARIO), "--out", str(tmp_path / "o")] if command == "run" else
-            ["sitl", "--mavlink-port", "0", "--duration", "5", "--no-rt"])
-    with socket.socket() as s:
+    args = {"run": ["run", str(SCENARIO), "--out", str(tmp_path / "o")],
+            "sitl": ["sitl", "--mavlink-port", "0", "--duration", "5", "--no-rt"],
+            "record": ["record", "--out", str(tmp_path / "o"), "--mavlink-port", "0",
+                       "--duration", "5", "--no-rt"],
+            "board": ["sitl", "--target", "board", "--duration", "5", "--no-rt", "--yes"]}
+    with socket.socket() as s, ExitStack() as stack:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        r = subprocess.run(PIVOTRIG + args + ["--live", str(port)],
+        if command == "board":  # a real-time pivot-sitl standing in for the board
+            board = stack.enter_context(SitlProcess(lockstep=False, rt=NO_RT))
+            args["board"] += ["--mavlink", board.mavlink_url,
+                              "--can", f"pivot_tcp:{board.can_channel}"]
+        r = subprocess.run(PIVOTRIG + args[command] + ["--live", str(port)],
                            capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
@@ -152,38 +163,52 @@ def test_without_the_sdk_live_names_the_extra(tmp_path):
 
 
 @contextmanager
-def live_sitl(*flags: str) -> Iterator[tuple[str, LiveClient]]:
-    """`pivotrig sitl --live` (real time, free ports); yields (firmware MAVLink URL, a
-    client subscribed to everything); both always stopped."""
+def live_sitl(target: str = "sitl", key: str | None = None, params: Path | None = None
+              ) -> Iterator[tuple[str, LiveClient]]:
+    """`pivotrig sitl --live` (real time, free ports), or with target "board" `pivotrig
+    sitl --target board --live` against a real-time pivot-sitl standing in for a board
+    on its own links (as the board runs of tests/run/test_realtime.py); key: the
+    firmware's signing key, given to the rig too; params: the firmware's storage file.
+    Yields (the firmware's MAVLink URL, a client subscribed to everything); all stopped."""
     port = free_port()
-    p = subprocess.Popen(PIVOTRIG + ["sitl", "--mavlink-port", "0", "--duration", "60",
-                                     "--no-rt", "--live", str(port), *flags],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    client = None
-    try:
-        assert p.stdout is not None
-        url = ""
-        for _ in range(20):
-            line = p.stdout.readline()
-            m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
-            url = m[1] if m else url
-            if not line or "live view on" in line:
-                break
-        assert url, f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
-        client = LiveClient(port)
-        deadline = time.monotonic() + 10
-        while not client.server_info and time.monotonic() < deadline:
-            time.sleep(0.01)
-        yield url, client
-    finally:
-        if client is not None:
-            client.close()
-        p.terminate()
+    sign = ["--signing-key", key] if key else []
+    with ExitStack() as stack:
+        if target == "board":
+            board = stack.enter_context(SitlProcess(lockstep=False, params_file=params,
+                                                    extra_args=sign, rt=NO_RT))
+            cmd = ["--target", "board", "--mavlink", board.mavlink_url, "--can",
+                   f"pivot_tcp:{board.can_channel}", "--yes"]
+        else:
+            cmd = ["--mavlink-port", "0", *(["--params", str(params)] if params else [])]
+        p = subprocess.Popen(PIVOTRIG + ["sitl", *cmd, "--duration", "60", "--no-rt",
+                                         "--live", str(port), *sign],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        client = None
         try:
-            p.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.communicate()
+            assert p.stdout is not None
+            url = board.mavlink_url if target == "board" else ""
+            for _ in range(20):
+                line = p.stdout.readline()
+                m = re.search(r"firmware on (tcp:127\.0\.0\.1:\d+)", line)
+                url = m[1] if m else url
+                if not line or "live view on" in line:
+                    break
+            assert url and "live view on" in line, \
+                f"pivotrig sitl did not start: {p.stderr.read() if p.poll() else ''}"
+            client = LiveClient(port)
+            deadline = time.monotonic() + 10
+            while not client.server_info and time.monotonic() < deadline:
+                time.sleep(0.01)
+            yield url, client
+        finally:
+            if client is not None:
+                client.close()
+            p.terminate()
+            try:
+                p.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate()
 
 
 def _pivots(client: LiveClient, topic: str, since_ns: int = 0) -> list[tuple[int, list[float]]]:
@@ -199,74 +224,158 @@ def _joy_json(x: float, y: float, r: float) -> bytes:
                        "axes": [x, y, r], "buttons": []}).encode()
 
 
+def _twist(encoding: str, vx: float, vy: float, wz: float) -> bytes:
+    """A geometry_msgs/Twist as Foxglove's Teleop panel sends it (CDR made by rosbags)."""
+    if encoding == "json":
+        return json.dumps({"linear": {"x": vx, "y": vy, "z": 0.0},
+                           "angular": {"x": 0.0, "y": 0.0, "z": wz}}).encode()
+    vec = TYPESTORE.types["geometry_msgs/msg/Vector3"]
+    msg = TYPESTORE.types["geometry_msgs/msg/Twist"](linear=vec(x=vx, y=vy, z=0.0),
+                                                      angular=vec(x=0.0, y=0.0, z=wz))
+    return bytes(TYPESTORE.serialize_cdr(msg, "geometry_msgs/msg/Twist"))
+
+
 @pytest.mark.sitl
 @pytest.mark.realtime
 @pytest.mark.parametrize("signing", [False, True], ids=["unsigned", "signed"])
 def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(signing):
     # signed: the firmware drops unsigned MANUAL_CONTROL, so the pivots turn only if the
     # rig signs what it forwards
-    flags = ["--signing-key", "5a" * 32] if signing else []
-    with live_sitl(*flags) as (_url, client):
-        caps = set(client.server_info.get("capabilities", []))
-        assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
-        assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
-        time.sleep(0.5)
-        assert client.times, "no time broadcast"
-        t_start = client.times[-1]
-        still = _pivots(client, "/pivot/truth")
-        assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
-        client.advertise(1, "/joy", "json", "sensor_msgs/msg/Joy")
-        time.sleep(0.2)
-        for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
-            client.publish(1, _joy_json(1.0, 0.0, 0.0))
-            time.sleep(0.05)
-        t_stop = client.times[-1]
-        time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
-        turned = _pivots(client, "/pivot/truth", t_start)
+    with live_sitl(key="5a" * 32 if signing else None) as (_url, client):
+        _drive_and_let_go(client, "json")
+
+
+def _drive_and_let_go(client: LiveClient, encoding: str) -> None:
+    """A client publishes a full-right /joy for 2 s, then stops: the pivots turn, and the
+    firmware's link-loss failsafe stops the drive."""
+    caps = set(client.server_info.get("capabilities", []))
+    assert {"clientPublish", "parameters", "time"} <= caps, client.server_info
+    assert {"cdr", "json"} <= set(client.server_info.get("supportedEncodings", []))
+    time.sleep(0.5)
+    assert client.times, "no time broadcast"
+    t_start = client.times[-1]
+    still = _pivots(client, "/pivot/truth")
+    assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
+    client.advertise(1, "/joy", encoding, "sensor_msgs/msg/Joy")
+    time.sleep(0.2)
+    full_right = _joy_json(1.0, 0.0, 0.0) if encoding == "json" else \
+        encode_joy(0, (1.0, 0.0, 0.0))
+    for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
+        client.publish(1, full_right)
+        time.sleep(0.05)
+    t_stop = client.times[-1]
+    time.sleep(1.0)  # no more /joy: FS_LINK_MS (250 ms) later the failsafe holds
+    turned = _pivots(client, "/pivot/truth", t_start)
+    assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
+    sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
+            for t, _, d in list(client.messages) if t == "/joy"]
+    assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
+    after = _diag_messages(client, t_stop)
+    assert any("link_loss" in m for m in after), after
+    drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
+             for t, t_ns, d in list(client.messages)
+             if t == "/drive/command" and t_ns > t_stop + 500_000_000]
+    assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_a_board_is_driven_tuned_and_serviced_from_the_viewer(tmp_path):
+    """`pivotrig sitl --target board --live`, signed, over the board's one link: /joy
+    (cdr) drives and letting go trips the failsafe; a parameter set reaches the board and
+    an out-of-range one is refused; the services answer with the board's ack."""
+    with live_sitl("board", "5a" * 32, params=tmp_path / "params.bin") as (url, client):
+        _drive_and_let_go(client, "cdr")
+        _tune(url, client)
+        _call_services(client)
+
+
+def _diag_messages(client: LiveClient, since_ns: int, until_ns: float = math.inf
+                   ) -> list[str]:
+    return [s.message for t, t_ns, d in list(client.messages)
+            if t == "/diagnostics" and since_ns < t_ns < until_ns
+            for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
+
+
+@pytest.mark.sitl
+@pytest.mark.realtime
+def test_the_teleop_pad_drives_its_stop_holds_the_sticks_and_a_vanished_pad_trips_link_loss():
+    """Foxglove's Teleop pad publishes only while a button is held, then its stop once:
+    the rig holds that stop, so a second press after a pause drives at once (a link loss
+    would have left the firmware waiting for centred sticks); a pad that vanishes
+    trips the firmware's link-loss failsafe. Both encodings, both schema names (the
+    panel says geometry_msgs/msg/Twist to a ROS 2 source, geometry_msgs/Twist else)."""
+    with live_sitl() as (_url, watch):
+        pad = LiveClient(watch.port, subscribe=False)
+        pad.advertise(1, "/cmd_vel", "cdr", "geometry_msgs/msg/Twist")
+        pad.advertise(2, "/teleop", "json", "geometry_msgs/Twist")
+        time.sleep(0.3)
+
+        def press(chan: int, vx: float, vy: float, seconds: float) -> None:
+            encoding = "cdr" if chan == 1 else "json"
+            for _ in range(round(seconds * 20)):  # held: 20 Hz (the layout's rate)
+                pad.publish(chan, _twist(encoding, vx, vy, 0.0))
+                time.sleep(0.05)
+            pad.publish(chan, _twist(encoding, 0.0, 0.0, 0.0))  # released: the stop, once
+
+        try:
+            t_start = watch.times[-1]
+            press(1, 0.0, -1.0, 1.5)  # right: crab turns every pivot
+            time.sleep(1.0)  # released four times longer than FS_LINK_MS
+            t_second = watch.times[-1]
+            press(2, 1.0, 0.0, 1.0)  # up: forward
+            time.sleep(0.5)
+            t_gone = watch.times[-1]
+        finally:
+            pad.vanish()
+        time.sleep(1.0)
+        turned = _pivots(watch, "/pivot/truth", t_start)
         assert max(abs(a) for _, pos in turned for a in pos) > 0.5, turned[-3:]
-        sent = [TYPESTORE.deserialize_cdr(d, TOPICS["/joy"]).axes
-                for t, _, d in client.messages if t == "/joy"]
-        assert sent and list(sent[-1]) == [1.0, 0.0, 0.0]
-        diags = [TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"])
-                 for t, t_ns, d in client.messages if t == "/diagnostics" and t_ns > t_stop]
-        assert any("link_loss" in s.message for m in diags for s in m.status), \
-            [s.message for m in diags for s in m.status]
+        held = _diag_messages(watch, t_start + 300_000_000, t_gone)
+        assert not [m for m in held if "link_loss" in m or "throttle" in m.lower()], held
         drive = [TYPESTORE.deserialize_cdr(d, TOPICS["/drive/command"]).velocity
-                 for t, t_ns, d in client.messages
-                 if t == "/drive/command" and t_ns > t_stop + 500_000_000]
-        assert drive and all(abs(v) < 1e-6 for cmd in drive for v in cmd), drive[-3:]
+                 for t, t_ns, d in list(watch.messages)
+                 if t == "/drive/command" and t_second < t_ns < t_gone]
+        assert max(abs(v) for cmd in drive for v in cmd) > 0.5, drive[-3:]
+        after = _diag_messages(watch, t_gone)
+        assert any("link_loss" in m for m in after), after
 
 
 @pytest.mark.sitl
 @pytest.mark.realtime
 def test_a_parameter_set_reaches_the_firmware_and_out_of_range_is_refused(tmp_path):
+    with live_sitl(params=tmp_path / "params.bin") as (url, client):
+        _tune(url, client)
+
+
+def _tune(url: str, client: LiveClient) -> None:
+    """The Parameters panel: the firmware's values; a set reaches the firmware (read back
+    on a link of the test's own), an out-of-range one is refused with a warning."""
     from pivotrig.io.mavlink import MavLink, read_param
 
-    with live_sitl("--params", str(tmp_path / "params.bin")) as (url, client):
-        values = client.get_parameters([])
-        assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
-        assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
-        assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
-        link = MavLink(url)
-        try:
-            assert read_param(link, "STEER_KP") == pytest.approx(7.5)
-            refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
-            assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
-            assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
-        finally:
-            link.close()
-        deadline = time.monotonic() + 2
-        while time.monotonic() < deadline and not any(
-                m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
-                for m in client.texts):
-            time.sleep(0.02)
-        status = [m for m in client.texts if m.get("op") == "status"]
-        assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
-                   for m in status), status
+    values = client.get_parameters([])
+    assert values is not None and values["STEER_KP"] == pytest.approx(6.0)
+    assert values["DRV_MODE"] == 1 and {"ARC_LIM_DEG", "FS_LINK_MS"} <= set(values)
+    assert client.set_parameters({"STEER_KP": 7.5}) == {"STEER_KP": pytest.approx(7.5)}
+    link = MavLink(url)
+    try:
+        assert read_param(link, "STEER_KP") == pytest.approx(7.5)
+        refused = client.set_parameters({"ARC_LIM_DEG": 200.0})
+        assert refused == {"ARC_LIM_DEG": pytest.approx(130.0)}
+        assert read_param(link, "ARC_LIM_DEG") == pytest.approx(130.0)
+    finally:
+        link.close()
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and not any(
+            m.get("op") == "status" and "ARC_LIM_DEG" in m.get("message", "")
+            for m in client.texts):
+        time.sleep(0.02)
+    status = [m for m in client.texts if m.get("op") == "status"]
+    assert any("ARC_LIM_DEG = 200: refused by the firmware (kept 130)" in m["message"]
+               for m in status), status
 
 
 def test_joy_axes_from_cdr_and_json():
-    from pivotrig.io.cdr import encode_joy
     from pivotrig.io.live import joy_axes
 
     assert joy_axes("cdr", encode_joy(0, (0.25, -0.5, 1.0))) == (0.25, -0.5, 1.0)
@@ -276,6 +385,24 @@ def test_joy_axes_from_cdr_and_json():
     assert joy_axes("json", b"not json") is None
     assert joy_axes("cdr", b"\x00\x01") is None
     assert joy_axes("protobuf", b"") is None
+
+
+def test_twist_axes_map_the_teleop_panel_to_the_sticks():
+    from pivotrig.io.live import TWIST_FULL_MPS, TWIST_FULL_RADS, twist_axes
+
+    assert (TWIST_FULL_MPS, TWIST_FULL_RADS) == (1.0, 1.0)  # the panel's default +-1: full
+    # forward (linear.x) is the stick's y, left (linear.y) its -x, counter-clockwise
+    # (angular.z) its r
+    assert twist_axes("cdr", _twist("cdr", 1.0, 0.0, 0.0)) == (0.0, 1.0, 0.0)
+    assert twist_axes("json", _twist("json", 0.0, 0.5, -1.0)) == (-0.5, 0.0, -1.0)
+    assert twist_axes("cdr", _twist("cdr", -3.0, -2.0, 5.0)) == (1.0, -1.0, 1.0)  # clamped
+    assert twist_axes("json", b'{"angular": {"z": 0.25}}') == (0.0, 0.0, 0.25)  # missing: 0
+    assert twist_axes("json", b'{"linear": {"x": NaN}}') is None
+    assert twist_axes("json", b'{"linear": {"x": "fast"}}') is None
+    assert twist_axes("json", b"[1, 2]") is None
+    assert twist_axes("cdr", b"\x00\x01\x00\x00" + bytes(40)) is None  # truncated
+    assert twist_axes("cdr", b"\x00\x00\x00\x00" + bytes(48)) is None  # big-endian
+    assert twist_axes("protobuf", b"") is None
 
 
 def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
@@ -294,32 +421,61 @@ def test_the_foxglove_layout_is_current_and_plots_the_bag_topics():
     assert [t["title"] for t in doc["content"]["tabs"]][:4] == \
         ["pivots", "path", "drive", "diagnostics"]
     assert "2.356194" in text  # the +-135 deg arc ends, in rad
+    # the Teleop pad publishes Twist on /cmd_vel faster than FS_LINK_MS (250 ms) runs out,
+    # so a held button never trips link loss; up is forward, right is x = +1 (twist_axes)
+    def panels(node: object) -> Iterator[dict]:
+        if isinstance(node, dict):
+            if "panelType" in node:
+                yield node
+            for v in node.values():
+                yield from panels(v)
+        elif isinstance(node, list):
+            for v in node:
+                yield from panels(v)
+
+    teleop = [pn["config"] for pn in panels(doc) if pn["panelType"] == "Teleop"]
+    assert len(teleop) == 1, "no Teleop panel"
+    cfg = teleop[0]
+    assert cfg["topic"] == "/cmd_vel" and cfg["publishRate"] * 0.250 > 2
+    from pivotrig.io.live import twist_axes
+
+    def stick(button: str) -> tuple[float, float, float] | None:
+        field, value = cfg[button]["field"], cfg[button]["value"]
+        kind, axis = field.split("-")
+        return twist_axes("json", json.dumps({kind: {axis: value}}).encode())
+
+    assert (stick("upButton"), stick("rightButton"), stick("stopButton")) == \
+        ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
 @pytest.mark.sitl
 @pytest.mark.realtime
 def test_services_clear_faults_and_calibrate_answer_with_the_firmwares_ack():
     with live_sitl() as (_url, client):
-        assert "services" in client.server_info.get("capabilities", [])
-        deadline = time.monotonic() + 5
-        while len(client.services) < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert set(client.services) == {"clear_faults", "calibrate"}
-        got = client.call_service("clear_faults")
-        assert isinstance(got, bytes), got
-        assert json.loads(got) == {"command": 31100, "result": 0, "accepted": True}
-        got = client.call_service("calibrate")
-        assert isinstance(got, bytes), got
-        answer = json.loads(got)
-        assert answer["command"] == 241 and isinstance(answer["result"], int)
-        deadline = time.monotonic() + 2
-        while True:  # the ack on /diagnostics, on the data queue, may trail the response
-            acks = [s.message for t, _, d in list(client.messages) if t == "/diagnostics"
-                    for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
-            if "command 31100 result 0" in acks or time.monotonic() > deadline:
-                break
-            time.sleep(0.02)
-        assert "command 31100 result 0" in acks, acks
+        _call_services(client)
+
+
+def _call_services(client: LiveClient) -> None:
+    assert "services" in client.server_info.get("capabilities", [])
+    deadline = time.monotonic() + 5
+    while len(client.services) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert set(client.services) == {"clear_faults", "calibrate"}
+    got = client.call_service("clear_faults")
+    assert isinstance(got, bytes), got
+    assert json.loads(got) == {"command": 31100, "result": 0, "accepted": True}
+    got = client.call_service("calibrate")
+    assert isinstance(got, bytes), got
+    answer = json.loads(got)
+    assert answer["command"] == 241 and isinstance(answer["result"], int)
+    deadline = time.monotonic() + 2
+    while True:  # the ack on /diagnostics, on the data queue, may trail the response
+        acks = [s.message for t, _, d in list(client.messages) if t == "/diagnostics"
+                for s in TYPESTORE.deserialize_cdr(d, TOPICS["/diagnostics"]).status]
+        if "command 31100 result 0" in acks or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert "command 31100 result 0" in acks, acks
 
 
 @pytest.mark.parametrize("flags,says", [
