@@ -264,6 +264,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0 if res.stored else EXIT_FAIL
 
 
+def cmd_faults(args: argparse.Namespace) -> int:
+    from .fault_matrix import run_matrix
+
+    folder = Path(args.scenarios)
+    if not folder.is_dir():
+        raise RigError(f"faults: {folder}: no such folder of fault scenarios")
+    rows = run_matrix(folder, Path(args.out), binary=args.firmware,
+                      progress=not args.no_progress)
+    failed = [r for r in rows if r["verdict"] != "pass"]
+    print(f"{len(rows) - len(failed)} of {len(rows)} faults answered as expected; table in "
+          f"{Path(args.out) / 'faults.md'}")
+    for r in failed:
+        print(f"  FAIL {r['scenario']}: {r['why']}")
+    return EXIT_FAIL if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pivotrig", description="HIL test rig for pivot-wheel drive firmware")
     sub = p.add_subparsers(dest="command", required=True)
@@ -321,12 +337,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--signing-key", help="MAVLink 2 signing key of the firmware (64 hex digits "
                    "or @FILE): the rig signs what it sends")
     c.set_defaults(func=cmd_calibrate)
+
+    f = sub.add_parser("faults", help="run the fault matrix: faults.md and faults.json")
+    f.add_argument("--out", required=True, help="output folder (faults.md, faults.json, runs/)")
+    f.add_argument("--scenarios", default="scenarios/faults",
+                   help="folder of fault scenarios (default scenarios/faults)")
+    f.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    f.set_defaults(func=cmd_faults)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "replay"):
+    if args.command in ("run", "replay", "faults"):
         from . import reportworker
 
         reportworker.start()  # its imports run while this process loads and runs

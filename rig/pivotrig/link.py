@@ -13,6 +13,7 @@ from __future__ import annotations
 import select
 import socket
 import time
+from collections.abc import Callable
 from typing import Any
 
 from .errors import LinkError
@@ -67,6 +68,7 @@ class MavLink:
                  sysid: int = RIG_SYSID, compid: int = RIG_COMPID,
                  remote_ok: bool = False) -> None:
         self.url = url
+        self.tap: Callable[[bytes], list[bytes]] | None = None  # outgoing filter (faults)
         self._sock: socket.socket | None = None
         self._udp_peer: Any = None  # UDP: where sends go (udpin: learned from the board)
         self._udp = False
@@ -168,6 +170,13 @@ class MavLink:
         return self.last_seq
 
     def write(self, buf: bytes) -> None:
+        if self.tap is not None:  # staged link faults (link_faults.LinkFaults.outgoing)
+            for b in self.tap(buf):
+                self._write(b)
+        else:
+            self._write(buf)
+
+    def _write(self, buf: bytes) -> None:
         try:
             if self._udp:
                 if self._udp_peer is not None:  # udpin: nothing heard yet, nobody to send to

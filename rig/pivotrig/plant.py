@@ -16,6 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .plant_faults import KINDS as PLANT_FAULT_KINDS
+from .plant_faults import PlantFaults
 from .scenario import PlantConfig
 
 K_C = 1024.0 / (1.5 * math.pi)  # pot counts per rad, exact (the note's 217 is rounded)
@@ -114,6 +116,7 @@ class Plant:
         self._noise_i = 0
         self._spikes: list[int] = []  # per noise sample: 1 where a wiper spike was added
         self.spike_count = [0, 0, 0, 0]  # spikes in the samples pot_counts returned
+        self.faults = PlantFaults(cfg.seed)  # the catalogue's plant faults (plant_faults.py)
 
     # ---------------------------------------------------------------- views
 
@@ -159,27 +162,37 @@ class Plant:
                                  rate * u[2] if abs(u[2]) >= band else 0.0,
                                  rate * u[3] if abs(u[3]) >= band else 0.0)
             self._steer_until_us = t_us + self._timeout_us
+            if self.faults.mech_faults:
+                self.faults.steer_targets(t_us, u, self._w_target, rate, band)
         if drive is not None:
             u = self.drive_cmd[:] = self._clamped(drive)
             vmax = self.cfg.drive_max_mps * self.lft  # WIRING = (+1, -1, -1, +1)
             self._v_target[:] = vmax * u[0], -vmax * u[1], -vmax * u[2], vmax * u[3]
             self._drive_until_us = t_us + self._timeout_us
+            if self.faults.mech_faults:
+                self.faults.drive_targets(t_us, self._v_target)
 
     # ---------------------------------------------------------------- faults
 
-    def inject_fault(self, kind: str, wheel: int, t_s: float,
-                     duration_s: float | None = None) -> None:
-        """pot_open (pot reads 0), pot_short (reads 1023), pivot_stall (pivot frozen).
+    def inject_fault(self, kind: str, wheel: int | None, t_s: float,
+                     duration_s: float | None = None,
+                     params: dict[str, float] | None = None) -> None:
+        """pot_open (pot reads 0), pot_short (reads 1023), pivot_stall (pivot frozen), and
+        the catalogue's other plant faults (plant_faults.KINDS) with their params.
 
         Active on [t_s, t_s + duration_s); duration None = for the rest of the run.
         """
-        if kind not in PLANT_FAULTS:
-            raise ValueError(f"plant fault must be one of {', '.join(PLANT_FAULTS)}, "
-                             f"got {kind!r}")
-        if wheel not in (1, 2, 3, 4):
+        if kind not in PLANT_FAULTS and kind not in PLANT_FAULT_KINDS:
+            raise ValueError(f"plant fault must be one of "
+                             f"{', '.join((*PLANT_FAULTS, *PLANT_FAULT_KINDS))}, got {kind!r}")
+        if wheel not in (1, 2, 3, 4) and not (kind == "shove" and wheel is None):
             raise ValueError(f"fault {kind}: wheel must be 1..4, got {wheel!r}")
         t0 = round(t_s * 1e6)
         t1 = _FOREVER_US if duration_s is None else round((t_s + duration_s) * 1e6)
+        if kind in PLANT_FAULT_KINDS:
+            self.faults.add(kind, wheel, t0, t1, params or {})
+            return
+        assert wheel is not None
         rail = PLANT_FAULTS[kind]
         if rail is None:
             self._stalls.append((wheel - 1, t0, t1))
@@ -204,12 +217,26 @@ class Plant:
         """Latch commands (None = none received) and integrate dt_s in physics substeps."""
         if steer_cmd is not None or drive_cmd is not None:
             self.set_commands(steer_cmd, drive_cmd)
+        if self.faults.kicks:
+            self._shove()
         n_us = round(dt_s * 1e6)
         full, rest = divmod(n_us, self._h_us)
         if full:
             self._integrate(full, self._h_us, self._decay)
         if rest:
             self._integrate(1, rest, self._decay_for(rest))
+
+    def _shove(self) -> None:
+        """Shoves due now: a pivot's rate kicked, or the chassis displaced (wheels slip)."""
+        for f in self.faults.due_kicks(self.t_us):
+            p = f.p
+            if f.k >= 0:
+                self.rate_rads[f.k] += p["rate_rads"]
+                continue
+            c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+            self.x_m += c * p["dx_m"] - s * p["dy_m"]
+            self.y_m += s * p["dx_m"] + c * p["dy_m"]
+            self.yaw_rad += math.radians(p["dyaw_deg"])
 
     def _stalled(self, k: int, t_us: int) -> bool:
         return any(w == k and s <= t_us < e for w, s, e in self._stalls)
@@ -365,6 +392,8 @@ class Plant:
                 cnt[3] += sp[i + 3]
         counts = [0 if c < 0.5 else POT_MAX if c >= POT_MAX else int(c + 0.5)
                   for c in (c1, c2, c3, c4)]
+        if self.faults.pot_faults:
+            counts = self.faults.pots(t, counts)
         railed = False
         for k, start, end, rail in self._rails:
             if start <= t < end:

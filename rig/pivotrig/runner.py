@@ -27,7 +27,11 @@ from can import CanError
 
 from .canbus import PivotTcpBus, encode_frame
 from .errors import FirmwareError, LinkError, RigError
+from .fault_catalogue import KINDS
 from .link import MavLink
+from .link_faults import KINDS as LINK_FAULT_KINDS
+from .link_faults import MAV_KINDS as MAV_FAULT_KINDS
+from .link_faults import LinkFaults
 from .plant import Plant
 from .protocol import MODES, codec, mav
 from .qemu import QemuProcess
@@ -350,10 +354,12 @@ class LockstepRun:
         self._t_us = 0
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
+        self.links = LinkFaults(plant_cfg.seed)  # the catalogue's CAN and MAVLink faults
         self._last_fw_tick = -1
         self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
         self.firmware_restarts: list[dict[str, Any]] = []
+        self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -437,8 +443,14 @@ class LockstepRun:
         dur = d.get("duration_s")
         t0 = round(ev.t_s * 1e6)
         t1 = (1 << 62) if dur is None else t0 + round(dur * 1e6)
-        if kind in ("pot_open", "pot_short", "pivot_stall"):
-            self.plant.inject_fault(kind, int(d["wheel"]), ev.t_s, dur)
+        if KINDS[kind].where == "plant":
+            wheel = d.get("wheel")
+            self.plant.inject_fault(kind, None if wheel is None else int(wheel), ev.t_s, dur,
+                                    d.get("params"))
+        elif kind in LINK_FAULT_KINDS:
+            self.links.add(kind, t0, t1, d.get("params") or {})
+            if kind in MAV_FAULT_KINDS and self.link is not None:
+                self.link.tap = self.links.outgoing
         elif kind == "mavlink_drop":
             self._mav_muted_until_us = t1
         elif kind == "can_drop":
@@ -512,7 +524,7 @@ class LockstepRun:
                  "mav_seq_gaps": self.link.seq_gaps,
                  "can_bad_frames": self.bus.bad_frames if self.bus else 0,
                  "can_frames_rx": self.bus.frames_rx if self.bus else 0,
-                 "firmware_restarts": len(self.firmware_restarts)}
+                 "firmware_restarts": len(self.firmware_restarts), **self.links.stats}
         return RunResult(self.record, dict(self.params), dict(self.counters),
                          time.perf_counter() - wall0, stats)
 
@@ -525,6 +537,8 @@ class LockstepRun:
 
     def _connect(self, mav_url: str, can_channel: str) -> None:
         self.link = MavLink(mav_url, signing_key=self.signing_key)
+        if any(f.kind in MAV_FAULT_KINDS for f in self.links.faults):
+            self.link.tap = self.links.outgoing
         self.bus = PivotTcpBus(channel=can_channel)
         wait_ready = getattr(self.target, "wait_ready", None)
         if wait_ready is not None:  # QEMU: the firmware boots once both links are up
@@ -562,9 +576,23 @@ class LockstepRun:
 
     def _send_joy(self, t_us: int) -> None:
         assert self.link is not None
-        x, y, r = self.drive.at(t_us * 1e-6)
+        x, y, r = self.drive.at(self.links.joy_time_us(t_us) * 1e-6)
         mx, my, mr = self.link.manual_control(x, y, r)
         self.record.add_joy(t_us, my / 1000.0, mx / 1000.0, mr / 1000.0)
+
+    def _tick_wire(self, n: int, t_us: int, can_up: bool) -> bytes:
+        """This tick's frames to the firmware: POT_FEEDBACK (unless lost), then SIM_TICK."""
+        link = self.link
+        assert link is not None
+        seq = self.links.wire_seq(link.last_seq) if link.tap is not None else link.last_seq
+        wire = encode_frame(TICK_ID, self._tick_c.encode_raw((n & 0xFFFFFF, seq,
+                                                              t_us & 0xFFFFFFFF)))
+        if not can_up:
+            return wire
+        pots = self._pot_c.encode_raw(self.plant.pot_counts())
+        if not self.links.faults:
+            return encode_frame(POT_ID, pots) + wire
+        return b"".join(encode_frame(POT_ID, d) for d in self.links.pot_frames(t_us, pots)) + wire
 
     def _exchange(self, wire: bytes) -> tuple[bytes, bytes]:
         """One tick on CAN: send, then the firmware's STEER_CMD and DRIVE_CMD."""
@@ -601,7 +629,6 @@ class LockstepRun:
         ji = 0
         events = sorted(self.drive.events, key=lambda e: e.t_s)
         ei = 0
-        pot_c, tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
         steer_c, drive_c = codec("STEER_CMD"), codec("DRIVE_CMD")
         inv = 1.0 / 32767.0
         steer = drive = None
@@ -609,7 +636,7 @@ class LockstepRun:
         configured = False
         for n in range(n_ticks):
             t_us = n * period
-            self._t_us = t_us
+            self._t_us = self.links.now_us = t_us
             try:
                 while ei < len(events) and events[ei].t_s * 1e6 <= t_us + 1e-3:
                     self._apply_event(events[ei])
@@ -628,12 +655,8 @@ class LockstepRun:
                     raise
                 # the firmware is gone: the CAN exchange below detects and handles it
             can_up = not self._can_down(t_us)
-            wire = encode_frame(TICK_ID, tick_c.encode_raw(
-                (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
-            if can_up:
-                wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
             try:
-                got_s, got_d = self._exchange(wire)
+                got_s, got_d = self._exchange(self._tick_wire(n, t_us, can_up))
             except FirmwareLost as e:
                 if not self.target.wait_exit(1.0):
                     raise self._firmware_failed(f"did not answer the tick: {e}") from e
@@ -641,16 +664,13 @@ class LockstepRun:
                 link, bus = self.link, self.bus
                 assert link is not None and bus is not None
                 self._send_joy(t_us)
-                wire = encode_frame(TICK_ID, tick_c.encode_raw(
-                    (n & 0xFFFFFF, link.last_seq, t_us & 0xFFFFFFFF)))
-                if can_up:
-                    wire = encode_frame(POT_ID, pot_c.encode_raw(plant.pot_counts())) + wire
-                got_s, got_d = self._exchange(wire)
-            if can_up:
-                steer = [v * inv for v in steer_c.decode_raw(got_s)]
-                drive = [v * inv for v in drive_c.decode_raw(got_d)]
-            else:
-                steer = drive = None  # frames lost on the way: motors time out
+                got_s, got_d = self._exchange(self._tick_wire(n, t_us, can_up))
+            if not can_up:
+                got_s = got_d = None  # frames lost on the way: motors time out
+            elif self.links.faults:
+                got_s, got_d = self.links.commands(t_us, got_s, got_d)
+            steer = None if got_s is None else [v * inv for v in steer_c.decode_raw(got_s)]
+            drive = None if got_d is None else [v * inv for v in drive_c.decode_raw(got_d)]
             rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
             if n % tel_every == 0:
                 rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from .errors import ScenarioError
+from .fault_catalogue import KINDS, LINK_FAULTS, REQUIRED, WHEEL_FAULTS
 
 MODES: dict[str, int] = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
 STEERING: dict[str, int] = {"table": 0, "continuous": 1}
@@ -43,9 +44,7 @@ FLAGS: dict[str, int] = {
     "calibrating": 32768,
 }
 
-WHEEL_FAULTS = ("pot_open", "pot_short", "pivot_stall")  # handled by the plant
-LINK_FAULTS = ("can_drop", "mavlink_drop", "firmware_kill")  # handled by the runner
-FAULTS = WHEEL_FAULTS + LINK_FAULTS
+FAULTS = tuple(KINDS)  # the catalogue (fault_catalogue.py); WHEEL_FAULTS need a wheel
 
 PARAM_NAME = re.compile(r"[A-Z][A-Z0-9_]{0,15}")
 
@@ -69,8 +68,9 @@ class Event:
     - ``steering``: {"steering": "continuous", "value": 1}
     - ``orientation``: {"value": 1..4};  ``lft``: {"value": +1 | -1}
     - ``param``: {"name": "STEER_KP", "value": 0.5} (one Event per parameter)
-    - ``fault``: {"fault": kind, "wheel": 1..4 | None, "duration_s": float | None}
-      (duration None = until the end of the run; wheel only for WHEEL_FAULTS)
+    - ``fault``: {"fault": kind, "wheel": 1..4 | None, "duration_s": float | None,
+      "params": {name: value}} (duration None = until the end of the run; wheel as the
+      kind's catalogue entry says; params: the kind's own, defaults filled in)
     """
 
     t_s: float
@@ -487,8 +487,41 @@ def _parse_joystick(chk: _Check, v: Any) -> tuple[Keyframe, ...]:
     return tuple(frames)
 
 
+def _fault_spec(item: Any) -> tuple[Spec, tuple[str, ...]]:
+    """_EVENT plus the parameters of the event's fault kind (if it names a known one)."""
+    kind = KINDS.get(item.get("fault")) if isinstance(item, dict) else None
+    if kind is None:
+        return _EVENT, ()
+    spec = dict(_EVENT)
+    for name, p in kind.params.items():
+        spec[name] = (_number(p.lo, p.hi, lo_open=p.lo_open, integer=p.integer),
+                      None if p.default is REQUIRED else p.default)
+    return spec, tuple(n for n, p in kind.params.items() if p.default is REQUIRED)
+
+
+def _shove_ok(chk: _Check, item: dict[str, Any], out: dict[str, Any], path: str) -> bool:
+    """shove: with a wheel a pivot kick (rate_rads), without one a chassis push."""
+    push = ("dx_m", "dy_m", "dyaw_deg")
+    if out["wheel"] is not None:
+        extra = [k for k in push if k in item]
+        if extra:
+            chk.fail(_join(path, extra[0]), "only for a chassis push (shove without wheel)")
+            return False
+        if out["rate_rads"] == 0.0:
+            chk.fail(_join(path, "rate_rads"), "missing or 0 (a pivot shove needs a rate kick)")
+            return False
+    elif "rate_rads" in item:
+        chk.fail(_join(path, "rate_rads"), "only with a wheel (a pivot shove)")
+        return False
+    elif all(out[k] == 0.0 for k in push):
+        chk.fail(path, "shove without wheel needs one of dx_m, dy_m, dyaw_deg (non-zero)")
+        return False
+    return True
+
+
 def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[Event]:
-    out = _fields(chk, item, path, _EVENT, required=("t_s",))
+    spec, required = _fault_spec(item)
+    out = _fields(chk, item, path, spec, required=("t_s",) + required)
     if out is None or _BAD in out.values():
         return []
     t = out["t_s"]
@@ -510,7 +543,9 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
         return []
     elif fault in LINK_FAULTS and out["wheel"] is not None:
         chk.fail(_join(path, "wheel"), f"not allowed for fault {fault} "
-                 f"(only for {', '.join(WHEEL_FAULTS)})")
+                 f"(only for {', '.join(WHEEL_FAULTS)}, shove)")
+        return []
+    elif fault == "shove" and not _shove_ok(chk, item, out, path):
         return []
     events = []
     for kind in actions:
@@ -525,8 +560,10 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
         elif kind == "command":
             events.append(Event(t, "command", {"command": out["command"]}))
         else:
+            params = {n: out[n] for n in KINDS[fault].params}
             events.append(Event(t, "fault", {"fault": fault, "wheel": out["wheel"],
-                                             "duration_s": out["duration_s"]}))
+                                             "duration_s": out["duration_s"],
+                                             "params": params}))
     return events
 
 

@@ -1,0 +1,14 @@
+# Joystick messages 100 ms late: below FS_LINK_MS, path error measured (snake).
+name: fault_mavlink_latency_snake
+duration_s: 3.0
+firmware: {mode: snake, telemetry_hz: 200}
+joystick:
+  - {t_s: 0.0, x: 0.0, y: 0.5}
+  - {t_s: 1.0, x: 0.0, y: 0.5}
+  - {t_s: 1.0, x: -0.5, y: 0.3}
+  - {t_s: 2.0, x: -0.5, y: 0.3}
+  - {t_s: 2.0, x: 0.2, y: 0.5}
+events:
+  - {t_s: 1.0, fault: mavlink_latency, duration_s: 1.2, ms: 100}
+expect:
+  flags_never: [link_loss]

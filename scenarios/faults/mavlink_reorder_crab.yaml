@@ -1,0 +1,14 @@
+# 30 % of the joystick messages overtaken by the next: harmless (crab).
+name: fault_mavlink_reorder_crab
+duration_s: 3.0
+firmware: {mode: crab, telemetry_hz: 200}
+joystick:
+  - {t_s: 0.0, x: 0.0, y: 0.5}
+  - {t_s: 1.0, x: 0.0, y: 0.5}
+  - {t_s: 1.0, x: -0.5, y: 0.3}
+  - {t_s: 2.0, x: -0.5, y: 0.3}
+  - {t_s: 2.0, x: 0.2, y: 0.5}
+events:
+  - {t_s: 1.0, fault: mavlink_reorder, duration_s: 1.2, pct: 30}
+expect:
+  flags_never: [link_loss]
