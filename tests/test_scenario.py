@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from pivotrig.errors import ScenarioError
 from pivotrig.scenario import (
     EXPECT,
+    FAULTS,
     FLAGS,
     MODES,
     STEERING,
@@ -99,8 +100,8 @@ def test_full_file_parses_with_every_section(tmp_path: Path) -> None:
         (3.0, "mode", {"mode": "snake", "value": 2}),
         (4.0, "param", {"name": "STEER_KP", "value": 3.0}),
         (4.0, "param", {"name": "STEER_KD", "value": 0.1}),
-        (5.0, "fault", {"fault": "pivot_stall", "wheel": 2, "duration_s": 1.0}),
-        (6.0, "fault", {"fault": "can_drop", "wheel": None, "duration_s": 0.3}),
+        (5.0, "fault", {"fault": "pivot_stall", "wheel": 2, "duration_s": 1.0, "params": {}}),
+        (6.0, "fault", {"fault": "can_drop", "wheel": None, "duration_s": 0.3, "params": {}}),
         (7.0, "steering", {"steering": "table", "value": 0}),
         (7.0, "lft", {"value": 1}),
     ]
@@ -228,10 +229,9 @@ def test_event_rules() -> None:
         "x.yaml: events[1]: needs at least one of: mode, orientation, lft, steering, param, fault, command",
         "x.yaml: events[2].wheel: only allowed with a fault",
         "x.yaml: events[3].wheel: missing (required for fault pot_open)",
-        ("x.yaml: events[4].wheel: not allowed for fault firmware_kill (only for pot_open, "
-         "pot_short, pivot_stall)"),
-        ("x.yaml: events[5].fault: must be one of pot_open, pot_short, pivot_stall, can_drop, "
-         "mavlink_drop, firmware_kill, got 'meteor'"),
+        ("x.yaml: events[4].wheel: not allowed for fault firmware_kill (a fault of the "
+         "firmware process, not of a wheel)"),
+        f"x.yaml: events[5].fault: must be one of {', '.join(FAULTS)}, got 'meteor'",
         ("x.yaml: events[6].param.TOO_LONG_PARAMETER_NAME: parameter names are 1-16 "
          "characters A-Z, 0-9, _ starting with a letter"),
         "x.yaml: events[7].t_s: missing (required)",
@@ -241,7 +241,8 @@ def test_event_rules() -> None:
 
 def test_fault_without_duration_lasts_for_the_run() -> None:
     scn = parse_scenario(minimal(events=[{"t_s": 1, "fault": "firmware_kill"}]), "x")
-    assert scn.events[0].data == {"fault": "firmware_kill", "wheel": None, "duration_s": None}
+    assert scn.events[0].data == {"fault": "firmware_kill", "wheel": None, "duration_s": None,
+                                  "params": {}}
 
 
 def test_yaml_syntax_error_names_file_and_line(tmp_path: Path) -> None:
@@ -324,3 +325,40 @@ def test_joystick_matches_the_contract(raw: list, t: float) -> None:
             seen[ts] = seen.get(ts, 0) + 1
             frames.append(Keyframe(ts, x, y, r))
     assert Joystick(frames).at(t) == pytest.approx(_reference(frames, t), abs=1e-12)
+
+
+def test_fault_params_are_the_kinds_own_with_defaults_and_ranges() -> None:
+    scn = parse_scenario(minimal(events=[
+        {"t_s": 1, "fault": "can_corrupt", "duration_s": 1},
+        {"t_s": 1, "fault": "pot_drift", "wheel": 3, "counts_per_s": -2},
+        {"t_s": 1, "fault": "shove", "dyaw_deg": 5},
+    ]), "x")
+    assert [e.data["params"] for e in scn.events] == [
+        {"bits": 1, "pct": 100.0},
+        {"counts_per_s": -2.0},
+        {"rate_rads": 0.0, "dx_m": 0.0, "dy_m": 0.0, "dyaw_deg": 5.0},
+    ]
+    errs = errors_of(minimal(events=[
+        {"t_s": 1, "fault": "pot_drift", "wheel": 1},
+        {"t_s": 1, "fault": "pot_noise", "wheel": 1, "sigma_counts": 0},
+        {"t_s": 1, "fault": "can_corrupt", "bits": 1.5},
+        {"t_s": 1, "fault": "pot_gain", "wheel": 1, "gain": 1.1, "ms": 3},
+        {"t_s": 1, "fault": "shove"},
+        {"t_s": 1, "fault": "shove", "wheel": 2, "dx_m": 1},
+        {"t_s": 1, "fault": "shove", "rate_rads": 1},
+        {"t_s": 1, "fault": "can_latency", "ms": 10, "wheel": 1},
+    ]))
+    assert errs[:3] == [
+        "x.yaml: events[0].counts_per_s: missing (required)",
+        "x.yaml: events[1].sigma_counts: must be a number in (0, 200], got 0",
+        "x.yaml: events[2].bits: must be an integer 1..64, got 1.5",
+    ]
+    assert errs[3].startswith("x.yaml: events[3].ms: unknown key (expected one of: t_s, ")
+    assert errs[3].endswith(", wheel, duration_s, gain)")
+    assert errs[4:] == [
+        "x.yaml: events[4]: shove without wheel needs one of dx_m, dy_m, dyaw_deg (non-zero)",
+        "x.yaml: events[5].dx_m: only for a chassis push (shove without wheel)",
+        "x.yaml: events[6].rate_rads: only with a wheel (a pivot shove)",
+        ("x.yaml: events[7].wheel: not allowed for fault can_latency (a fault of the CAN bus, "
+         "not of a wheel)"),
+    ]

@@ -66,6 +66,8 @@ void app_count_can_tx_dropped(app_t *a, uint32_t n)
 
 /* ---- CAN in -------------------------------------------------------------- */
 
+#define POT_SIGNAL_MAX 1023u /* pivot.dbc: POT_1..4 [0|1023] */
+
 static bool on_pot_feedback(app_t *a, const uint8_t *data, uint8_t dlc)
 {
     struct pivot_can_pot_feedback_t pf;
@@ -74,7 +76,12 @@ static bool on_pot_feedback(app_t *a, const uint8_t *data, uint8_t dlc)
     }
     const uint16_t c[PIVOT_WHEELS] = {pf.pot_1, pf.pot_2, pf.pot_3, pf.pot_4};
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        a->in.pot_counts[k] = c[k] > 1023u ? 1023u : c[k];
+        if (c[k] > POT_SIGNAL_MAX) {
+            return false; /* a signal outside its DBC range: a corrupt frame, none of it used */
+        }
+    }
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        a->in.pot_counts[k] = c[k];
     }
     a->in.pots_fresh = true;
     return true;

@@ -96,6 +96,7 @@ void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
 {
     *events = 0u;
     const uint64_t stall_us = ms_to_us(p->stall_ms);
+    const float lim_rad = p->arc_lim_deg * PIVOT_DEG2RAD;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* the raw pot, not the estimate: did the pivot physically move? */
         const float est = control_pot_to_rad(p, k, pot_counts[k]);
@@ -107,10 +108,17 @@ void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
         if (!s->stall_watch[k] || fabsf(est - s->stall_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
             s->stall_watch[k] = true; /* (re)start the window where the pivot is now */
             s->stall_since_us[k] = now_us;
+            s->stall_last_us[k] = now_us;
             s->stall_ref_rad[k] = est;
+            s->stall_travel_rad[k] = 0.0f;
             continue;
         }
-        if (now_us - s->stall_since_us[k] >= stall_us) {
+        /* where the motor model puts the pivot if its pot is wrong (stuck) */
+        const float dt_s = (float)(uint32_t)(now_us - s->stall_last_us[k]) * 1e-6f;
+        s->stall_last_us[k] = now_us;
+        s->stall_travel_rad[k] += steer_cmd[k] * p->kf_u_rate * dt_s;
+        const bool past_limit = fabsf(s->stall_ref_rad[k] + s->stall_travel_rad[k]) >= lim_rad;
+        if (past_limit || now_us - s->stall_since_us[k] >= stall_us) {
             s->stalled[k] = true;
             *events |= FS_EV_STALL(k);
         }

@@ -10,7 +10,14 @@
  *                FLAG_GCS_LOST (reported; it stops nothing).
  *   stall        a pivot commanded with |steer| >= STALL_CMD for STALL_MS
  *                without moving FAILSAFE_STALL_MOVE_RAD: FLAG_STALL(k),
- *                latched until failsafe_clear_stalls().
+ *                latched until failsafe_clear_stalls(). Sooner when, in that
+ *                window, the commanded travel (steer x KF_U_RATE rad/s, summed
+ *                over time) would take the pivot from where its pot last moved
+ *                to the soft limit ARC_LIM_DEG: a pot that sticks under a
+ *                steering command (the pivot turns, the pot does not say so)
+ *                stops the motor before the pivot passes the limit. With the
+ *                plant's first-order lag the pivot coasts to about where the
+ *                model put it. KF_U_RATE = 0 turns this rule off.
  * Pot faults are the control step's (FLAG_POT_FAULT, control.c).
  */
 #ifndef PIVOT_FAILSAFE_H
@@ -37,7 +44,9 @@ typedef struct {
     uint64_t last_pot_us;
     uint64_t last_gcs_hb_us;
     uint64_t stall_since_us[PIVOT_WHEELS]; /* stall watch, per pivot */
+    uint64_t stall_last_us[PIVOT_WHEELS];
     float stall_ref_rad[PIVOT_WHEELS];
+    float stall_travel_rad[PIVOT_WHEELS]; /* commanded travel since the window started */
     bool stall_watch[PIVOT_WHEELS];
     bool stalled[PIVOT_WHEELS];
     bool manual_seen;

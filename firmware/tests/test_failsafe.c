@@ -106,39 +106,70 @@ static void test_gcs_loss(void)
 }
 
 /* A pivot pushed at |steer| 0.6 that stays put stalls 500 ms after the watch
- * starts; one that moves 3 degrees restarts the window; clear releases it. */
+ * starts; one that moves 3 degrees restarts the window; clear releases it.
+ * The time rule alone: KF_U_RATE = 0 turns the travel rule off. */
 static void test_stall(void)
 {
     failsafe_state_t s;
     failsafe_init(&s);
     uint32_t ev = 0u;
+    params_t p = g_p;
+    p.kf_u_rate = 0.0f;
     const uint16_t pots[PIVOT_WHEELS] = {512u, 512u, 512u, 512u};
     const float push[PIVOT_WHEELS] = {0.6f, 0.0f, 0.4f, -0.6f};
-    failsafe_watch_stalls(&s, &g_p, pots, push, 0u, &ev); /* the window starts */
+    failsafe_watch_stalls(&s, &p, pots, push, 0u, &ev); /* the window starts */
     CHECK(ev == 0u);
-    failsafe_watch_stalls(&s, &g_p, pots, push, 499u * MS, &ev);
+    failsafe_watch_stalls(&s, &p, pots, push, 499u * MS, &ev);
     CHECK(ev == 0u);
-    failsafe_watch_stalls(&s, &g_p, pots, push, 500u * MS, &ev);
+    failsafe_watch_stalls(&s, &p, pots, push, 500u * MS, &ev);
     CHECK(ev == (FS_EV_STALL(0) | FS_EV_STALL(3))); /* 0.4 < STALL_CMD: wheel 3 is not pushed */
     const failsafe_in_t in = fresh(true, true, true, 0.0f);
-    uint32_t f = failsafe_update(&s, &g_p, &in, 505u * MS, &ev);
+    uint32_t f = failsafe_update(&s, &p, &in, 505u * MS, &ev);
     CHECK((f & FLAG_STALL_ANY) == (FLAG_STALL(0) | FLAG_STALL(3)));
-    failsafe_watch_stalls(&s, &g_p, pots, push, 2000u * MS, &ev);
+    failsafe_watch_stalls(&s, &p, pots, push, 2000u * MS, &ev);
     CHECK(ev == 0u); /* latched, told once */
 
     /* moving: 12 counts (3.2 degrees) every 400 ms never stalls */
     failsafe_clear_stalls(&s);
-    f = failsafe_update(&s, &g_p, &in, 2005u * MS, &ev);
+    f = failsafe_update(&s, &p, &in, 2005u * MS, &ev);
     CHECK((f & FLAG_STALL_ANY) == 0u);
     uint16_t moving[PIVOT_WHEELS] = {512u, 512u, 512u, 512u};
     uint32_t all = 0u;
     for (uint32_t t = 0; t <= 2000u; t += 400u) {
         moving[0] = (uint16_t)(512u - 12u * (t / 400u));
-        failsafe_watch_stalls(&s, &g_p, moving, push, (3000u + t) * MS, &ev);
+        failsafe_watch_stalls(&s, &p, moving, push, (3000u + t) * MS, &ev);
         all |= ev;
     }
     CHECK((all & FS_EV_STALL(0)) == 0u);
     CHECK((all & FS_EV_STALL(3)) != 0u); /* wheel 4 stayed put */
+}
+
+/* The travel rule (defaults: KF_U_RATE 12 rad/s, ARC_LIM_DEG 130, steps of
+ * 5 ms): a pot stuck at the centre under a full push stalls when the commanded
+ * travel reaches 130 deg = 2.2689 rad, after 2.2689 / (12 * 0.005) = 37.8 steps,
+ * so at step 38 (190 ms); stuck at 100 deg (count 133: 512 - 217.29 * 1.7453)
+ * pushed outward at 0.5 it has 30 deg = 0.5236 rad to go: 0.5236 / 0.03 = 17.5,
+ * step 18 (90 ms), while pushed inward it has 230 deg and the time rule wins. */
+static void test_stall_travel(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    uint32_t first[PIVOT_WHEELS] = {0u, 0u, 0u, 0u};
+    const uint16_t pots[PIVOT_WHEELS] = {512u, 133u, 133u, 512u};
+    const float push[PIVOT_WHEELS] = {1.0f, 0.5f, -0.5f, 0.0f};
+    for (uint32_t n = 0; n <= 110u; n++) {
+        failsafe_watch_stalls(&s, &g_p, pots, push, n * 5u * MS, &ev);
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            if ((ev & FS_EV_STALL(k)) != 0u && first[k] == 0u) {
+                first[k] = n;
+            }
+        }
+    }
+    CHECK(first[0] == 38u);
+    CHECK(first[1] == 18u);
+    CHECK(first[2] == 100u); /* 500 ms: STALL_MS */
+    CHECK(first[3] == 0u);   /* not pushed */
 }
 
 /* Pot fault: a reading above POT_MAX (1019) raises FLAG_POT_FAULT(k) in the
@@ -211,6 +242,7 @@ int main(void)
     test_can_loss();
     test_gcs_loss();
     test_stall();
+    test_stall_travel();
     test_pot_fault();
     test_can_tx_dropped_counted();
     return unit_report("test_failsafe");

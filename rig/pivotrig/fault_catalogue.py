@@ -149,5 +149,7 @@ KINDS: dict[str, Kind] = {
                           "survive through storage"),
 }
 
+WHERE = {"plant": "plant", "can": "CAN bus", "mavlink": "MAVLink link",
+         "process": "firmware process"}
 WHEEL_FAULTS = tuple(k for k, v in KINDS.items() if v.wheel == "required")
 LINK_FAULTS = tuple(k for k, v in KINDS.items() if v.wheel == "forbidden")

@@ -125,3 +125,12 @@ def fault_metrics(scn: Scenario, arrays: dict[str, Any], run: Any = None) -> dic
                 np.abs(odom["yaw"][j] - ref[:, 2]).max())))
         out["events"].append(m)
     return out
+
+
+def drive_while_wrong_verdict(fm: dict[str, Any]) -> dict[str, Any]:
+    """The expectation every run with a fault gets: no drive while a wheel points wrong."""
+    n = fm["drive_while_wrong"]
+    detail = ("drive was never commanded while a wheel was known to point the wrong way"
+              if n == 0 else f"drive commanded while a wheel was known to point the wrong way "
+              f"in {n} telemetry samples, first at t={fm['t_drive_while_wrong_s']:.3f} s")
+    return {"name": "faults.drive_while_wrong", "passed": n == 0, "detail": detail}

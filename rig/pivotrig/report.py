@@ -519,9 +519,10 @@ def evaluate(scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> dict[s
     arrays["estimator"] = est  # for plot(): the same arrays go to it (runner.write_outputs)
     metrics["filter"] = filter_metrics(run, arrays, est)
     if run.has_tel and any(e.kind == "fault" for e in scenario.events):
-        from .fault_report import fault_metrics
+        from .fault_report import drive_while_wrong_verdict, fault_metrics
 
         metrics["faults"] = fault_metrics(scenario, arrays, run)
+        expectations.append(drive_while_wrong_verdict(metrics["faults"]))
     return {
         "scenario": scenario.name,
         "passed": all(e["passed"] for e in expectations),

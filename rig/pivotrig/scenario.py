@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from .errors import ScenarioError
-from .fault_catalogue import KINDS, LINK_FAULTS, REQUIRED, WHEEL_FAULTS
+from .fault_catalogue import KINDS, LINK_FAULTS, REQUIRED, WHEEL_FAULTS, WHERE
 
 MODES: dict[str, int] = {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
 STEERING: dict[str, int] = {"table": 0, "continuous": 1}
@@ -543,7 +543,7 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
         return []
     elif fault in LINK_FAULTS and out["wheel"] is not None:
         chk.fail(_join(path, "wheel"), f"not allowed for fault {fault} "
-                 f"(only for {', '.join(WHEEL_FAULTS)}, shove)")
+                 f"(a fault of the {WHERE[KINDS[fault].where]}, not of a wheel)")
         return []
     elif fault == "shove" and not _shove_ok(chk, item, out, path):
         return []
