@@ -7,8 +7,9 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
-from .errors import RigError
+from pivotrig.errors import RigError
 
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
@@ -87,7 +88,8 @@ def add_rt_args(p: argparse.ArgumentParser) -> None:
 
 
 def rt_config(args: argparse.Namespace):  # -> rtsched.RtConfig
-    from .rtsched import DEFAULT_PRIORITY, NO_RT, RtConfig
+    # start-up: only real-time subcommands need it
+    from pivotrig.run.rtsched import DEFAULT_PRIORITY, NO_RT, RtConfig
 
     if args.no_rt:
         return NO_RT
@@ -110,10 +112,10 @@ def _confirm(what: str, yes: bool) -> None:
 
 
 def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None) -> int:
-    import threading
-
-    from .realtime import BoardTarget, load_profile, run_scenario_realtime
-    from .runner import FirmwareTarget
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.run.board import BoardTarget, load_profile
+    from pivotrig.run.realtime import run_scenario_realtime
+    from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target
 
     rt = rt_config(args)
     profile = load_profile(args.profile) if args.profile else {}
@@ -124,29 +126,29 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
             raise RigError("--target board needs --mavlink URL and --can INTERFACE:CHANNEL"
                            "[@BITRATE] (or a --profile with mavlink and can)")
         key = key or signing_key_arg(profile.get("signing_key"))
-        target: object = BoardTarget(mav_url, can_spec)
+        target: Target = BoardTarget(mav_url, can_spec, profile)
         _confirm(f"About to drive the board on {mav_url} (CAN {can_spec}) in real time for "
                  f"{scn.duration_s:g} s with scenario {scn.name}: pivots and wheels WILL move. "
                  "Robot on blocks, area clear?", args.yes)
     elif args.target == "sitl":
         target = FirmwareTarget(scn.firmware.rate_hz, binary=args.firmware, signing_key=key,
                                 lockstep=False, rt=rt)
+        target.profile = profile
     else:
-        from .runner import QemuTarget
-
         target = QemuTarget(scn.firmware.rate_hz, image=args.firmware, lockstep=False, rt=rt)
+        target.profile = profile
     stop = threading.Event()
     prev = signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         _result, rep = run_scenario_realtime(scn, out, target, progress=not args.no_progress,
-                                             signing_key=key, stop_event=stop, profile=profile,
-                                             rt=rt)
+                                             signing_key=key, stop_event=stop, rt=rt)
     finally:
         signal.signal(signal.SIGINT, prev)
     _print_report(rep, out)
     t = rep["timing"]
     print(f"  timing: tick lateness p50 {t['p50_us']:.0f} us, p99 {t['p99_us']:.0f} us, "
-          f"max {t['max_us']:.0f} us, missed {t['missed']} ({'valid' if t['valid'] else 'INVALID'})")
+          f"max {t['max_us']:.0f} us, missed {t['missed']} "
+          f"({'valid' if t['valid'] else 'INVALID'})")
     print(f"  {sched_summary(t['sched'])}")
     if rep.get("verdict") == "timing invalid":
         print(f"{scn.name}: TIMING INVALID (p99 lateness above {t['bound_p99_us']:.0f} us): "
@@ -159,14 +161,15 @@ def cmd_run_realtime(args: argparse.Namespace, scn, out: Path, key: bytes | None
 
 
 def sched_summary(sched: dict) -> str:
-    from .rtsched import Obtained
+    from pivotrig.run.rtsched import Obtained  # start-up: only real-time runs need it
 
     return Obtained(**sched).summary()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run_scenario
-    from .scenario import load_scenario
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.scenario import load_scenario
+    from pivotrig.run.lockstep import run_scenario
 
     scn = load_scenario(args.scenario)
     out = Path(args.out)
@@ -185,31 +188,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    from .canbus import PivotTcpBus
-    from .plant import Plant
-    from .realtime import RealtimePlant
-    from .scenario import FirmwareConfig, PlantConfig, load_scenario
-    from .sitl import SitlProcess
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.run.recorder import realtime_sitl, run_until_stopped
 
-    fw, plant_cfg = FirmwareConfig(), PlantConfig()
-    if args.scenario:
-        scn = load_scenario(args.scenario)
-        fw, plant_cfg = scn.firmware, scn.plant
-    lft = plant_cfg.lft if plant_cfg.lft is not None else fw.lft
     rt_cfg = rt_config(args)
     key = signing_key_arg(args.signing_key)
-    proc = SitlProcess(binary=args.firmware, rate_hz=fw.rate_hz, lockstep=False,
-                       mavlink_port=args.mavlink_port, params_file=args.params, rt=rt_cfg,
-                       extra_args=["--signing-key", key.hex()] if key else None)
-    with proc:
-        bus = PivotTcpBus(channel=proc.can_channel)
-        if args.jig:
-            from .calibrate import JigPlant
-
-            plant = JigPlant(plant_cfg, lft)  # pivots held at 0 until a calibration starts
-        else:
-            plant = Plant(plant_cfg, lft)
-        rt = RealtimePlant(plant, bus, rt=rt_cfg)
+    with realtime_sitl(args.scenario, args.firmware, args.params, args.mavlink_port,
+                       jig=args.jig, rt=rt_cfg, signing_key=key) as (proc, rt, fw):
         print(f"pivotrig sitl: firmware on {proc.mavlink_url} (real time, {fw.rate_hz} Hz), "
               f"plant on CAN {proc.can_channel}")
         print(f"  connect a ground station: mavproxy.py --master {proc.mavlink_url}")
@@ -219,32 +204,23 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                   "sha256(PASSPHRASE))")
         print("  Ctrl-C stops")
         sys.stdout.flush()
-        stop = threading.Event()
-
-        def _stop(*_: object) -> None:
-            stop.set()
-            rt.stop()
-
-        signal.signal(signal.SIGINT, _stop)
-        signal.signal(signal.SIGTERM, _stop)
-        try:
-            rt.run(duration_s=args.duration, on_start=lambda got: announce_sched(got, proc, rt_cfg))
-        finally:
-            bus.shutdown()
+        run_until_stopped(rt, args.duration,
+                          on_start=lambda got: announce_sched(got, proc, rt_cfg))
     return 0
 
 
 def announce_sched(got, proc, cfg) -> None:
     """The plant loop's and the firmware's scheduling, one line, once known."""
-    from .rtsched import firmware_sched
+    from pivotrig.run.rtsched import firmware_sched  # start-up: only real-time runs need it
 
     firmware_sched(got, proc.sched(), cfg, "the firmware (pivot-sitl)")
     print(f"  {got.summary()}", flush=True)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate, format_result
-    from .link import MavLink
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.mavlink import MavLink
+    from pivotrig.run.calibrate import calibrate, format_result
 
     if not args.yes:
         try:
@@ -264,8 +240,120 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0 if res.stored else EXIT_FAIL
 
 
+def _tolerance_args(items: list[str] | None) -> dict[str, float] | None:
+    out: dict[str, float] = {}
+    for item in items or []:
+        topic, _, value = item.partition("=")
+        try:
+            out[topic] = float(value)
+        except ValueError:
+            raise RigError(f"--tol: expected TOPIC=VALUE (e.g. /pivot/truth=1.0), got "
+                           f"{item!r}") from None
+    return out or None
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.replay import ReplayOptions, replay
+
+    res = replay(args.session, args.out, ReplayOptions(
+        baseline=args.baseline, mode=args.mode, joy_map=args.joy_map, topic=args.topic,
+        binary=args.firmware, progress=not args.no_progress,
+        tolerances=_tolerance_args(args.tol)))
+    rep, out = res.report, res.out_dir
+    info = rep["replay"]
+    print(f"{rep.get('scenario')}: replay of {info['session']} ({info['kind']}, "
+          f"{info['joystick_messages']} joystick messages, {info['mode_events']} mode changes, "
+          f"start mode {info['start_mode']}): expectations "
+          f"{'PASS' if rep.get('passed') else 'FAIL'}")
+    for e in rep.get("expectations", []):
+        print(f"  {'ok  ' if e.get('passed') else 'FAIL'} {e.get('name')}: {e.get('detail', '')}")
+    if res.comparison is not None:
+        cmp = res.comparison
+        print(f"  baseline {cmp['baseline']}: {cmp['verdict']}")
+        for f in cmp["failures"][:12]:
+            print(f"    {f['detail']}")
+        if len(cmp["failures"]) > 12:
+            print(f"    ... {len(cmp['failures']) - 12} more in compare.json")
+    print(f"  bag:    {out / 'bag'}")
+    print(f"  report: {out / 'report.html'}")
+    if (out / "compare.png").exists():
+        print(f"  plot:   {out / 'compare.png'}")
+    else:
+        print(f"  plot:   {out / 'report.png'}")
+    print(f"  wall {res.wall_s:.2f} s")
+    return 1 if res.regression else 0
+
+def cmd_record(args: argparse.Namespace) -> int:
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.run.recorder import record
+
+    rt_cfg = rt_config(args)
+    key = signing_key_arg(args.signing_key)
+    procs: list[Any] = []
+
+    def ready(proc: Any, rec: Any, fw: Any) -> None:
+        procs.append(proc)
+        print(f"pivotrig record: ground station on tcp:127.0.0.1:{rec.port} "
+              f"(firmware {proc.mavlink_url}, real time, {fw.rate_hz} Hz)")
+        print(f"  connect a ground station: mavproxy.py --master tcp:127.0.0.1:{rec.port}")
+        print(f"  recording to {Path(args.out) / 'session.tlog'}; Ctrl-C stops")
+        sys.stdout.flush()
+
+    res = record(args.out, args.mavlink_port, args.scenario, args.params, args.firmware,
+                 args.duration, on_ready=ready, rt=rt_cfg, signing_key=key,
+                 on_start=lambda got: announce_sched(got, procs[0], rt_cfg))
+    out = res.out_dir
+    print(f"recorded {res.manual_control} MANUAL_CONTROL over {res.duration_s:.1f} s "
+          f"({res.frames['gcs']} frames from the ground station, {res.frames['firmware']} "
+          f"from the firmware)")
+    print(f"  session: {out / 'session.tlog'}")
+    print(f"  replay:  pivotrig replay {out / 'session.tlog'} --out DIR")
+    return 0
+
+
+def _add_replay_record(sub: Any) -> None:
+    """`pivotrig replay` and `pivotrig record`."""
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io.bag import COMPARED
+    from pivotrig.io.session import PRESETS
+    from pivotrig.protocol import MODES
+
+    p = sub.add_parser("replay", help="replay a recorded session in lockstep, optionally "
+                       "against a baseline run")
+    p.add_argument("session", help="rosbag2 folder (mcap/sqlite3), ROS 1 .bag, MAVLink .tlog, "
+                   "or a rig run folder / its bag/")
+    p.add_argument("--out", required=True, help="output folder (bag/, report.json, report.png, "
+                   "report.html; with --baseline compare.json, compare.png)")
+    p.add_argument("--baseline", help="baseline run folder to compare with (exit 1 on a "
+                   "regression)")
+    p.add_argument("--mode", choices=list(MODES), help="start mode when the session records "
+                   "none (default crab)")
+    p.add_argument("--joy-map", help=f"sensor_msgs/Joy layout: a preset ({', '.join(PRESETS)}; "
+                   "default rig = axes [x, y, r]) or x=N,y=N,r=N[,invert=x+r][,btnN=MODE]")
+    p.add_argument("--topic", default="/joy", help="sensor_msgs/Joy topic (default /joy)")
+    p.add_argument("--tol", action="append", metavar="TOPIC=VALUE",
+                   help="comparison tolerance of a topic (deg for pivots, m for odom), "
+                   "repeatable; defaults: " + ", ".join(f"{t}={v[3]:g}" for t, v in
+                                                         COMPARED.items()))
+    p.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+    r = sub.add_parser("record", help="real-time SITL for a ground station, recording what "
+                       "it sends as a session (DIR/session.tlog)")
+    r.add_argument("--out", required=True, help="output folder (session.tlog, session.json)")
+    r.add_argument("--mavlink-port", type=int, default=5760,
+                   help="port the ground station connects to (default 5760; 0 = any free)")
+    r.add_argument("--scenario", help="take firmware and plant settings from this scenario")
+    r.add_argument("--params", help="parameter storage file")
+    r.add_argument("--firmware", help="pivot-sitl binary")
+    r.add_argument("--duration", type=float, help="stop after this many seconds")
+    r.set_defaults(func=cmd_record)
+
+
 def cmd_faults(args: argparse.Namespace) -> int:
-    from .fault_matrix import run_matrix
+    from pivotrig.run.fault_matrix import run_matrix  # start-up: loaded when it runs
 
     folder = Path(args.scenarios)
     if not folder.is_dir():
@@ -281,7 +369,8 @@ def cmd_faults(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pivotrig", description="HIL test rig for pivot-wheel drive firmware")
+    p = argparse.ArgumentParser(prog="pivotrig",
+                                description="HIL test rig for pivot-wheel drive firmware")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scenario against the firmware in lockstep")
@@ -324,9 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_rt_args(s)
     s.set_defaults(func=cmd_sitl)
 
-    from .replay import add_subcommands  # replay, record
-
-    add_subcommands(sub)
+    _add_replay_record(sub)
 
     c = sub.add_parser("calibrate", help="calibrate the pot offsets (wheels held straight)")
     c.add_argument("--url", default="tcp:127.0.0.1:5760",
@@ -351,9 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command in ("run", "replay", "faults"):
-        from . import reportworker
+        # start-up: a subcommand loads only what it runs
+        from pivotrig.report import worker
 
-        reportworker.start()  # its imports run while this process loads and runs
+        worker.start()  # its imports run while this process loads and runs
     try:
         return int(args.func(args))
     except RigError as e:
