@@ -116,8 +116,11 @@ void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
         /* where the motor model puts the pivot if its pot is wrong (stuck) */
         const float dt_s = (float)(uint32_t)(now_us - s->stall_last_us[k]) * 1e-6f;
         s->stall_last_us[k] = now_us;
-        s->stall_travel_rad[k] += steer_cmd[k] * p->kf_u_rate * dt_s;
-        const bool past_limit = fabsf(s->stall_ref_rad[k] + s->stall_travel_rad[k]) >= lim_rad;
+        const float step_rad = steer_cmd[k] * p->kf_u_rate * dt_s;
+        s->stall_travel_rad[k] += step_rad;
+        /* with the command now going out (it runs until the next step) */
+        const float where = s->stall_ref_rad[k] + s->stall_travel_rad[k] + step_rad;
+        const bool past_limit = fabsf(where) >= lim_rad;
         if (past_limit || now_us - s->stall_since_us[k] >= stall_us) {
             s->stalled[k] = true;
             *events |= FS_EV_STALL(k);

@@ -146,10 +146,11 @@ static void test_stall(void)
 
 /* The travel rule (defaults: KF_U_RATE 12 rad/s, ARC_LIM_DEG 130, steps of
  * 5 ms): a pot stuck at the centre under a full push stalls when the commanded
- * travel reaches 130 deg = 2.2689 rad, after 2.2689 / (12 * 0.005) = 37.8 steps,
- * so at step 38 (190 ms); stuck at 100 deg (count 133: 512 - 217.29 * 1.7453)
- * pushed outward at 0.5 it has 30 deg = 0.5236 rad to go: 0.5236 / 0.03 = 17.5,
- * step 18 (90 ms), while pushed inward it has 230 deg and the time rule wins. */
+ * travel, with the command of this step, reaches 130 deg = 2.2689 rad: after
+ * n + 1 = 2.2689 / (12 * 0.005) = 37.8 -> 38 steps of travel, at step 37;
+ * stuck at 99.94 deg (count 133: (512 - 133) / 217.29 = 1.7442 rad) pushed
+ * outward at 0.5 it has 0.5247 rad to go: n + 1 = 0.5247 / 0.03 = 17.5 -> 18,
+ * step 17; pushed inward it has 230 deg and the time rule wins (step 100). */
 static void test_stall_travel(void)
 {
     failsafe_state_t s;
@@ -166,8 +167,8 @@ static void test_stall_travel(void)
             }
         }
     }
-    CHECK(first[0] == 38u);
-    CHECK(first[1] == 18u);
+    CHECK(first[0] == 37u);
+    CHECK(first[1] == 17u);
     CHECK(first[2] == 100u); /* 500 ms: STALL_MS */
     CHECK(first[3] == 0u);   /* not pushed */
 }

@@ -1,4 +1,5 @@
-# CAN frames 10-20 ms late both ways (swerve).
+# CAN frames 10-20 ms late both ways: not detected; the pivot loop oscillates
+# (measured), the pivots stay inside the soft limits, the interlock holds drive (swerve).
 name: fault_can_latency_swerve
 duration_s: 3.0
 firmware: {mode: swerve, telemetry_hz: 200}

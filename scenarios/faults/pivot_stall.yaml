@@ -1,5 +1,6 @@
-# Pivot 3 jammed for 2 s while asked to turn 90 deg: after STALL_MS its steering
-# motor goes off and the stall is reported; clearing the fault lets it go on.
+# Pivot 3 jammed for 2 s while asked to turn 90 deg: once the commanded travel would
+# have taken it to the soft limit (or after STALL_MS) its steering motor goes off and
+# the stall is reported; clearing the fault lets it go on.
 name: fault_pivot_stall
 duration_s: 6.0
 firmware: {mode: crab, telemetry_hz: 200}

@@ -1,4 +1,5 @@
-# Pot 1 readings 40 ms late: tracking error measured (swerve).
+# Pot 1 readings 40 ms late: not detected; the pivot loop oscillates (measured), the
+# pivots stay inside the soft limits and the interlock holds drive (swerve).
 name: fault_pot_delay_swerve
 duration_s: 3.0
 firmware: {mode: swerve, telemetry_hz: 200}

@@ -32,6 +32,7 @@ import numpy as np
 from pivotrig.io.record import Arrays
 from pivotrig.io.scenario import SETTLE_DEFAULTS, Joystick, Scenario
 from pivotrig.protocol import FLAGS, MODE_NAMES, MODES, WIRING
+from pivotrig.report.faults import drive_while_wrong_verdict, fault_metrics
 from pivotrig.sim import estimator, steering
 
 STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
@@ -517,8 +518,6 @@ def evaluate(scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> dict[s
     arrays["estimator"] = est  # for plot(): the same arrays go to it (runner.write_outputs)
     metrics["filter"] = filter_metrics(run, arrays, est)
     if run.has_tel and any(e.kind == "fault" for e in scenario.events):
-        from pivotrig.report.faults import drive_while_wrong_verdict, fault_metrics
-
         metrics["faults"] = fault_metrics(scenario, arrays, run)
         expectations.append(drive_while_wrong_verdict(metrics["faults"]))
     return {

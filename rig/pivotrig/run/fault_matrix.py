@@ -19,6 +19,7 @@ from typing import Any
 
 from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.scenario import Scenario, load_scenario
+from pivotrig.run.lockstep import run_scenario
 
 ARC_MAX_DEG = 135.0
 COLUMNS = ("scenario", "fault", "mode", "wheel", "detected", "detected_at_s", "reaction",
@@ -99,8 +100,6 @@ def write_tables(out: Path, rows: Sequence[dict[str, Any]]) -> None:
 
 def run_matrix(folder: Path, out: Path, binary: str | None = None,
                progress: bool = False) -> list[dict[str, Any]]:
-    from pivotrig.run.lockstep import run_scenario
-
     rows: list[dict[str, Any]] = []
     for path in fault_scenarios(folder):
         scn = load_scenario(path)

@@ -72,7 +72,7 @@ class LinkFaults:
         self._cmds_in_flight = _Delayed()
         self._held: bytes | None = None
         self._wire_seq: int | None = None
-        self.stats = {"can_frames_lost": 0, "can_frames_corrupted": 0,
+        self.stats = {"can_frames_lost": 0, "can_pot_frames_lost": 0, "can_frames_corrupted": 0,
                       "can_frames_out_of_range": 0, "mav_duplicated": 0, "mav_reordered": 0}
 
     def add(self, kind: str, t0_us: int, t1_us: int, params: dict[str, float]) -> None:
@@ -119,7 +119,11 @@ class LinkFaults:
 
     def pot_frames(self, t_us: int, data: bytes) -> list[bytes]:
         """The POT_FEEDBACK payloads that reach the firmware at t_us (0, 1 or more)."""
-        data = b"" if self._lost(t_us) else self._corrupt(t_us, data)
+        if self._lost(t_us):
+            self.stats["can_pot_frames_lost"] += 1
+            data = b""
+        else:
+            data = self._corrupt(t_us, data)
         self._pots_in_flight.put(t_us + self._latency_us(t_us), data)
         return [d for d in self._pots_in_flight.due(t_us) if d]
 

@@ -197,6 +197,9 @@ class LockstepRun:
             self.plant.inject_fault(kind, None if wheel is None else int(wheel), ev.t_s, dur,
                                     d.get("params"))
         elif kind in LINK_FAULT_KINDS:
+            if not self.link_faults:
+                raise RigError(f"fault {kind!r} at t={ev.t_s} s is staged by the lockstep "
+                               "runner only (run without --realtime)")
             self.links.add(kind, t0, t1, d.get("params") or {})
             if kind in MAV_FAULT_KINDS and self.link is not None:
                 self.link.tap = self.links.outgoing
@@ -281,6 +284,7 @@ class LockstepRun:
     pin_cpu = True  # rig loop and firmware on one CPU (see CpuPin)
     drain_to_last_tick = True  # after the loop: wait for the last tick's telemetry
     neutral_on_exit = False  # before disconnecting: neutral sticks (a real robot)
+    link_faults = True  # the catalogue's CAN and MAVLink faults (run/link_faults.py)
 
     def _pin_firmware(self) -> None:
         pid = self.target.firmware_pid()

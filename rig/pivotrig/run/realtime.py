@@ -131,6 +131,7 @@ class RealtimeRun(LockstepRun):
     pin_cpu = False  # two clocks, not a ping-pong: let the scheduler spread them
     drain_to_last_tick = False  # the firmware's clock goes on: take what has arrived
     neutral_on_exit = True  # a real robot: neutral sticks on the way out
+    link_faults = False  # its tick loop does not pass frames through run/link_faults.py
 
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
                  rt: RtConfig | None = None, **kw: Any) -> None:
