@@ -107,9 +107,9 @@ def test_pivot_stall_turns_that_motor_off_until_cleared(sitl_binary, tmp_path):
     t = tel["time_us"] * 1e-6
     engaged = _engage_time_exact(a, "stall_3", 2.0)
     # jammed at 0 deg and pushed full (12 rad/s, KF_U_RATE): the commanded travel reaches
-    # ARC_LIM_DEG 130 deg = 2.269 rad after 37.8 steps, counted with the command going
-    # out, so at step 37 (0.185 s), flagged from the next step on: before STALL_MS 500 ms
-    assert 2.0 + 0.180 <= engaged <= 2.0 + 0.190 + PERIOD_S + 1e-9, engaged
+    # ARC_LIM_DEG + 3 = 133 deg = 2.321 rad after 38.7 steps, counted with the command
+    # going out, so at step 38 (0.19 s), flagged from the next step: before STALL_MS 0.5 s
+    assert 2.0 + 0.185 <= engaged <= 2.0 + 0.195 + PERIOD_S + 1e-9, engaged
     stalled = (t >= engaged) & (t < 4.5)
     assert np.all(tel["steer"][stalled][:, 2] == 0.0), "the stalled pivot's motor must be off"
     assert np.all(tel["drive"][stalled] == 0.0)

@@ -90,38 +90,58 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
     return inhibit;
 }
 
+/* The travel rule: true when the commanded travel since the pot last moved
+ * FAILSAFE_STALL_MOVE_RAD would put the pivot past the soft limit. */
+static bool travel_past_limit(failsafe_state_t *s, const params_t *p, int k, float pot_rad,
+                              float steer, uint64_t now_us)
+{
+    if (!s->travel_valid[k] || fabsf(pot_rad - s->travel_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
+        s->travel_valid[k] = true; /* the pot moved: it works, count from here */
+        s->travel_ref_rad[k] = pot_rad;
+        s->travel_rad[k] = 0.0f;
+        s->travel_last_us[k] = now_us;
+        return false;
+    }
+    const float dt_s = (float)(uint32_t)(now_us - s->travel_last_us[k]) * 1e-6f;
+    s->travel_last_us[k] = now_us;
+    /* the filter's motor model (KF_U_RATE rad/s per unit command) for the pushes
+     * only (|steer| >= STALL_CMD): a binding pivot held by a smaller command
+     * does not move and must not count as travel */
+    const float u = fabsf(steer) >= p->stall_cmd ? steer : 0.0f;
+    const float step_rad = u * p->kf_u_rate * dt_s;
+    s->travel_rad[k] += step_rad;
+    /* with the command now going out: it runs until the next step */
+    const float where = s->travel_ref_rad[k] + s->travel_rad[k] + step_rad;
+    const float lim_rad = p->arc_lim_deg * PIVOT_DEG2RAD + FAILSAFE_STALL_OVERRUN_RAD;
+    return fabsf(where) >= lim_rad && where * u > 0.0f; /* pushing further out */
+}
+
 void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
                            const uint16_t pot_counts[PIVOT_WHEELS],
                            const float steer_cmd[PIVOT_WHEELS], uint64_t now_us, uint32_t *events)
 {
     *events = 0u;
     const uint64_t stall_us = ms_to_us(p->stall_ms);
-    const float lim_rad = p->arc_lim_deg * PIVOT_DEG2RAD;
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* the raw pot, not the estimate: did the pivot physically move? */
         const float est = control_pot_to_rad(p, k, pot_counts[k]);
-        const bool pushing = fabsf(steer_cmd[k]) >= p->stall_cmd;
-        if (s->stalled[k] || !pushing) {
+        if (s->stalled[k]) {
             s->stall_watch[k] = false;
             continue;
         }
-        if (!s->stall_watch[k] || fabsf(est - s->stall_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
+        bool stall = travel_past_limit(s, p, k, est, steer_cmd[k], now_us);
+        const bool pushing = fabsf(steer_cmd[k]) >= p->stall_cmd;
+        if (!pushing) {
+            s->stall_watch[k] = false;
+        } else if (!s->stall_watch[k] ||
+                   fabsf(est - s->stall_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
             s->stall_watch[k] = true; /* (re)start the window where the pivot is now */
             s->stall_since_us[k] = now_us;
-            s->stall_last_us[k] = now_us;
             s->stall_ref_rad[k] = est;
-            s->stall_travel_rad[k] = 0.0f;
-            continue;
+        } else if (now_us - s->stall_since_us[k] >= stall_us) {
+            stall = true;
         }
-        /* where the motor model puts the pivot if its pot is wrong (stuck) */
-        const float dt_s = (float)(uint32_t)(now_us - s->stall_last_us[k]) * 1e-6f;
-        s->stall_last_us[k] = now_us;
-        const float step_rad = steer_cmd[k] * p->kf_u_rate * dt_s;
-        s->stall_travel_rad[k] += step_rad;
-        /* with the command now going out (it runs until the next step) */
-        const float where = s->stall_ref_rad[k] + s->stall_travel_rad[k] + step_rad;
-        const bool past_limit = fabsf(where) >= lim_rad;
-        if (past_limit || now_us - s->stall_since_us[k] >= stall_us) {
+        if (stall) {
             s->stalled[k] = true;
             *events |= FS_EV_STALL(k);
         }
@@ -133,5 +153,6 @@ void failsafe_clear_stalls(failsafe_state_t *s)
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         s->stalled[k] = false;
         s->stall_watch[k] = false;
+        s->travel_valid[k] = false;
     }
 }

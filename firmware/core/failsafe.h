@@ -10,14 +10,17 @@
  *                FLAG_GCS_LOST (reported; it stops nothing).
  *   stall        a pivot commanded with |steer| >= STALL_CMD for STALL_MS
  *                without moving FAILSAFE_STALL_MOVE_RAD: FLAG_STALL(k),
- *                latched until failsafe_clear_stalls(). Sooner when, in that
- *                window, the commanded travel (steer x KF_U_RATE rad/s, summed
- *                over time) would take the pivot from where its pot last moved
- *                to the soft limit ARC_LIM_DEG: a pot that sticks under a
- *                steering command (the pivot turns, the pot does not say so)
- *                stops the motor before the pivot passes the limit. With the
- *                plant's first-order lag the pivot coasts to about where the
- *                model put it. KF_U_RATE = 0 turns this rule off.
+ *                latched until failsafe_clear_stalls(). Also (the travel
+ *                rule) as soon as the commanded travel since the pot last
+ *                moved FAILSAFE_STALL_MOVE_RAD (steer x KF_U_RATE rad/s for
+ *                |steer| >= STALL_CMD, summed over time, with the command
+ *                going out; a dip below STALL_CMD pauses it) would
+ *                put the pivot more than FAILSAFE_STALL_OVERRUN_RAD past
+ *                ARC_LIM_DEG while the command pushes further out: a pot that
+ *                sticks under a steering command (the pivot turns, the pot
+ *                does not say so) stops the motor before the pivot passes
+ *                135 deg. With a first-order motor lag the pivot coasts to
+ *                about where the model put it. KF_U_RATE = 0 turns it off.
  * Pot faults are the control step's (FLAG_POT_FAULT, control.c).
  */
 #ifndef PIVOT_FAILSAFE_H
@@ -32,6 +35,7 @@
 
 #define FAILSAFE_NEAR_ZERO_AXIS 0.05f
 #define FAILSAFE_STALL_MOVE_RAD (2.0f * PIVOT_DEG2RAD)
+#define FAILSAFE_STALL_OVERRUN_RAD (3.0f * PIVOT_DEG2RAD) /* travel rule: past ARC_LIM_DEG */
 
 /* Events of one update (a mask): each is reported once, when it happens. */
 #define FS_EV_LINK_LOST (1u << 0)  /* the joystick link was lost */
@@ -44,9 +48,11 @@ typedef struct {
     uint64_t last_pot_us;
     uint64_t last_gcs_hb_us;
     uint64_t stall_since_us[PIVOT_WHEELS]; /* stall watch, per pivot */
-    uint64_t stall_last_us[PIVOT_WHEELS];
     float stall_ref_rad[PIVOT_WHEELS];
-    float stall_travel_rad[PIVOT_WHEELS]; /* commanded travel since the window started */
+    uint64_t travel_last_us[PIVOT_WHEELS]; /* travel rule, per pivot */
+    float travel_ref_rad[PIVOT_WHEELS];    /* the pot where it last moved */
+    float travel_rad[PIVOT_WHEELS];        /* commanded travel since */
+    bool travel_valid[PIVOT_WHEELS];
     bool stall_watch[PIVOT_WHEELS];
     bool stalled[PIVOT_WHEELS];
     bool manual_seen;

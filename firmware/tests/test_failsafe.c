@@ -144,13 +144,15 @@ static void test_stall(void)
     CHECK((all & FS_EV_STALL(3)) != 0u); /* wheel 4 stayed put */
 }
 
-/* The travel rule (defaults: KF_U_RATE 12 rad/s, ARC_LIM_DEG 130, steps of
- * 5 ms): a pot stuck at the centre under a full push stalls when the commanded
- * travel, with the command of this step, reaches 130 deg = 2.2689 rad: after
- * n + 1 = 2.2689 / (12 * 0.005) = 37.8 -> 38 steps of travel, at step 37;
+/* The travel rule (defaults: KF_U_RATE 12 rad/s, ARC_LIM_DEG 130 + 3 deg
+ * overrun, steps of 5 ms): a pot stuck at the centre under a full push stalls
+ * when the commanded travel, with the command of this step, reaches 133 deg =
+ * 2.3213 rad: n + 1 = 2.3213 / (12 * 0.005) = 38.7 -> 39 steps, at step 38;
  * stuck at 99.94 deg (count 133: (512 - 133) / 217.29 = 1.7442 rad) pushed
- * outward at 0.5 it has 0.5247 rad to go: n + 1 = 0.5247 / 0.03 = 17.5 -> 18,
- * step 17; pushed inward it has 230 deg and the time rule wins (step 100). */
+ * outward at 0.5 it has 0.5771 rad to go: n + 1 = 0.5771 / 0.03 = 19.2 -> 20,
+ * step 19; pushed inward it has 233 deg and the time rule wins (step 100).
+ * A command dipping below STALL_CMD restarts the time window, not the travel;
+ * the pot moving 2 degrees restarts both. */
 static void test_stall_travel(void)
 {
     failsafe_state_t s;
@@ -167,10 +169,34 @@ static void test_stall_travel(void)
             }
         }
     }
-    CHECK(first[0] == 37u);
-    CHECK(first[1] == 17u);
+    CHECK(first[0] == 38u);
+    CHECK(first[1] == 19u);
     CHECK(first[2] == 100u); /* 500 ms: STALL_MS */
     CHECK(first[3] == 0u);   /* not pushed */
+
+    /* a push that dips to 0.3 (below STALL_CMD) every other step: the time
+     * window restarts at each dip, the travel pauses: 0.06 rad per two steps,
+     * 2.28 rad after step 76 plus its 0.06 going out >= 2.3213 */
+    failsafe_init(&s);
+    first[0] = 0u;
+    for (uint32_t n = 0; n <= 110u; n++) {
+        const float dip[PIVOT_WHEELS] = {(n % 2u) != 0u ? 0.3f : 1.0f, 0.0f, 0.0f, 0.0f};
+        failsafe_watch_stalls(&s, &g_p, pots, dip, n * 5u * MS, &ev);
+        if ((ev & FS_EV_STALL(0)) != 0u && first[0] == 0u) {
+            first[0] = n;
+        }
+    }
+    CHECK(first[0] == 76u);
+    /* the pot moving 2+ degrees each step never stalls, even pushed full */
+    failsafe_init(&s);
+    uint32_t any = 0u;
+    for (uint32_t n = 0; n <= 110u; n++) {
+        const uint16_t moving[PIVOT_WHEELS] = {(uint16_t)(512u - 8u * (n % 40u)), 512u, 512u,
+                                              512u};
+        failsafe_watch_stalls(&s, &g_p, moving, push, n * 5u * MS, &ev);
+        any |= ev & FS_EV_STALL(0);
+    }
+    CHECK(any == 0u);
 }
 
 /* Pot fault: a reading above POT_MAX (1019) raises FLAG_POT_FAULT(k) in the

@@ -42,19 +42,20 @@ class Kind:
     within_s: float | None = None
 
 
+_POT_FAULT = "pot fault: that pivot and every drive motor stopped"
+_CAN_LOSS = "CAN loss after FS_CAN_MS: every motor command zero"
+_STALL = ("stall: a steering command that does not move the pot turns that steering motor "
+          "off (the travel rule at once, else after STALL_MS)")
 _PCT = Param(0.0, 100.0, default=100.0, doc="percent of the messages or frames")
 
 KINDS: dict[str, Kind] = {
     # ---------------------------------------------------------------- pots (the plant)
     "pot_open": Kind("plant", "required", "the pot reads 0 (wire open)",
-                     "pot fault: that pivot and every drive motor stopped",
-                     detect="pot_fault_{k}", within_s=0.01),
+                     _POT_FAULT, detect="pot_fault_{k}", within_s=0.01),
     "pot_short": Kind("plant", "required", "the pot reads 1023 (wiper shorted)",
-                      "pot fault: that pivot and every drive motor stopped",
-                      detect="pot_fault_{k}", within_s=0.01),
+                      _POT_FAULT, detect="pot_fault_{k}", within_s=0.01),
     "pot_stuck": Kind("plant", "required", "the reading freezes at its value at onset",
-                      "stall: a steering command that does not move the pot for STALL_MS "
-                      "turns that steering motor off", detect="stall_{k}", within_s=0.6),
+                      _STALL, detect="stall_{k}", within_s=0.6),
     "pot_noise": Kind("plant", "required", "extra Gaussian noise on the reading",
                       "not detected: the filter's gate rejects the outliers; tracking error "
                       "measured", {"sigma_counts": Param(0.0, 200.0, lo_open=True,
@@ -80,11 +81,9 @@ KINDS: dict[str, Kind] = {
                       {"ms": Param(0.0, 1000.0, lo_open=True, doc="delay, milliseconds")}),
     # ---------------------------------------------------------------- CAN (the runner)
     "can_drop": Kind("can", "forbidden", "no frame in either direction",
-                     "CAN loss after FS_CAN_MS: every motor command zero",
-                     detect="can_loss", within_s=0.06),
+                     _CAN_LOSS, detect="can_loss", within_s=0.06),
     "can_bus_off": Kind("can", "forbidden", "bus off: all traffic gone",
-                        "CAN loss after FS_CAN_MS: every motor command zero",
-                        detect="can_loss", within_s=0.06),
+                        _CAN_LOSS, detect="can_loss", within_s=0.06),
     "can_loss_pct": Kind("can", "forbidden", "each frame (pots to the firmware, commands to "
                          "the plant) dropped with probability pct, seeded",
                          "not a CAN loss unless FS_CAN_MS passes without a pot frame; a lost "
@@ -105,8 +104,7 @@ KINDS: dict[str, Kind] = {
                                             doc="extra uniform latency, milliseconds")}),
     # ---------------------------------------------------------------- motors and mechanics
     "pivot_stall": Kind("plant", "required", "the pivot is jammed (cannot move)",
-                        "stall after STALL_MS: that steering motor off until cleared",
-                        detect="stall_{k}", within_s=0.6),
+                        _STALL + ", until cleared", detect="stall_{k}", within_s=0.6),
     "steer_weak": Kind("plant", "required", "steering torque (so its top rate) scaled down",
                        "not detected unless too weak to move: tracking error measured",
                        {"scale": Param(0.0, 1.0, lo_open=True, doc="torque factor")}),
