@@ -1,14 +1,17 @@
-"""Figures: a run's report.png and a comparison's compare.png."""
+"""Figures: a run's report.png, a comparison's compare.png and the calibration
+history's plot."""
 
 from __future__ import annotations
 
 import math
 import os
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pivotrig.io.calrecord import HistoryRow, OffsetsFileError
 from pivotrig.io.record import Arrays
 from pivotrig.report.evaluate import estimator_arrays
 
@@ -152,3 +155,37 @@ def plot_comparison(base: dict[str, Any], new: dict[str, Any], cmp: dict[str, An
     fig.suptitle(f"{cmp['verdict']}: replay (red) vs baseline (grey)")
     fig.savefig(path_png)
     return True
+
+
+def plot_calibration_history(rows: list[HistoryRow], png: Path) -> int:
+    """Each wheel's stored offset over time (its sigma as an error bar) to png; returns
+    the number of points drawn."""
+    # matplotlib (~0.9 s to import) loads only to draw
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 4.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    n = 0
+    try:
+        for k in (1, 2, 3, 4):
+            pts = [(datetime.fromisoformat(r.time), r.m.offset_counts, r.m.sigma_counts)
+                   for r in rows if r.m.wheel == k and r.m.stored]
+            if pts:
+                t, v, s = zip(*pts, strict=True)
+                ax.errorbar(t, v, yerr=s, marker="o", capsize=3,
+                            label=f"wheel {k} ({_WHEEL_NAME[k]})")
+                n += len(pts)
+        ax.set_xlabel("calibration time (UTC)")
+        ax.set_ylabel("pot offset (counts)")
+        robots = sorted({r.robot for r in rows})
+        ax.set_title("pot offsets over time" + (f": {', '.join(robots)}" if robots else ""))
+        ax.grid(True, alpha=0.3)
+        if n:
+            ax.legend()
+        fig.autofmt_xdate()
+        fig.savefig(png)
+    except (OSError, ValueError) as e:
+        raise OffsetsFileError(f"{png}: cannot plot the calibration history: {e}") from None
+    return n
