@@ -3,6 +3,7 @@ control period), what every motor does meanwhile, and the recovery."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -139,5 +140,64 @@ def test_firmware_kill_restart_goes_on_and_params_survive(sitl_binary, tmp_path)
     assert tel["time_us"][-1] == 5_000_000, "the run must go on to its end"
     assert result.params.get("STEER_KP") == pytest.approx(2.5), (
         f"STEER_KP after the restart: {result.params.get('STEER_KP')}")
-    late = tel["time_us"] > 4.0e6
-    assert np.all(np.abs(tel["drive"][late]) > 0.4), "driving again after the restart"
+    _no_motor_until_neutral(a, 3.0, 3.5, 3.8)
+
+
+def _no_motor_until_neutral(a: dict, reset_s: float, neutral_s: float, held_s: float) -> None:
+    """No lurch: after the reset at reset_s with the stick held, every steer and drive
+    command is 0 and boot_wait is up until the stick comes back to neutral at
+    neutral_s; held again from held_s, it drives."""
+    tel, tr = a["telemetry"], a["truth"]
+    t = tel["time_us"] * 1e-6
+    back = np.flatnonzero(t > reset_s)[0]  # the restarted firmware's first telemetry
+    waiting = (t >= t[back]) & (t < neutral_s)
+    assert waiting.sum() > 10
+    assert np.all(tel["flags"][waiting] & FLAGS["boot_wait"]), "boot_wait while the stick held"
+    assert np.all(tel["drive"][waiting] == 0.0), "drive commanded before the stick was neutral"
+    assert np.all(tel["steer"][waiting] == 0.0), "steer commanded before the stick was neutral"
+    tt = tr["time_us"] * 1e-6
+    still = (tt > reset_s + 0.15) & (tt < neutral_s)  # the motors' own 100 ms timeout first
+    assert np.ptp(tr["angle"][still], axis=0).max() < np.radians(0.5), "a pivot moved"
+    cleared = t > neutral_s + 0.02
+    assert not np.any(tel["flags"][cleared] & FLAGS["boot_wait"])
+    texts = list(a["statustext"]["text"])
+    assert sum("sticks seen at neutral" in s for s in texts) == 2, texts  # boot, reset
+    late = t > held_s + 0.4
+    assert np.all(np.abs(tel["drive"][late]).max(axis=1) > 0.4), "driving again after neutral"
+
+
+def test_boot_with_the_stick_held_moves_no_motor_until_neutral(sitl_binary, tmp_path):
+    """Without the rig's neutral pre-roll the firmware sees the stick at 0.7 from its
+    first MANUAL_CONTROL: nothing moves until it is neutral (3.5 s)."""
+    scn = load_scenario(FAULTS / "firmware_kill.yaml")
+    scn = dataclasses.replace(scn, events=[e for e in scn.events if e.kind != "fault"])
+    result, _ = run_scenario(scn, None, progress=False, binary=str(sitl_binary),
+                             neutral_at_start=False)
+    tel = result.record.arrays()["telemetry"]
+    t = tel["time_us"] * 1e-6
+    waiting = t < 3.5
+    assert np.all(tel["flags"][waiting] & FLAGS["boot_wait"])
+    assert np.all(tel["drive"][waiting] == 0.0) and np.all(tel["steer"][waiting] == 0.0)
+    assert np.all(np.abs(tel["drive"][t > 4.2]) > 0.4)
+
+
+@pytest.mark.parametrize("name, reset_s, neutral_s, held_s", [
+    ("brownout_crab", 2.0, 2.5, 2.8), ("brownout_tank", 1.5, 2.0, 2.2)])
+def test_brownout_reloads_params_and_moves_no_motor_until_neutral(
+        sitl_binary, tmp_path, name, reset_s, neutral_s, held_s):
+    result, rep, a = _run(name, sitl_binary, tmp_path)  # no on_firmware_loss: goes on anyway
+    assert result.link_stats["firmware_restarts"] == 1
+    texts = list(a["statustext"]["text"])
+    assert any(f"brownout at t={reset_s:.3f} s" in s for s in texts), texts
+    assert a["telemetry"]["time_us"][-1] == round(scn_duration(name) * 1e6)
+    assert result.params.get("STEER_KP") == pytest.approx(2.5), (
+        f"STEER_KP after the brownout: {result.params.get('STEER_KP')} (not reloaded)")
+    _no_motor_until_neutral(a, reset_s, neutral_s, held_s)
+    ev = rep["metrics"]["faults"]["events"][0]
+    assert ev["fault"] == "brownout" and ev["detected"], ev
+    assert ev["latency_s"] <= 0.01 + 1e-9, ev
+    assert rep["passed"], rep["expectations"]
+
+
+def scn_duration(name: str) -> float:
+    return load_scenario(FAULTS / f"{name}.yaml").duration_s

@@ -177,9 +177,10 @@ static void send_commands(app_t *a)
 /* The failsafes on what arrived since the last step: the inhibit flags. */
 static uint32_t failsafes(app_t *a)
 {
-    const failsafe_in_t fin = {a->links.manual_fresh, a->in.pots_fresh, a->links.gcs_fresh,
-                               &a->in.js};
+    const failsafe_in_t fin = {a->links.manual_fresh, a->links.manual_neutral,
+                               a->in.pots_fresh, a->links.gcs_fresh, &a->in.js};
     a->links.manual_fresh = false;
+    a->links.manual_neutral = false;
     a->links.gcs_fresh = false;
     uint32_t events = 0u;
     const uint32_t inhibit = failsafe_update(&a->fs, &a->params, &fin, a->now_us, &events);

@@ -50,6 +50,7 @@ typedef struct {
 /* links: what came in since the last step, and the MAVLink channels */
 typedef struct {
     bool manual_fresh; /* a MANUAL_CONTROL since the last step */
+    bool manual_neutral; /* one of them with every axis near zero */
     bool gcs_fresh;    /* a ground-station HEARTBEAT since the last step */
     /* MAVLink 2 signing (a key set: MANUAL_CONTROL, COMMAND_LONG, PARAM_SET must be signed) */
     bool signing;

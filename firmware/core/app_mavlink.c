@@ -216,6 +216,7 @@ static void on_manual_control(app_t *a, const mavlink_message_t *msg)
     a->in.js.y = axis_of(a, mc.x);
     a->in.js.r = axis_of(a, mc.r);
     a->links.manual_fresh = true;
+    a->links.manual_neutral = a->links.manual_neutral || failsafe_sticks_near_zero(&a->in.js);
 }
 
 static void on_param_request_read(app_t *a, const mavlink_message_t *msg)

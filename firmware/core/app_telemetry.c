@@ -156,6 +156,9 @@ void app_report_failsafe_events(app_t *a, uint32_t events)
     if (events == 0u) {
         return; /* the common case, every step */
     }
+    if ((events & FS_EV_BOOT_CLEAR) != 0u) {
+        app_statustext(a, MAV_SEVERITY_NOTICE, "sticks seen at neutral: motors enabled");
+    }
     if ((events & FS_EV_LINK_LOST) != 0u) {
         app_statustext(a, MAV_SEVERITY_CRITICAL, "failsafe: joystick link lost, drive stopped");
     }

@@ -32,6 +32,7 @@
 #define FLAG_THROTTLE_WAIT ((uint32_t)PIVOT_FLAG_THROTTLE_WAIT)
 #define FLAG_CALIBRATING ((uint32_t)PIVOT_FLAG_CALIBRATING)
 #define FLAG_STEER_TEST ((uint32_t)PIVOT_FLAG_STEER_TEST)
+#define FLAG_BOOT_WAIT ((uint32_t)PIVOT_FLAG_BOOT_WAIT)
 
 /* The per-wheel bits are consecutive (FLAG_POT_FAULT(k), FLAG_STALL(k)). */
 _Static_assert(PIVOT_FLAG_POT_FAULT_2 == PIVOT_FLAG_POT_FAULT_1 << 1 &&

@@ -6,9 +6,10 @@
 void failsafe_init(failsafe_state_t *s)
 {
     memset(s, 0, sizeof *s);
+    s->boot_wait = true;
 }
 
-static bool sticks_near_zero(const joystick_t *js)
+bool failsafe_sticks_near_zero(const joystick_t *js)
 {
     return fabsf(js->x) <= FAILSAFE_NEAR_ZERO_AXIS && fabsf(js->y) <= FAILSAFE_NEAR_ZERO_AXIS &&
            fabsf(js->r) <= FAILSAFE_NEAR_ZERO_AXIS;
@@ -36,7 +37,7 @@ static uint32_t link_failsafe(failsafe_state_t *s, const params_t *p, const joys
         s->throttle_wait = true;
     }
     if (s->throttle_wait) {
-        if (sticks_near_zero(js)) {
+        if (failsafe_sticks_near_zero(js)) {
             s->throttle_wait = false;
             *events |= FS_EV_LINK_BACK;
         } else {
@@ -77,6 +78,16 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
         s->last_gcs_hb_us = now_us;
     }
     uint32_t inhibit = 0;
+    if (s->boot_wait) {
+        /* the arrival counts, not the sticks at the step: a neutral message the
+         * next one replaced before the step was still the driver at neutral */
+        if (in->neutral_fresh) {
+            s->boot_wait = false;
+            *events |= FS_EV_BOOT_CLEAR;
+        } else {
+            inhibit |= FLAG_BOOT_WAIT;
+        }
+    }
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         if (s->stalled[k]) {
             inhibit |= FLAG_STALL(k);

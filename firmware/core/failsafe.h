@@ -2,6 +2,10 @@
  * failsafe.h - the failsafes and the stall watch: a pure function of the
  * inputs and the time. No I/O: the app turns the events into STATUSTEXT.
  *
+ *   boot wait    from boot until a MANUAL_CONTROL with every stick axis
+ *                within FAILSAFE_NEAR_ZERO_AXIS has arrived: FLAG_BOOT_WAIT
+ *                (every motor command zero: no lurch at boot, after a
+ *                restart or a brown-out, whatever the stick holds).
  *   link loss    no MANUAL_CONTROL for FS_LINK_MS: FLAG_LINK_LOSS (drive
  *                stopped). When it comes back, FLAG_THROTTLE_WAIT until every
  *                stick axis is within FAILSAFE_NEAR_ZERO_AXIS.
@@ -41,6 +45,7 @@
 #define FS_EV_LINK_LOST (1u << 0)  /* the joystick link was lost */
 #define FS_EV_LINK_BACK (1u << 1)  /* link back and sticks near zero: drive again */
 #define FS_EV_GCS_LOST (1u << 2)   /* the ground station's heartbeat stopped */
+#define FS_EV_BOOT_CLEAR (1u << 3) /* sticks seen near zero since boot: motors enabled */
 #define FS_EV_STALL(k) (1u << (4 + (k))) /* pivot k (0-based) stalled */
 
 typedef struct {
@@ -56,6 +61,7 @@ typedef struct {
     bool stall_watch[PIVOT_WHEELS];
     bool stalled[PIVOT_WHEELS];
     bool manual_seen;
+    bool boot_wait; /* no MANUAL_CONTROL near zero since boot */
     bool link_lost;
     bool throttle_wait;
     bool pot_seen;
@@ -66,17 +72,20 @@ typedef struct {
 /* What arrived since the last step. */
 typedef struct {
     bool manual_fresh; /* a MANUAL_CONTROL */
+    bool neutral_fresh; /* a MANUAL_CONTROL with every axis near zero (any of them) */
     bool pots_fresh;   /* a pot frame */
     bool gcs_fresh;    /* a ground-station HEARTBEAT */
     const joystick_t *js; /* the sticks now */
 } failsafe_in_t;
 
-/* All clear: nothing seen yet (so LINK_LOSS, CAN_LOSS, GCS_LOST until it is). */
+/* Nothing seen yet: LINK_LOSS, CAN_LOSS, GCS_LOST until it is, BOOT_WAIT until
+ * the sticks have been seen near zero. */
 void failsafe_init(failsafe_state_t *s);
 
-/* Before the control step: returns the inhibit flags (FLAG_LINK_LOSS,
- * FLAG_THROTTLE_WAIT, FLAG_CAN_LOSS, FLAG_GCS_LOST, FLAG_STALL(k)); *events
- * gets FS_EV_LINK_LOST, FS_EV_LINK_BACK, FS_EV_GCS_LOST. Cannot fail. */
+/* Before the control step: returns the inhibit flags (FLAG_BOOT_WAIT,
+ * FLAG_LINK_LOSS, FLAG_THROTTLE_WAIT, FLAG_CAN_LOSS, FLAG_GCS_LOST,
+ * FLAG_STALL(k)); *events gets FS_EV_BOOT_CLEAR, FS_EV_LINK_LOST,
+ * FS_EV_LINK_BACK, FS_EV_GCS_LOST. Cannot fail. */
 uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_in_t *in,
                          uint64_t now_us, uint32_t *events);
 
@@ -86,6 +95,9 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
 void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
                            const uint16_t pot_counts[PIVOT_WHEELS],
                            const float steer_cmd[PIVOT_WHEELS], uint64_t now_us, uint32_t *events);
+
+/* Every stick axis within FAILSAFE_NEAR_ZERO_AXIS. */
+bool failsafe_sticks_near_zero(const joystick_t *js);
 
 /* Clear the latched stalls (MAV_CMD_PIVOT_CLEAR_FAULTS). */
 void failsafe_clear_stalls(failsafe_state_t *s);

@@ -2,6 +2,7 @@
  * (defaults: FS_LINK_MS 250, FS_CAN_MS 50, FS_GCS_MS 3000, STALL_MS 500,
  * STALL_CMD 0.5), with its event once; pot faults through the control step;
  * and a CAN frame the HAL refuses is counted in PIVOT_COUNTERS. */
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -25,11 +26,12 @@ static failsafe_in_t fresh(bool manual, bool pots, bool gcs, float x)
     joystick_t *js = &g_js[g_js_n++ % 32u];
     memset(js, 0, sizeof *js);
     js->x = x;
-    const failsafe_in_t in = {manual, pots, gcs, js};
+    const failsafe_in_t in = {manual, manual && failsafe_sticks_near_zero(js), pots, gcs, js};
     return in;
 }
 
-/* Nothing seen yet: the link, CAN and GCS failsafes are all on, no events. */
+/* Nothing seen yet: the link, CAN and GCS failsafes and the boot wait are all
+ * on, no events. */
 static void test_boot(void)
 {
     failsafe_state_t s;
@@ -37,8 +39,86 @@ static void test_boot(void)
     uint32_t ev = 99u;
     const failsafe_in_t none = fresh(false, false, false, 0.0f);
     const uint32_t f = failsafe_update(&s, &g_p, &none, 0u, &ev);
-    CHECK(f == (FLAG_LINK_LOSS | FLAG_CAN_LOSS | FLAG_GCS_LOST));
+    CHECK(f == (FLAG_BOOT_WAIT | FLAG_LINK_LOSS | FLAG_CAN_LOSS | FLAG_GCS_LOST));
     CHECK(ev == 0u);
+}
+
+/* No lurch at boot: with the stick held at 0.7 from the first MANUAL_CONTROL on,
+ * FLAG_BOOT_WAIT stays (no link loss: the link is fresh) until one arrives with
+ * every axis within 0.05; then it is gone for good (0.7 again drives), told
+ * once. Sticks at zero before any MANUAL_CONTROL (nothing received) do not count,
+ * nor does an axis other than x held (0.06 on r). A neutral message replaced by a
+ * held one before the step still counts (the arrival, not the sticks at the step). */
+static void test_boot_wait_until_neutral(void)
+{
+    failsafe_state_t s;
+    failsafe_init(&s);
+    uint32_t ev = 0u;
+    const failsafe_in_t silent = fresh(false, true, true, 0.0f);
+    CHECK((failsafe_update(&s, &g_p, &silent, 0u, &ev) & FLAG_BOOT_WAIT) != 0u);
+    const failsafe_in_t held = fresh(true, true, true, 0.7f);
+    for (uint32_t i = 1u; i <= 100u; i++) {
+        const uint32_t f = failsafe_update(&s, &g_p, &held, i * 5u * MS, &ev);
+        CHECK(f == FLAG_BOOT_WAIT);
+        CHECK(ev == 0u);
+    }
+    joystick_t twist = {0.0f, 0.0f, 0.06f};
+    const failsafe_in_t r_held = {true, failsafe_sticks_near_zero(&twist), true, true, &twist};
+    CHECK(failsafe_update(&s, &g_p, &r_held, 505u * MS, &ev) == FLAG_BOOT_WAIT);
+    /* a neutral message arrived, then a held one replaced the sticks before the step */
+    const failsafe_in_t was_neutral = {true, true, true, true, held.js};
+    CHECK(failsafe_update(&s, &g_p, &was_neutral, 510u * MS, &ev) == 0u);
+    CHECK(ev == FS_EV_BOOT_CLEAR);
+    CHECK(failsafe_update(&s, &g_p, &held, 515u * MS, &ev) == 0u);
+    CHECK(ev == 0u);
+    /* a link loss afterwards is the throttle wait's, never the boot wait again */
+    const failsafe_in_t pots = fresh(false, true, true, 0.7f);
+    CHECK((failsafe_update(&s, &g_p, &pots, 800u * MS, &ev) & FLAG_LINK_LOSS) != 0u);
+    const uint32_t f = failsafe_update(&s, &g_p, &held, 805u * MS, &ev);
+    CHECK((f & FLAG_THROTTLE_WAIT) != 0u);
+    CHECK((f & FLAG_BOOT_WAIT) == 0u);
+    /* a new boot (init, as after a restart or a brown-out) waits again */
+    failsafe_init(&s);
+    CHECK((failsafe_update(&s, &g_p, &held, 810u * MS, &ev) & FLAG_BOOT_WAIT) != 0u);
+}
+
+/* The control step under FLAG_BOOT_WAIT: the stick held at 0.7 forward with a
+ * pivot 0.15 rad off (the PID would push): every steer and drive command is
+ * exactly 0 and the setpoints sit where the pivots are; once the flag goes, the
+ * stick drives. */
+static void test_boot_wait_zeroes_every_motor(void)
+{
+    control_t c;
+    control_init(&c, &g_p);
+    control_in_t in;
+    memset(&in, 0, sizeof in);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        in.pot_counts[k] = 512u;
+    }
+    in.pot_counts[2] = 512u + 30u; /* ~0.15 rad off centre */
+    in.pots_fresh = true;
+    in.js.y = 0.7f;
+    in.inhibit = FLAG_BOOT_WAIT;
+    control_out_t out;
+    for (uint32_t i = 0; i < 40u; i++) {
+        control_step(&c, &g_p, &in, (uint64_t)i * 5u * MS, &out);
+        CHECK((out.flags & FLAG_BOOT_WAIT) != 0u);
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            CHECK_NEAR(0.0, out.steer_cmd[k], 0.0);
+            CHECK_NEAR(0.0, out.drive_cmd[k], 0.0);
+            CHECK_NEAR(out.estimate_rad[k], out.setpoint_rad[k], 1e-6);
+        }
+    }
+    in.inhibit = 0u;
+    bool steered = false;
+    bool drove = false;
+    for (uint32_t i = 40u; i < 400u; i++) {
+        control_step(&c, &g_p, &in, (uint64_t)i * 5u * MS, &out);
+        steered = steered || fabsf(out.steer_cmd[2]) > 0.0f;
+        drove = drove || fabsf(out.drive_cmd[0]) > 0.0f;
+    }
+    CHECK(steered);
+    CHECK(drove);
 }
 
 /* Link loss after 250 ms without MANUAL_CONTROL (251 ms: lost; 250 ms: not
@@ -48,6 +128,8 @@ static void test_link_loss_and_throttle_wait(void)
     failsafe_state_t s;
     failsafe_init(&s);
     uint32_t ev = 0u;
+    const failsafe_in_t zero = fresh(true, true, true, 0.0f); /* past the boot wait */
+    (void)failsafe_update(&s, &g_p, &zero, 0u, &ev);
     const failsafe_in_t joy = fresh(true, true, true, 0.3f);
     CHECK((failsafe_update(&s, &g_p, &joy, 0u, &ev) & FLAG_LINK_LOSS) == 0u);
     const failsafe_in_t pots = fresh(false, true, true, 0.3f);
@@ -265,6 +347,8 @@ int main(void)
 {
     params_defaults(&g_p);
     test_boot();
+    test_boot_wait_until_neutral();
+    test_boot_wait_zeroes_every_motor();
     test_link_loss_and_throttle_wait();
     test_can_loss();
     test_gcs_loss();

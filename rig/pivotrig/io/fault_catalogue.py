@@ -46,6 +46,8 @@ _POT_FAULT = "pot fault: that pivot and every drive motor stopped"
 _CAN_LOSS = "CAN loss after FS_CAN_MS: every motor command zero"
 _STALL = ("stall: a steering command that does not move the pot turns that steering motor "
           "off (the travel rule at once, else after STALL_MS)")
+_BOOT_WAIT = ("from boot no motor command (steer and drive 0, boot_wait) until a "
+              "MANUAL_CONTROL with the sticks near zero: no lurch")
 _PCT = Param(0.0, 100.0, default=100.0, doc="percent of the messages or frames")
 
 KINDS: dict[str, Kind] = {
@@ -144,7 +146,12 @@ KINDS: dict[str, Kind] = {
                             "stale", {"pct": _PCT}),
     "firmware_kill": Kind("process", "forbidden", "the firmware process is killed",
                           "the rig restarts it (on_firmware_loss: restart) and goes on; params "
-                          "survive through storage"),
+                          "survive through storage; " + _BOOT_WAIT),
+    "brownout": Kind("process", "forbidden", "the firmware resets (power dip): it boots again "
+                     "at once with its storage kept, whatever on_firmware_loss says; the "
+                     "plant and the rig go on",
+                     "params reloaded from storage; " + _BOOT_WAIT,
+                     detect="boot_wait", within_s=0.01),
 }
 
 WHERE = {"plant": "plant", "can": "CAN bus", "mavlink": "MAVLink link",

@@ -44,7 +44,8 @@ def _wheel_fault_bits(k: int) -> int:
     return FLAGS[f"pot_fault_{k + 1}"] | FLAGS[f"stall_{k + 1}"]
 
 
-_DRIVE_OFF_BITS = sum(FLAGS[n] for n in ("link_loss", "can_loss", "throttle_wait")) | sum(
+_DRIVE_OFF_BITS = sum(FLAGS[n] for n in ("link_loss", "can_loss", "throttle_wait",
+                                                   "boot_wait")) | sum(
     _wheel_fault_bits(k) for k in range(4))
 
 

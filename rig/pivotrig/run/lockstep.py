@@ -53,10 +53,14 @@ class LockstepRun:
     def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
                  target: Target, progress: bool = True, label: str = "",
                  on_firmware_loss: str = "abort", signing_key: bytes | None = None,
-                 telemetry_hz: int | None = None, can_log: Any = None) -> None:
+                 telemetry_hz: int | None = None, can_log: Any = None,
+                 neutral_at_start: bool = True) -> None:
         if on_firmware_loss not in ("abort", "restart"):
             raise ValueError(f"on_firmware_loss must be abort or restart, got {on_firmware_loss!r}")
         self.on_firmware_loss = on_firmware_loss
+        # before t = 0 the sticks are shown at rest once (a driver station enabling the
+        # robot), which ends the firmware's boot wait; restarts and brown-outs get none
+        self.neutral_at_start = neutral_at_start
         self.signing_key = signing_key
         self.telemetry_hz = min(telemetry_hz or firmware_cfg.telemetry_hz,
                                 target.telemetry_hz_max)
@@ -210,6 +214,12 @@ class LockstepRun:
             self._can_dropped.append((t0, t1))
         elif kind == "firmware_kill":
             self.target.kill()
+        elif kind == "brownout":
+            self.target.kill()  # storage (the params file) stays; the firmware boots again
+            self.target.wait_exit(1.0)
+            self.record.add_statustext(self._t_us, 4, f"rig: brownout at t={ev.t_s:.3f} s: "
+                                       "firmware reset, storage kept")
+            self._restart("brownout")
         else:
             raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep "
                            "runner")
@@ -224,6 +234,8 @@ class LockstepRun:
         assert link is not None
         fw = self.fw
         link.heartbeat()
+        if self.neutral_at_start:
+            link.manual_control(0.0, 0.0, 0.0)
         self.preflight_checked = self.target.preflight(link)  # a bench profile, if any
         link.param_set("DRV_LFT", float(fw.lft))
         link.param_set("STEER_TABLE", float(STEERING[fw.steering]))
@@ -330,6 +342,11 @@ class LockstepRun:
         self.record.add_statustext(self._t_us, 2, f"rig: firmware lost at t={t:.3f} s ({what})")
         if self.on_firmware_loss == "abort":
             raise self._firmware_failed("lost (on_firmware_loss=abort)") from err
+        self._restart(what)
+
+    def _restart(self, what: str) -> None:
+        """Start the firmware again (its storage kept) and bring it back to the run's mode."""
+        t = self._t_us / 1e6
         self._disconnect()
         mode = self._current_mode()
         orient = int(self.record.telemetry[-1][8]) if self.record.telemetry else self.fw.orientation
@@ -502,7 +519,8 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                  binary: str | None = None, on_firmware_loss: str | None = None,
                  signing_key: bytes | None = None, params_file: str | None = None,
                  target: FirmwareTarget | QemuTarget | str | None = None,
-                 can_log: Any = None) -> tuple[RunResult, dict[str, Any] | None]:
+                 can_log: Any = None, neutral_at_start: bool = True
+                 ) -> tuple[RunResult, dict[str, Any] | None]:
     """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
     default pivot-sitl); write outputs if out_dir; every CAN frame to can_log (an
     io.canlog.CanLog) if given."""
@@ -512,7 +530,8 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
     run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name,
                       on_firmware_loss=on_firmware_loss or scn.on_firmware_loss,
-                      signing_key=signing_key, can_log=can_log)
+                      signing_key=signing_key, can_log=can_log,
+                      neutral_at_start=neutral_at_start)
     with gc_paused():  # the run and its outputs
         result = run.run()
         result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
