@@ -52,6 +52,21 @@
       <entry value="0" name="PIVOT_STEERING_TABLE"><description>The note's 21 discrete ranges.</description></entry>
       <entry value="1" name="PIVOT_STEERING_CONTINUOUS"><description>Smooth in joystick x.</description></entry>
     </enum>
+    <enum name="PIVOT_SIM_FAULT">
+      <description>A plant fault the SITL firmware asks the rig to stage (CAN SIM_FAULT_REQ), from MAV_CMD_INJECT_FAILURE; named as the fault catalogue's kinds. The table from failure unit and type is the firmware's (docs/internals.md).</description>
+      <entry value="0" name="PIVOT_SIM_FAULT_CLEAR"><description>FAILURE_TYPE_OK: end the faults staged by command on that unit and wheel.</description></entry>
+      <entry value="1" name="PIVOT_SIM_FAULT_POT_OPEN"><description>pot_open</description></entry>
+      <entry value="2" name="PIVOT_SIM_FAULT_POT_STUCK"><description>pot_stuck</description></entry>
+      <entry value="3" name="PIVOT_SIM_FAULT_POT_NOISE"><description>pot_noise</description></entry>
+      <entry value="4" name="PIVOT_SIM_FAULT_POT_GAIN"><description>pot_gain</description></entry>
+      <entry value="5" name="PIVOT_SIM_FAULT_POT_DRIFT"><description>pot_drift</description></entry>
+      <entry value="6" name="PIVOT_SIM_FAULT_POT_DELAY"><description>pot_delay</description></entry>
+      <entry value="7" name="PIVOT_SIM_FAULT_POT_INTERMITTENT"><description>pot_intermittent</description></entry>
+      <entry value="8" name="PIVOT_SIM_FAULT_PIVOT_STALL"><description>pivot_stall</description></entry>
+      <entry value="9" name="PIVOT_SIM_FAULT_STEER_WEAK"><description>steer_weak</description></entry>
+      <entry value="10" name="PIVOT_SIM_FAULT_BACKLASH"><description>backlash</description></entry>
+      <entry value="11" name="PIVOT_SIM_FAULT_DRIVE_FAIL"><description>drive_fail</description></entry>
+    </enum>
   </enums>
   <messages>
     <message id="55000" name="PIVOT_STATUS">

@@ -21,7 +21,7 @@ import pytest
 from test_params_sitl import _expect, mavproxy  # the MAVProxy driver of the params tests
 
 from pivotrig.io.mavlink import MavLink, read_param
-from pivotrig.protocol import mav
+from pivotrig.protocol import FLAGS, mav
 from pivotrig.run.sitl import SitlProcess
 
 pytestmark = [pytest.mark.sitl, pytest.mark.realtime]
@@ -234,3 +234,48 @@ def test_sitl_and_qemu_links_stay_on_loopback():
         MavLink("tcp:10.11.12.2:5760")
     with pytest.raises(Exception, match="only loopback"):
         MavLink("udpout:10.11.12.2:14550")
+
+
+def test_inject_failure_from_a_ground_station_stages_the_fault_live():
+    """A pymavlink ground station on a running `pivotrig sitl`: MAV_CMD_INJECT_FAILURE
+    (pot of wheel 2 STUCK) is acked and said, and the pivot then stalls under a steering
+    stick; a malformed one (instance 7) is refused with its reason. (Real time: the
+    running `pivotrig sitl` is the point; the lockstep path is tests/sim/test_inject.py.)"""
+    with pivotrig_sitl("--no-rt") as (_p, url):
+        gcs = MavLink(url)
+        try:
+            def drive(x: float, y: float, seconds: float, until=None):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    gcs.heartbeat()
+                    gcs.manual_control(x, y, 0.0)
+                    for m in gcs.poll(0.05):
+                        if until is not None and until(m):
+                            return m
+                return None
+
+            def command(*params: float):
+                gcs.command_long(mav.MAV_CMD_INJECT_FAILURE, *params)
+                keep: list = []
+                ack = gcs.recv_match("COMMAND_ACK", 3.0, keep=keep,
+                                     cond=lambda m: m.command == mav.MAV_CMD_INJECT_FAILURE)
+                assert ack is not None, "no COMMAND_ACK"
+                texts = [m.text for m in keep if m.get_type() == "STATUSTEXT"]
+                texts += [m.text for m in gcs.poll(0.3) if m.get_type() == "STATUSTEXT"]
+                return ack.result, texts
+
+            drive(0.0, 0.0, 0.5)  # the sticks at rest: the boot wait ends
+            result, texts = command(float(mav.FAILURE_UNIT_SENSOR_MAG),
+                                    float(mav.FAILURE_TYPE_STUCK), 7.0)
+            assert result == mav.MAV_RESULT_DENIED
+            assert "INJECT_FAILURE refused: instance not 0 (all) .. 4" in texts, texts
+            result, texts = command(float(mav.FAILURE_UNIT_SENSOR_MAG),
+                                    float(mav.FAILURE_TYPE_STUCK), 2.0)
+            assert result == mav.MAV_RESULT_ACCEPTED
+            assert "INJECT_FAILURE: pot_stuck, wheel 2" in texts, texts
+            stall = FLAGS["stall_2"]
+            got = drive(-0.5, 0.3, 5.0, until=lambda m: m.get_type() == "PIVOT_STATUS"
+                        and m.flags & stall)
+            assert got is not None, "pivot 2 never stalled with its pot stuck"
+        finally:
+            gcs.close()

@@ -82,7 +82,8 @@ def test_firmware_crash_is_reported_and_nothing_is_left(tmp_path, sitl_binary, m
         run_scenario(scn, tmp_path / "out", progress=False, binary=str(sitl_binary))
     msg = str(e.value)
     assert "killed by signal 9" in msg, msg
-    assert "pivot-fw" in msg, f"the last STATUSTEXT should be named: {msg}"
+    assert "last STATUSTEXT: 'sticks seen at neutral" in msg, (
+        f"the last STATUSTEXT should be named: {msg}")
     assert procs and procs[0].poll() is not None, "pivot-sitl still running"
     assert not (tmp_path / "out").exists()
 

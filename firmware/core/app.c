@@ -149,7 +149,7 @@ static int16_t to_raw(float v)
 }
 
 /* A frame the HAL refuses (HAL_EFULL: no mailbox, no room) is counted. */
-static void can_send(app_t *a, uint16_t id, const uint8_t *buf, uint8_t dlc)
+void app_can_send(app_t *a, uint16_t id, const uint8_t *buf, uint8_t dlc)
 {
     if (hal_can_send(id, buf, dlc) != HAL_OK) {
         a->counters.can_tx_dropped++;
@@ -163,12 +163,12 @@ static void send_commands(app_t *a)
     struct pivot_can_steer_cmd_t s = {to_raw(o->steer_cmd[0]), to_raw(o->steer_cmd[1]),
                                       to_raw(o->steer_cmd[2]), to_raw(o->steer_cmd[3])};
     if (pivot_can_steer_cmd_pack(buf, &s, sizeof buf) == (int)PIVOT_CAN_STEER_CMD_LENGTH) {
-        can_send(a, PIVOT_CAN_STEER_CMD_FRAME_ID, buf, PIVOT_CAN_STEER_CMD_LENGTH);
+        app_can_send(a, PIVOT_CAN_STEER_CMD_FRAME_ID, buf, PIVOT_CAN_STEER_CMD_LENGTH);
     }
     struct pivot_can_drive_cmd_t d = {to_raw(o->drive_cmd[0]), to_raw(o->drive_cmd[1]),
                                       to_raw(o->drive_cmd[2]), to_raw(o->drive_cmd[3])};
     if (pivot_can_drive_cmd_pack(buf, &d, sizeof buf) == (int)PIVOT_CAN_DRIVE_CMD_LENGTH) {
-        can_send(a, PIVOT_CAN_DRIVE_CMD_FRAME_ID, buf, PIVOT_CAN_DRIVE_CMD_LENGTH);
+        app_can_send(a, PIVOT_CAN_DRIVE_CMD_FRAME_ID, buf, PIVOT_CAN_DRIVE_CMD_LENGTH);
     }
 }
 

@@ -116,6 +116,10 @@ typedef struct {
     cal_t cal;
     uint8_t cal_phase_told;
     uint64_t steer_test_until_us; /* the steer test (in.test) ends then */
+
+    /* MAV_CMD_INJECT_FAILURE is forwarded to a simulated plant (SIM_FAULT_REQ);
+     * off on a board, which answers MAV_RESULT_UNSUPPORTED */
+    bool sim_faults;
 } app_t;
 
 /* Initialise with defaults, then load stored params when the port has storage.
@@ -141,6 +145,10 @@ bool app_tick_pending(const app_t *a);
 /* The pending tick may run: the rig's MAVLink up to its mav_seq is handled. */
 bool app_tick_ready(const app_t *a);
 uint64_t app_tick_time_us(const app_t *a);
+
+/* The plant is simulated (SITL): MAV_CMD_INJECT_FAILURE is accepted and sent
+ * to it as a CAN SIM_FAULT_REQ. Never on a board. */
+void app_enable_sim_faults(app_t *a);
 
 /* Run one control step at now_us: failsafes, control, CAN commands out,
  * telemetry due. Clears a pending tick. */

@@ -23,6 +23,10 @@
 
 #define APP_TEXT_LEN MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN
 
+/* ---- app.c ---- */
+/* A CAN frame out; one the HAL refuses is counted (can_tx_dropped). */
+void app_can_send(app_t *a, uint16_t id, const uint8_t *buf, uint8_t dlc);
+
 /* ---- app_telemetry.c ---- */
 /* Every message goes out here; a failed hal_mavlink_write is counted. */
 void app_send_msg(app_t *a, const mavlink_message_t *msg);

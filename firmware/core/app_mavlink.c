@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "app_internal.h"
+#include "pivot_can.h"
 
 /* The one parser state and transmit sequence per channel (see mav.h). */
 mavlink_status_t *mavlink_get_channel_status(uint8_t chan)
@@ -151,6 +152,110 @@ static uint8_t cmd_clear_faults(app_t *a)
     return MAV_RESULT_ACCEPTED;
 }
 
+/* ---- MAV_CMD_INJECT_FAILURE ---------------------------------------------------
+ * param1 failure unit, param2 failure type, param3 instance (0: all four wheels,
+ * else the wheel 1..4). The unit and type map to a catalogue kind (the table
+ * below, docs/internals.md); SITL forwards it to the plant as SIM_FAULT_REQ. */
+
+typedef struct {
+    uint8_t unit; /* FAILURE_UNIT_* */
+    uint8_t type; /* FAILURE_TYPE_* */
+    uint8_t fault; /* PIVOT_SIM_FAULT_* */
+    const char *name;
+} inject_row_t;
+
+static const inject_row_t k_inject[] = {
+    /* the pot: the pivot's angle sensor */
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_OK, PIVOT_SIM_FAULT_CLEAR, "pot faults cleared"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_OFF, PIVOT_SIM_FAULT_POT_OPEN, "pot_open"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_STUCK, PIVOT_SIM_FAULT_POT_STUCK, "pot_stuck"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_GARBAGE, PIVOT_SIM_FAULT_POT_NOISE, "pot_noise"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_WRONG, PIVOT_SIM_FAULT_POT_GAIN, "pot_gain"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_SLOW, PIVOT_SIM_FAULT_POT_DRIFT, "pot_drift"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_DELAYED, PIVOT_SIM_FAULT_POT_DELAY, "pot_delay"},
+    {FAILURE_UNIT_SENSOR_MAG, FAILURE_TYPE_INTERMITTENT, PIVOT_SIM_FAULT_POT_INTERMITTENT,
+     "pot_intermittent"},
+    /* the steering motor and its pivot */
+    {FAILURE_UNIT_SYSTEM_SERVO, FAILURE_TYPE_OK, PIVOT_SIM_FAULT_CLEAR, "steering faults cleared"},
+    {FAILURE_UNIT_SYSTEM_SERVO, FAILURE_TYPE_OFF, PIVOT_SIM_FAULT_PIVOT_STALL, "pivot_stall"},
+    {FAILURE_UNIT_SYSTEM_SERVO, FAILURE_TYPE_STUCK, PIVOT_SIM_FAULT_PIVOT_STALL, "pivot_stall"},
+    {FAILURE_UNIT_SYSTEM_SERVO, FAILURE_TYPE_SLOW, PIVOT_SIM_FAULT_STEER_WEAK, "steer_weak"},
+    {FAILURE_UNIT_SYSTEM_SERVO, FAILURE_TYPE_WRONG, PIVOT_SIM_FAULT_BACKLASH, "backlash"},
+    /* the drive motor */
+    {FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OK, PIVOT_SIM_FAULT_CLEAR, "drive faults cleared"},
+    {FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_OFF, PIVOT_SIM_FAULT_DRIVE_FAIL, "drive_fail"},
+};
+#define INJECT_ROWS (sizeof k_inject / sizeof k_inject[0])
+
+/* "INJECT_FAILURE refused: <what><n>" (n < 0: none) as a STATUSTEXT; counted. */
+static uint8_t inject_refused(app_t *a, uint8_t result, const char *what, int32_t n)
+{
+    a->counters.mav_rejected++;
+    app_text_t t;
+    fmt_t *f = app_text_begin(&t);
+    fmt_str(f, "INJECT_FAILURE refused: ");
+    fmt_str(f, what);
+    if (n >= 0) {
+        fmt_int(f, n);
+    }
+    app_text_send(a, MAV_SEVERITY_WARNING, &t);
+    return result;
+}
+
+static uint8_t cmd_inject_failure(app_t *a, const mavlink_command_long_t *c)
+{
+    if (!a->sim_faults) {
+        return inject_refused(a, MAV_RESULT_UNSUPPORTED, "no simulated plant", -1);
+    }
+    int32_t unit = -1;
+    int32_t type = -1;
+    int32_t inst = -1;
+    if (!near_whole(c->param1, &unit) || unit < 0) {
+        return inject_refused(a, MAV_RESULT_DENIED, "unit not a whole number", -1);
+    }
+    if (!near_whole(c->param2, &type) || type < 0) {
+        return inject_refused(a, MAV_RESULT_DENIED, "type not a whole number", -1);
+    }
+    if (!near_whole(c->param3, &inst) || inst < 0 || inst > PIVOT_WHEELS) {
+        return inject_refused(a, MAV_RESULT_DENIED, "instance not 0 (all) .. 4", -1);
+    }
+    const inject_row_t *row = NULL;
+    bool unit_known = false;
+    for (size_t i = 0; i < INJECT_ROWS; i++) {
+        unit_known = unit_known || k_inject[i].unit == unit;
+        if (k_inject[i].unit == unit && k_inject[i].type == type) {
+            row = &k_inject[i];
+        }
+    }
+    if (row == NULL) {
+        return unit_known
+                   ? inject_refused(a, MAV_RESULT_UNSUPPORTED, "that unit has no type ", type)
+                   : inject_refused(a, MAV_RESULT_UNSUPPORTED, "unknown unit ", unit);
+    }
+    struct pivot_can_sim_fault_req_t req = {row->fault, (uint8_t)inst, (uint8_t)unit,
+                                            (uint8_t)type};
+    uint8_t buf[PIVOT_CAN_SIM_FAULT_REQ_LENGTH];
+    if (pivot_can_sim_fault_req_pack(buf, &req, sizeof buf) != (int)sizeof buf) {
+        return MAV_RESULT_FAILED;
+    }
+    app_can_send(a, PIVOT_CAN_SIM_FAULT_REQ_FRAME_ID, buf, PIVOT_CAN_SIM_FAULT_REQ_LENGTH);
+    app_text_t t;
+    fmt_t *f = app_text_begin(&t);
+    fmt_str(f, "INJECT_FAILURE: ");
+    fmt_str(f, row->name);
+    fmt_str(f, inst == 0 ? ", every wheel" : ", wheel ");
+    if (inst != 0) {
+        fmt_int(f, inst);
+    }
+    app_text_send(a, MAV_SEVERITY_NOTICE, &t);
+    return MAV_RESULT_ACCEPTED;
+}
+
+void app_enable_sim_faults(app_t *a)
+{
+    a->sim_faults = true;
+}
+
 static uint8_t run_command(app_t *a, const mavlink_command_long_t *c)
 {
     switch (c->command) {
@@ -168,6 +273,8 @@ static uint8_t run_command(app_t *a, const mavlink_command_long_t *c)
         return app_steer_test_command(a, c);
     case MAV_CMD_REQUEST_MESSAGE:
         return cmd_request_message(a, c);
+    case MAV_CMD_INJECT_FAILURE:
+        return cmd_inject_failure(a, c);
     default:
         return MAV_RESULT_UNSUPPORTED;
     }

@@ -66,6 +66,7 @@ MODES = _enum("PIVOT_DRIVE_MODE", "PIVOT_DRIVE_MODE_")  # crab 1 .. swerve 5
 MODE_NAMES = {v: k for k, v in MODES.items()}
 STEERING = _enum("PIVOT_STEERING", "PIVOT_STEERING_")  # table 0, continuous 1
 FLAGS = _enum("PIVOT_STATUS_FLAG", "PIVOT_FLAG_")  # PIVOT_STATUS.flags bits by name
+SIM_FAULTS = _enum("PIVOT_SIM_FAULT", "PIVOT_SIM_FAULT_")  # SIM_FAULT_REQ.FAULT: kind names
 CAL_PARAM5 = 4.0  # MAV_CMD_PREFLIGHT_CALIBRATION param5 of the pot-offset calibration
 
 # The robot's wiring, which no protocol file states (docs/drive-logic.md):
@@ -77,7 +78,7 @@ WIRING = (1, -1, -1, 1)  # drive motor k rolls its wheel at cmd_k * WIRING[k] * 
 # CAN ids from protocol/pivot.dbc, by message name (loaded on first use: cantools is slow
 # to import, and a CLI that never touches CAN need not pay for it).
 _CAN_IDS = {"POT_ID": "POT_FEEDBACK", "TICK_ID": "SIM_TICK", "STEER_ID": "STEER_CMD",
-            "DRIVE_ID": "DRIVE_CMD"}
+            "DRIVE_ID": "DRIVE_CMD", "SIM_FAULT_ID": "SIM_FAULT_REQ"}
 
 
 def __getattr__(name: str) -> int:

@@ -130,7 +130,7 @@ def test_defaults_of_a_minimal_scenario() -> None:
 def test_tables() -> None:
     assert MODES == {"crab": 1, "snake": 2, "auto": 3, "tank": 4, "swerve": 5}
     assert STEERING == {"table": 0, "continuous": 1}
-    assert sorted(FLAGS.values()) == [1 << i for i in range(17)]
+    assert sorted(FLAGS.values()) == [1 << i for i in range(18)]
     assert FLAGS["steer_test"] == 1 << 16  # the check drive after a calibration
 
 
@@ -248,6 +248,24 @@ def test_fault_without_duration_lasts_for_the_run() -> None:
                                   "params": {}}
 
 
+def test_inject_failure_command_takes_unit_type_and_instance() -> None:
+    scn = parse_scenario(minimal(events=[
+        {"t_s": 1, "command": "inject_failure", "unit": 2, "type": 2, "instance": 3},
+        {"t_s": 2, "command": "inject_failure", "unit": 101, "type": 1}]), "x")
+    assert [e.data for e in scn.events] == [
+        {"command": "inject_failure", "unit": 2, "type": 2, "instance": 3},
+        {"command": "inject_failure", "unit": 101, "type": 1, "instance": 0}]  # 0: all
+    errs = errors_of(minimal(events=[
+        {"t_s": 1, "command": "clear_faults", "unit": 2},
+        {"t_s": 1, "command": "inject_failure", "type": 2},
+        {"t_s": 1, "command": "inject_failure", "unit": 2.5, "type": 2}]))
+    assert errs == [
+        "x.yaml: events[0].unit: only allowed with command: inject_failure",
+        "x.yaml: events[1].unit: missing (required for command inject_failure)",
+        "x.yaml: events[2].unit: must be an integer 0..255, got 2.5",
+    ]
+
+
 def test_yaml_syntax_error_names_file_and_line(tmp_path: Path) -> None:
     path = write(tmp_path, "name: a\nduration_s: 1\nfirmware: {mode: crab\n", "bad.yaml")
     with pytest.raises(ScenarioError, match=rf"^{path}: line 4, column 1: YAML syntax error"):
@@ -357,7 +375,7 @@ def test_fault_params_are_the_kinds_own_with_defaults_and_ranges() -> None:
         "x.yaml: events[2].bits: must be an integer 1..64, got 1.5",
     ]
     assert errs[3].startswith("x.yaml: events[3].ms: unknown key (expected one of: t_s, ")
-    assert errs[3].endswith(", wheel, duration_s, gain)")
+    assert errs[3].endswith(", wheel, duration_s, unit, type, instance, gain)")
     assert errs[4:] == [
         "x.yaml: events[4]: shove without wheel needs one of dx_m, dy_m, dyaw_deg (non-zero)",
         "x.yaml: events[5].dx_m: only for a chassis push (shove without wheel)",

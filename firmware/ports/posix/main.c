@@ -340,6 +340,7 @@ int main(int argc, char **argv)
         return 2;
     }
     app_init(&g_app, (uint32_t)rate_hz);
+    app_enable_sim_faults(&g_app); /* the plant is the rig's: it stages INJECT_FAILURE */
     if (params_file != NULL) {
         /* without --params storage lives in memory for this run only: nothing
          * to load, and no fault to report for it */

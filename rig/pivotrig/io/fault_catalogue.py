@@ -154,6 +154,30 @@ KINDS: dict[str, Kind] = {
                      detect="boot_wait", within_s=0.01),
 }
 
+# MAV_CMD_INJECT_FAILURE (a running SITL): the firmware maps failure unit and type to a
+# kind (app_mavlink.c, k_inject; the table is in docs/internals.md) and sends the kind in a
+# CAN SIM_FAULT_REQ; the plant stages it with these parameters, for the rest of the run
+# or until FAILURE_TYPE_OK on the same unit ends the kinds listed for it below.
+INJECT_PARAMS: dict[str, dict[str, float]] = {
+    "pot_noise": {"sigma_counts": 30.0}, "pot_gain": {"gain": 1.2},
+    "pot_drift": {"counts_per_s": 5.0}, "pot_delay": {"ms": 20.0},
+    "steer_weak": {"scale": 0.3}, "backlash": {"deg": 10.0}}
+INJECT_CLEARS: dict[int, tuple[str, ...]] = {  # FAILURE_UNIT_* -> the kinds OK ends
+    2: ("pot_open", "pot_short", "pot_stuck", "pot_noise", "pot_drift", "pot_gain",
+        "pot_intermittent", "pot_delay"),  # SENSOR_MAG: the pot
+    102: ("pivot_stall", "steer_weak", "backlash", "pivot_bind"),  # SYSTEM_SERVO
+    101: ("drive_fail",),  # SYSTEM_MOTOR
+}
+
+
+def inject_params(kind: str) -> dict[str, float]:
+    """The parameters a kind staged by MAV_CMD_INJECT_FAILURE runs with."""
+    out = {n: float(p.default) for n, p in KINDS[kind].params.items()  # type: ignore[arg-type]
+           if p.default is not REQUIRED}
+    out.update(INJECT_PARAMS.get(kind, {}))
+    return out
+
+
 WHERE = {"plant": "plant", "can": "CAN bus", "mavlink": "MAVLink link",
          "process": "firmware process"}
 WHEEL_FAULTS = tuple(k for k, v in KINDS.items() if v.wheel == "required")

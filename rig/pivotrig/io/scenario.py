@@ -409,7 +409,10 @@ EXPECT: Spec = {
 SETTLE_DEFAULTS = {"tol_deg": 2.0, "within_s": 0.5}
 
 _EVENT_ACTIONS = ("mode", "orientation", "lft", "steering", "param", "fault", "command")
-COMMANDS = ("clear_faults",)  # scenario event `command:` -> firmware command
+# scenario event `command:` -> firmware command; inject_failure (MAV_CMD_INJECT_FAILURE)
+# takes unit, type and instance (0: every wheel), passed on as they are: the firmware judges
+COMMANDS = ("clear_faults", "inject_failure")
+_INJECT_KEYS = ("unit", "type", "instance")
 _EVENT: Spec = {
     "t_s": (_NONNEG, None),
     "mode": (_choice(list(MODES)), None),
@@ -421,6 +424,9 @@ _EVENT: Spec = {
     "command": (_choice(list(COMMANDS)), None),
     "wheel": (_WHEEL, None),
     "duration_s": (_POS, None),
+    "unit": (_number(0, 255, integer=True), None),
+    "type": (_number(0, 255, integer=True), None),
+    "instance": (_number(0, 255, integer=True), None),
 }
 
 def _raw(chk: _Check, v: Any, path: str) -> Any:
@@ -510,6 +516,14 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
     if not actions:
         chk.fail(path, f"needs at least one of: {', '.join(_EVENT_ACTIONS)}")
         return []
+    inject = out["command"] == "inject_failure"
+    for key in _INJECT_KEYS:
+        if key in item and not inject:
+            chk.fail(_join(path, key), "only allowed with command: inject_failure")
+            return []
+        if inject and key != "instance" and out[key] is None:
+            chk.fail(_join(path, key), "missing (required for command inject_failure)")
+            return []
     fault = out["fault"]
     if fault is None:
         for key in ("wheel", "duration_s"):
@@ -536,7 +550,10 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
             events += [Event(t, "param", {"name": n, "value": val})
                        for n, val in out["param"].items()]
         elif kind == "command":
-            events.append(Event(t, "command", {"command": out["command"]}))
+            data = {"command": out["command"]}
+            if inject:
+                data.update(unit=out["unit"], type=out["type"], instance=out["instance"] or 0)
+            events.append(Event(t, "command", data))
         else:
             params = {n: out[n] for n in KINDS[fault].params}
             events.append(Event(t, "fault", {"fault": fault, "wheel": out["wheel"],

@@ -25,7 +25,8 @@ from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
 from pivotrig.io.scenario import DriveInput, Event, Scenario
-from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_ID, codec, mav
+from pivotrig.protocol import (DRIVE_ID, MODES, POT_ID, SIM_FAULT_ID, STEER_ID, STEERING, TICK_ID,
+                               codec, mav)
 from pivotrig.report import evaluate, worker
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import CpuPin, gc_paused
@@ -33,6 +34,7 @@ from pivotrig.run.link_faults import KINDS as LINK_FAULT_KINDS
 from pivotrig.run.link_faults import MAV_KINDS as MAV_FAULT_KINDS
 from pivotrig.run.link_faults import LinkFaults
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
+from pivotrig.sim.inject import stage_request
 from pivotrig.sim.plant import Plant
 
 REPLY_TIMEOUT_S = 5.0
@@ -180,6 +182,9 @@ class LockstepRun:
         elif k == "command":
             if d["command"] == "clear_faults":
                 link.command_long(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)
+            elif d["command"] == "inject_failure":
+                link.command_long(mav.MAV_CMD_INJECT_FAILURE, float(d["unit"]),
+                                  float(d["type"]), float(d["instance"]))
         else:
             raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
 
@@ -389,6 +394,8 @@ class LockstepRun:
                     got_s = data
                 elif fid == DRIVE_ID:
                     got_d = data
+                elif fid == SIM_FAULT_ID:  # an INJECT_FAILURE the firmware accepted
+                    self.record.add_statustext(self._t_us, 5, stage_request(self.plant, data))
             return got_s, got_d
         except (CanError, OSError) as e:
             raise FirmwareLost(str(e)) from e

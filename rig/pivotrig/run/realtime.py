@@ -18,12 +18,13 @@ import can
 from pivotrig.errors import RigError
 from pivotrig.io.record import RunResult
 from pivotrig.io.scenario import DriveInput
-from pivotrig.protocol import DRIVE_ID, POT_ID, STEER_ID, codec, load_dialect
+from pivotrig.protocol import DRIVE_ID, POT_ID, SIM_FAULT_ID, STEER_ID, codec, load_dialect
 from pivotrig.report import evaluate
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import gc_paused
 from pivotrig.run.lockstep import LockstepRun
 from pivotrig.run.rtsched import Obtained, Pacer, RtConfig, firmware_sched, realtime
+from pivotrig.sim.inject import stage_request
 from pivotrig.sim.plant import Plant
 
 
@@ -54,6 +55,7 @@ class RealtimePlant:
         self.sched = Obtained()  # what the tick loop got (set by run)
         self.lateness = Lateness()
         self.frames_rx = 0
+        self.injected: list[str] = []  # what each SIM_FAULT_REQ staged (INJECT_FAILURE)
         self._stop = threading.Event()
         self.started = threading.Event()  # set once the first pots have gone out
         self._pot = codec("POT_FEEDBACK")
@@ -89,6 +91,8 @@ class RealtimePlant:
                 self.plant.set_commands([v * inv for v in self._steer.decode_raw(data)], None)
             elif fid == DRIVE_ID and len(data) == 8:
                 self.plant.set_commands(None, [v * inv for v in self._drive.decode_raw(data)])
+            elif fid == SIM_FAULT_ID and len(data) == 8:  # an INJECT_FAILURE it accepted
+                self.injected.append(stage_request(self.plant, data))
 
     def run(self, duration_s: float | None = None, on_tick=None, on_start=None) -> None:
         """The tick loop, under SCHED_FIFO where permitted (``self.rt``), in the calling

@@ -26,12 +26,14 @@ if TYPE_CHECKING:
 
 class Stepper:
     def __init__(self, binary: str | None = None, rate_hz: int = 200,
-                 signing_key: bytes | None = None, extra_args: list[str] | None = None) -> None:
+                 signing_key: bytes | None = None, extra_args: list[str] | None = None,
+                 neutral_at_start: bool = True) -> None:
         extra = list(extra_args or [])
         if signing_key is not None:
             extra += ["--signing-key", signing_key.hex()]
         self.proc = SitlProcess(binary=binary, rate_hz=rate_hz, lockstep=True, extra_args=extra)
         self.signing_key = signing_key
+        self.neutral_at_start = neutral_at_start  # sticks at rest once: ends the boot wait
         self.period_us = 1_000_000 // rate_hz
         self.n = 0
         self.pots = [512, 512, 512, 512]
@@ -45,6 +47,8 @@ class Stepper:
             self.link = MavLink(self.proc.mavlink_url, signing_key=self.signing_key)
             self.bus = PivotTcpBus(channel=self.proc.can_channel)
             self.link.heartbeat()
+            if self.neutral_at_start:
+                self.link.manual_control(0.0, 0.0, 0.0)
         except BaseException:
             self.proc.stop()
             raise

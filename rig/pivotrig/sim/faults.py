@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,6 +70,15 @@ class PlantFaults:
             self.mech_faults.append(f)
         else:
             self.kicks.append(f)
+
+    def end(self, kinds: Sequence[str], k: int, t_us: int) -> int:
+        """End, at t_us, the active faults of these kinds on wheel index k; how many."""
+        n = 0
+        for f in (*self.pot_faults, *self.mech_faults):
+            if f.kind in kinds and f.k == k and f.active(t_us):
+                f.t1_us = t_us
+                n += 1
+        return n
 
     @staticmethod
     def _gap_us(f: _Fault) -> int:

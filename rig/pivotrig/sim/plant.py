@@ -207,6 +207,26 @@ class Plant:
         else:
             self._rails.append((wheel - 1, t0, t1, rail))
 
+    def end_faults(self, kinds: Sequence[str], wheel: int, t_us: int) -> int:
+        """End, at t_us, the faults of these kinds active on wheel (1..4); how many."""
+        k = wheel - 1
+        n = 0
+
+        def cut(t0: int, t1: int) -> int:
+            nonlocal n
+            if t0 <= t_us < t1:
+                n += 1
+                return t_us
+            return t1
+
+        if "pivot_stall" in kinds:
+            self._stalls = [(w, t0, cut(t0, t1) if w == k else t1) for w, t0, t1 in self._stalls]
+        rails = {r for name, r in PLANT_FAULTS.items() if name in kinds and r is not None}
+        self._rails = [(w, t0, cut(t0, t1) if w == k and r in rails else t1, r)
+                       for w, t0, t1, r in self._rails]
+        n += self.faults.end(kinds, k, t_us)
+        return n
+
     def _rewire(self, t: int, c: list[float]) -> list[float]:
         """The wiring faults active at t applied to the pot readings c (in place)."""
         for kind, k, j, start, end in self._wiring:
