@@ -503,10 +503,30 @@ def _shove_ok(chk: _Check, item: dict[str, Any], out: dict[str, Any], path: str)
     return True
 
 
+def _inject_keys_ok(chk: _Check, item: dict[str, Any], out: dict[str, Any], path: str) -> bool:
+    """unit and type with command: inject_failure (instance optional), never without."""
+    inject = out["command"] == "inject_failure"
+    for key in _INJECT_KEYS:
+        if key in item and not inject:
+            chk.fail(_join(path, key), "only allowed with command: inject_failure")
+            return False
+        if inject and key != "instance" and out[key] is None:
+            chk.fail(_join(path, key), "missing (required for command inject_failure)")
+            return False
+    return True
+
+
+def _command_data(out: dict[str, Any]) -> dict[str, Any]:
+    if out["command"] != "inject_failure":
+        return {"command": out["command"]}
+    return {"command": out["command"], "unit": out["unit"], "type": out["type"],
+            "instance": out["instance"] or 0}  # PX4: instance 0 is every one
+
+
 def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[Event]:
     spec, required = _fault_spec(item)
     out = _fields(chk, item, path, spec, required=("t_s",) + required)
-    if out is None or _BAD in out.values():
+    if out is None or _BAD in out.values() or not _inject_keys_ok(chk, item, out, path):
         return []
     t = out["t_s"]
     if isinstance(duration_s, float) and t > duration_s:
@@ -516,14 +536,6 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
     if not actions:
         chk.fail(path, f"needs at least one of: {', '.join(_EVENT_ACTIONS)}")
         return []
-    inject = out["command"] == "inject_failure"
-    for key in _INJECT_KEYS:
-        if key in item and not inject:
-            chk.fail(_join(path, key), "only allowed with command: inject_failure")
-            return []
-        if inject and key != "instance" and out[key] is None:
-            chk.fail(_join(path, key), "missing (required for command inject_failure)")
-            return []
     fault = out["fault"]
     if fault is None:
         for key in ("wheel", "duration_s"):
@@ -550,10 +562,7 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
             events += [Event(t, "param", {"name": n, "value": val})
                        for n, val in out["param"].items()]
         elif kind == "command":
-            data = {"command": out["command"]}
-            if inject:
-                data.update(unit=out["unit"], type=out["type"], instance=out["instance"] or 0)
-            events.append(Event(t, "command", data))
+            events.append(Event(t, "command", _command_data(out)))
         else:
             params = {n: out[n] for n in KINDS[fault].params}
             events.append(Event(t, "fault", {"fault": fault, "wheel": out["wheel"],

@@ -25,8 +25,17 @@ from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
 from pivotrig.io.scenario import DriveInput, Event, Scenario
-from pivotrig.protocol import (DRIVE_ID, MODES, POT_ID, SIM_FAULT_ID, STEER_ID, STEERING, TICK_ID,
-                               codec, mav)
+from pivotrig.protocol import (
+    DRIVE_ID,
+    MODES,
+    POT_ID,
+    SIM_FAULT_ID,
+    STEER_ID,
+    STEERING,
+    TICK_ID,
+    codec,
+    mav,
+)
 from pivotrig.report import evaluate, worker
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import CpuPin, gc_paused
