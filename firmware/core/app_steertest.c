@@ -17,9 +17,7 @@ static bool joystick_active(const app_t *a)
 
 static bool sticks_away(const app_t *a)
 {
-    const joystick_t *js = &a->in.js;
-    return fabsf(js->x) > FAILSAFE_NEAR_ZERO_AXIS || fabsf(js->y) > FAILSAFE_NEAR_ZERO_AXIS ||
-           fabsf(js->r) > FAILSAFE_NEAR_ZERO_AXIS;
+    return !failsafe_sticks_near_zero(&a->in.js);
 }
 
 static void end_test(app_t *a, const char *why)
