@@ -188,9 +188,10 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     if (far) {
         flags |= FLAG_DRIVE_INTERLOCK;
     }
-    const bool drive_off =
-        far || freeze || (flags & (FLAG_STALL_ANY | FLAG_THROTTLE_WAIT | FLAG_BOOT_WAIT)) != 0u;
-    const bool steer_off = !testing && (flags & FLAG_BOOT_WAIT) != 0u; /* a bench test may */
+    const bool drive_off = far || freeze || (flags & (FLAG_STALL_ANY | FLAG_THROTTLE_WAIT)) != 0u;
+    /* boot wait: speed 0 above; the steering motors off too, whatever the PID holds
+     * (a bench steer test may still run) */
+    const bool steer_off = !testing && (flags & FLAG_BOOT_WAIT) != 0u;
 
     const pid_gains_t g = {p->steer_kp, p->steer_ki, p->steer_kd, p->steer_imax,
                            p->arc_lim_deg * PIVOT_DEG2RAD};

@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "app.h"
+#include "control.h"
 #include "hal_stub.h"
 #include "mav.h"
 #include "pivot_can.h"
@@ -85,6 +86,9 @@ static void test_sitl_forwards_to_the_plant(void)
     struct pivot_can_sim_fault_req_t req;
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_POT_STUCK);
+    r = inject((float)FAILURE_UNIT_SYSTEM_SERVO, (float)FAILURE_TYPE_SLOW, 4.0f); /* last wheel */
+    CHECK(r.result == MAV_RESULT_ACCEPTED);
+    CHECK(text_has(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
     CHECK(req.wheel == 2u);
     CHECK(req.unit == FAILURE_UNIT_SENSOR_MAG);
     CHECK(req.type == FAILURE_TYPE_STUCK);
@@ -126,8 +130,35 @@ static void test_malformed_is_refused_with_a_reason(void)
     CHECK(g_app.counters.mav_rejected == 5u);
 }
 
+static void manual_control(float fwd)
+{
+    mavlink_message_t msg;
+    mavlink_msg_manual_control_pack(255, 190, &msg, 0, (int16_t)(fwd * 1000.0f), 0, 0, 0, 0, 0, 0,
+                                    0, 0, 0, 0, 0, 0, 0, 0);
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
+    for (uint16_t i = 0; i < n; i++) {
+        app_on_mavlink_byte(&g_app, 0, buf[i]);
+    }
+}
+
+/* The boot wait counts a MANUAL_CONTROL at neutral when it arrives: one the next
+ * (held at 0.7) replaced before the step still ends it; only held ones do not. */
+static void test_boot_wait_counts_a_neutral_arrival(void)
+{
+    app_init(&g_app, 200);
+    manual_control(0.7f);
+    app_step(&g_app, 0u);
+    CHECK((g_app.out.flags & FLAG_BOOT_WAIT) != 0u);
+    manual_control(0.0f);
+    manual_control(0.7f);
+    app_step(&g_app, 5000u);
+    CHECK((g_app.out.flags & FLAG_BOOT_WAIT) == 0u);
+}
+
 int main(void)
 {
+    test_boot_wait_counts_a_neutral_arrival();
     test_board_answers_unsupported();
     test_sitl_forwards_to_the_plant();
     test_malformed_is_refused_with_a_reason();
