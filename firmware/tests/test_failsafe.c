@@ -43,6 +43,17 @@ static void test_boot(void)
     CHECK(ev == 0u);
 }
 
+/* A fresh control state, every pot at its centre (512) and fresh, nothing else. */
+static void control_at_centre(control_t *c, control_in_t *in)
+{
+    control_init(c, &g_p);
+    memset(in, 0, sizeof *in);
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        in->pot_counts[k] = 512u;
+    }
+    in->pots_fresh = true;
+}
+
 /* No lurch at boot: with the stick held at 0.7 from the first MANUAL_CONTROL on,
  * FLAG_BOOT_WAIT stays (no link loss: the link is fresh) until one arrives with
  * every axis within 0.05; then it is gone for good (0.7 again drives), told
@@ -89,12 +100,8 @@ static void test_boot_wait_until_neutral(void)
 static void test_boot_wait_zeroes_every_motor(void)
 {
     control_t c;
-    control_init(&c, &g_p);
     control_in_t in;
-    memset(&in, 0, sizeof in);
-    for (int k = 0; k < PIVOT_WHEELS; k++) {
-        in.pot_counts[k] = 512u;
-    }
+    control_at_centre(&c, &in);
     in.pot_counts[2] = 512u + 30u; /* ~0.15 rad off centre */
     in.pots_fresh = true;
     in.js.y = 0.7f;
@@ -292,12 +299,8 @@ static void test_stall_travel(void)
 static void test_pot_fault(void)
 {
     control_t c;
-    control_init(&c, &g_p);
     control_in_t in;
-    memset(&in, 0, sizeof in);
-    for (int k = 0; k < PIVOT_WHEELS; k++) {
-        in.pot_counts[k] = 512u;
-    }
+    control_at_centre(&c, &in);
     in.pots_fresh = true;
     control_out_t out;
     control_step(&c, &g_p, &in, 0u, &out);
