@@ -32,7 +32,7 @@
       <entry value="16384" name="PIVOT_FLAG_THROTTLE_WAIT"><description>Link back, waiting for the sticks near zero.</description></entry>
       <entry value="32768" name="PIVOT_FLAG_CALIBRATING"><description>Pot-offset calibration running.</description></entry>
       <entry value="65536" name="PIVOT_FLAG_STEER_TEST"><description>A steer test (MAV_CMD_PIVOT_STEER_TEST) is driving one pivot; the others are limp, the drive held at 0.</description></entry>
-      <entry value="131072" name="PIVOT_FLAG_BOOT_WAIT"><description>From boot, no MANUAL_CONTROL with the sticks near zero yet: every motor command is zero (no lurch at boot or after a brown-out).</description></entry>
+      <entry value="131072" name="PIVOT_FLAG_BOOT_WAIT"><description>From boot, no MANUAL_CONTROL with the sticks near zero yet: drive 0, the pivots held where they are (no lurch at boot or after a brown-out).</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="31100" name="MAV_CMD_PIVOT_CLEAR_FAULTS" hasLocation="false" isDestination="false">

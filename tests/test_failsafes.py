@@ -144,9 +144,10 @@ def test_firmware_kill_restart_goes_on_and_params_survive(sitl_binary, tmp_path)
 
 
 def _no_motor_until_neutral(a: dict, reset_s: float, neutral_s: float, held_s: float) -> None:
-    """No lurch: after the reset at reset_s with the stick held, every steer and drive
-    command is 0 and boot_wait is up until the stick comes back to neutral at
-    neutral_s; held again from held_s, it drives."""
+    """No lurch: after the reset at reset_s with the stick held, every drive command is
+    0, the setpoints stay where the pivots are (the steering only holds them) and
+    boot_wait is up until the stick comes back to neutral at neutral_s; held again
+    from held_s, it drives."""
     tel, tr = a["telemetry"], a["truth"]
     t = tel["time_us"] * 1e-6
     back = np.flatnonzero(t > reset_s)[0]  # the restarted firmware's first telemetry
@@ -154,7 +155,8 @@ def _no_motor_until_neutral(a: dict, reset_s: float, neutral_s: float, held_s: f
     assert waiting.sum() > 10
     assert np.all(tel["flags"][waiting] & FLAGS["boot_wait"]), "boot_wait while the stick held"
     assert np.all(tel["drive"][waiting] == 0.0), "drive commanded before the stick was neutral"
-    assert np.all(tel["steer"][waiting] == 0.0), "steer commanded before the stick was neutral"
+    assert np.ptp(tel["setpoint"][waiting], axis=0).max() < 1e-6, "setpoints followed the stick"
+    assert np.abs(tel["steer"][waiting]).max() < 0.1, "more than a holding steer command"
     tt = tr["time_us"] * 1e-6
     still = (tt > reset_s + 0.15) & (tt < neutral_s)  # the motors' own 100 ms timeout first
     assert np.ptp(tr["angle"][still], axis=0).max() < np.radians(0.5), "a pivot moved"
@@ -177,7 +179,8 @@ def test_boot_with_the_stick_held_moves_no_motor_until_neutral(sitl_binary, tmp_
     t = tel["time_us"] * 1e-6
     waiting = t < 3.5
     assert np.all(tel["flags"][waiting] & FLAGS["boot_wait"])
-    assert np.all(tel["drive"][waiting] == 0.0) and np.all(tel["steer"][waiting] == 0.0)
+    assert np.all(tel["drive"][waiting] == 0.0)
+    assert np.ptp(tel["setpoint"][waiting], axis=0).max() < 1e-6
     assert np.all(np.abs(tel["drive"][t > 4.2]) > 0.4)
 
 

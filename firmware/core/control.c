@@ -131,7 +131,9 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     }
 
     /* Setpoints follow the stick unless a fault or failsafe freezes them. */
-    const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
+    /* the boot wait as a link loss: drive 0, the pivots held where they were at boot */
+    const bool freeze =
+        (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS | FLAG_BOOT_WAIT)) != 0u;
     float speed[PIVOT_WHEELS];
     bool limited = false;
     const steer_test_t *t = &in->test;
@@ -149,14 +151,6 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             speed[k] = 0.0f;
         }
         flags |= FLAG_STEER_TEST;
-    } else if ((flags & FLAG_BOOT_WAIT) != 0u) {
-        /* no motor until the sticks were seen near zero: the setpoints stay where
-         * the pivots are, so nothing jumps when the wait ends */
-        drive_reset(&c->drive, est);
-        for (int k = 0; k < PIVOT_WHEELS; k++) {
-            c->setpoint_rad[k] = arc_clamp(est[k], c->drive_cfg.lim_rad, &limited);
-            speed[k] = 0.0f;
-        }
     } else if (!freeze) {
         drive_out_t d;
         drive_compute(&c->drive, &c->drive_cfg, &in->js, est, &d);
@@ -189,9 +183,6 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
         flags |= FLAG_DRIVE_INTERLOCK;
     }
     const bool drive_off = far || freeze || (flags & (FLAG_STALL_ANY | FLAG_THROTTLE_WAIT)) != 0u;
-    /* boot wait: speed 0 above; the steering motors off too, whatever the PID holds
-     * (a bench steer test may still run) */
-    const bool steer_off = !testing && (flags & FLAG_BOOT_WAIT) != 0u;
 
     const pid_gains_t g = {p->steer_kp, p->steer_ki, p->steer_kd, p->steer_imax,
                            p->arc_lim_deg * PIVOT_DEG2RAD};
@@ -205,7 +196,7 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
             u = k == (int)t->wheel ? clamp1(t->cmd) : 0.0f; /* open loop, or limp */
             pid_reset(&c->pid[k]);
         }
-        if (steer_off || (flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
+        if ((flags & (FLAG_POT_FAULT(k) | FLAG_STALL(k) | FLAG_CAN_LOSS)) != 0u) {
             u = 0.0f;
             pid_reset(&c->pid[k]);
         }

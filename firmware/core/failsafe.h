@@ -4,8 +4,9 @@
  *
  *   boot wait    from boot until a MANUAL_CONTROL with every stick axis
  *                within FAILSAFE_NEAR_ZERO_AXIS has arrived: FLAG_BOOT_WAIT
- *                (every motor command zero: no lurch at boot, after a
- *                restart or a brown-out, whatever the stick holds).
+ *                (as a link loss: drive 0, the pivots held where they are;
+ *                no lurch at boot, after a restart or a brown-out, whatever
+ *                the stick holds).
  *   link loss    no MANUAL_CONTROL for FS_LINK_MS: FLAG_LINK_LOSS (drive
  *                stopped). When it comes back, FLAG_THROTTLE_WAIT until every
  *                stick axis is within FAILSAFE_NEAR_ZERO_AXIS.

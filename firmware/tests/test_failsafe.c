@@ -93,45 +93,42 @@ static void test_boot_wait_until_neutral(void)
     CHECK((failsafe_update(&s, &g_p, &held, 810u * MS, &ev) & FLAG_BOOT_WAIT) != 0u);
 }
 
-/* The control step under FLAG_BOOT_WAIT: the stick held at 0.7 forward with a
- * pivot 0.15 rad off and the PID's integral wound up beforehand (the PID would
- * push): every steer and drive command is exactly 0 and the setpoints sit where
- * the pivots are; once the flag goes, the stick drives. */
+/* The control step under FLAG_BOOT_WAIT, as under a link loss: the stick held at
+ * 0.7 forward (crab: every setpoint 0) with pivot 3 0.15 rad off centre: every
+ * drive command is exactly 0 and the setpoints stay where the pivots were at boot
+ * (pivot 3's is not pulled to 0: no steering toward the stick); once the flag
+ * goes, the stick steers and drives. */
 static void test_boot_wait_zeroes_every_motor(void)
 {
     control_t c;
     control_in_t in;
     control_at_centre(&c, &in);
     in.pot_counts[2] = 512u + 30u; /* ~0.15 rad off centre */
-    in.pots_fresh = true;
     in.js.y = 0.7f;
-    control_out_t out;
-    params_t p = g_p;
-    p.steer_ki = 5.0f; /* an integral to wind up while pivot 3 cannot reach 0 */
-    for (uint32_t i = 0; i < 40u; i++) {
-        control_step(&c, &p, &in, (uint64_t)i * 5u * MS, &out);
-    }
-    CHECK(fabsf(out.steer_cmd[2]) > 0.0f);
     in.inhibit = FLAG_BOOT_WAIT;
-    for (uint32_t i = 40u; i < 80u; i++) {
-        control_step(&c, &p, &in, (uint64_t)i * 5u * MS, &out);
+    control_out_t out;
+    control_step(&c, &g_p, &in, 0u, &out);
+    const float held = out.setpoint_rad[2];
+    CHECK(fabsf(held) > 0.1f);
+    for (uint32_t i = 1; i < 40u; i++) {
+        control_step(&c, &g_p, &in, (uint64_t)i * 5u * MS, &out);
         CHECK((out.flags & FLAG_BOOT_WAIT) != 0u);
         for (int k = 0; k < PIVOT_WHEELS; k++) {
-            CHECK_NEAR(0.0, out.steer_cmd[k], 0.0);
             CHECK_NEAR(0.0, out.drive_cmd[k], 0.0);
-            CHECK_NEAR(out.estimate_rad[k], out.setpoint_rad[k], 1e-6);
         }
+        CHECK_NEAR(held, out.setpoint_rad[2], 1e-6);
     }
     in.inhibit = 0u;
     bool steered = false;
     bool drove = false;
-    for (uint32_t i = 80u; i < 400u; i++) {
+    for (uint32_t i = 40u; i < 400u; i++) {
         control_step(&c, &g_p, &in, (uint64_t)i * 5u * MS, &out);
         steered = steered || fabsf(out.steer_cmd[2]) > 0.0f;
         drove = drove || fabsf(out.drive_cmd[0]) > 0.0f;
     }
     CHECK(steered);
     CHECK(drove);
+    CHECK(fabsf(out.setpoint_rad[2]) < 1e-6f);
 }
 
 /* Link loss after 250 ms without MANUAL_CONTROL (251 ms: lost; 250 ms: not

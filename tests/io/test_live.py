@@ -217,6 +217,8 @@ def test_a_client_publishing_joy_turns_the_pivots_and_the_failsafe_stops_it(sign
         assert still and max(abs(a) for _, pos in still for a in pos) < 0.05
         client.advertise(1, "/joy", "json", "sensor_msgs/msg/Joy")
         time.sleep(0.2)
+        client.publish(1, _joy_json(0.0, 0.0, 0.0))  # the sticks at rest: boot wait ends
+        time.sleep(0.1)
         for _ in range(40):  # 2 s of full-right stick at 20 Hz: crab turns every pivot
             client.publish(1, _joy_json(1.0, 0.0, 0.0))
             time.sleep(0.05)

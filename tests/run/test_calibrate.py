@@ -109,6 +109,7 @@ def crab_error_deg(url: str, rt: RealtimePlant, hold_s: float = 2.5,
     x, y = -math.sin(a), math.cos(a)  # alpha = atan2(-x, y)
     errs: list[list[float]] = []
     try:
+        link.manual_control(0.0, 0.0, 0.0)  # the sticks at rest first: the boot wait ends
         t0 = time.monotonic()
         next_js = 0.0
         while (now := time.monotonic() - t0) < hold_s:
@@ -414,6 +415,7 @@ def test_refuses_while_driving(sitl_binary, tmp_path):
         driver = MavLink(proc.mavlink_url)
 
         def drive() -> None:
+            driver.manual_control(0.0, 0.0, 0.0)  # the sticks at rest first (boot wait)
             while not stop.is_set():
                 driver.heartbeat()
                 driver.manual_control(0.0, 0.5, 0.0)

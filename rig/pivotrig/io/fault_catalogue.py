@@ -46,8 +46,8 @@ _POT_FAULT = "pot fault: that pivot and every drive motor stopped"
 _CAN_LOSS = "CAN loss after FS_CAN_MS: every motor command zero"
 _STALL = ("stall: a steering command that does not move the pot turns that steering motor "
           "off (the travel rule at once, else after STALL_MS)")
-_BOOT_WAIT = ("from boot no motor command (steer and drive 0, boot_wait) until a "
-              "MANUAL_CONTROL with the sticks near zero: no lurch")
+_BOOT_WAIT = ("from boot drive 0 and the pivots held (boot_wait) until a MANUAL_CONTROL "
+              "with the sticks near zero: no lurch")
 _PCT = Param(0.0, 100.0, default=100.0, doc="percent of the messages or frames")
 
 KINDS: dict[str, Kind] = {
