@@ -409,7 +409,10 @@ def test_refuses_while_driving(sitl_binary, tmp_path):
     with realtime_rig(sitl_binary, tmp_path / "p.bin", truth, jig=True) as (proc, rt):
         # a driver thread starved past FS_LINK_MS (it shares the GIL with the plant loop)
         # would trip the link-loss failsafe, whose throttle wait then holds the drive at 0
-        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0})
+        # and the jig holds the pivots at true 0 while the firmware steers to its (still
+        # uncalibrated) estimates: STALL_CMD 1 keeps that push from latching a stall,
+        # whose drive 0 the calibration would take for a robot standing still
+        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0, "STALL_CMD": 1.0})
         stop = threading.Event()
         driving = threading.Event()
         driver = MavLink(proc.mavlink_url)
