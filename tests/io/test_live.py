@@ -313,6 +313,8 @@ def test_the_teleop_pad_drives_its_stop_holds_the_sticks_and_a_vanished_pad_trip
         pad.advertise(1, "/cmd_vel", "cdr", "geometry_msgs/msg/Twist")
         pad.advertise(2, "/teleop", "json", "geometry_msgs/Twist")
         time.sleep(0.3)
+        pad.publish(1, _twist("cdr", 0.0, 0.0, 0.0))  # at rest first: the boot wait ends
+        time.sleep(0.1)
 
         def press(chan: int, vx: float, vy: float, seconds: float) -> None:
             encoding = "cdr" if chan == 1 else "json"
