@@ -32,6 +32,7 @@
       <entry value="16384" name="PIVOT_FLAG_THROTTLE_WAIT"><description>Link back, waiting for the sticks near zero.</description></entry>
       <entry value="32768" name="PIVOT_FLAG_CALIBRATING"><description>Pot-offset calibration running.</description></entry>
       <entry value="65536" name="PIVOT_FLAG_STEER_TEST"><description>A steer test (MAV_CMD_PIVOT_STEER_TEST) is driving one pivot; the others are limp, the drive held at 0.</description></entry>
+      <entry value="131072" name="PIVOT_FLAG_BOOT_WAIT"><description>From boot, no MANUAL_CONTROL with the sticks near zero yet: drive 0, the pivots held where they are (no lurch at boot or after a brown-out).</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="31100" name="MAV_CMD_PIVOT_CLEAR_FAULTS" hasLocation="false" isDestination="false">
@@ -50,6 +51,21 @@
       <description>Steering law of snake and automobile modes (param STEER_TABLE).</description>
       <entry value="0" name="PIVOT_STEERING_TABLE"><description>The note's 21 discrete ranges.</description></entry>
       <entry value="1" name="PIVOT_STEERING_CONTINUOUS"><description>Smooth in joystick x.</description></entry>
+    </enum>
+    <enum name="PIVOT_SIM_FAULT">
+      <description>A plant fault the SITL firmware asks the rig to stage (CAN SIM_FAULT_REQ), from MAV_CMD_INJECT_FAILURE; named as the fault catalogue's kinds. The table from failure unit and type is the firmware's (docs/internals.md).</description>
+      <entry value="0" name="PIVOT_SIM_FAULT_CLEAR"><description>FAILURE_TYPE_OK: end the faults staged by command on that unit and wheel.</description></entry>
+      <entry value="1" name="PIVOT_SIM_FAULT_POT_OPEN"><description>pot_open</description></entry>
+      <entry value="2" name="PIVOT_SIM_FAULT_POT_STUCK"><description>pot_stuck</description></entry>
+      <entry value="3" name="PIVOT_SIM_FAULT_POT_NOISE"><description>pot_noise</description></entry>
+      <entry value="4" name="PIVOT_SIM_FAULT_POT_GAIN"><description>pot_gain</description></entry>
+      <entry value="5" name="PIVOT_SIM_FAULT_POT_DRIFT"><description>pot_drift</description></entry>
+      <entry value="6" name="PIVOT_SIM_FAULT_POT_DELAY"><description>pot_delay</description></entry>
+      <entry value="7" name="PIVOT_SIM_FAULT_POT_INTERMITTENT"><description>pot_intermittent</description></entry>
+      <entry value="8" name="PIVOT_SIM_FAULT_PIVOT_STALL"><description>pivot_stall</description></entry>
+      <entry value="9" name="PIVOT_SIM_FAULT_STEER_WEAK"><description>steer_weak</description></entry>
+      <entry value="10" name="PIVOT_SIM_FAULT_BACKLASH"><description>backlash</description></entry>
+      <entry value="11" name="PIVOT_SIM_FAULT_DRIVE_FAIL"><description>drive_fail</description></entry>
     </enum>
   </enums>
   <messages>

@@ -66,6 +66,8 @@ void app_count_can_tx_dropped(app_t *a, uint32_t n)
 
 /* ---- CAN in -------------------------------------------------------------- */
 
+#define POT_SIGNAL_MAX 1023u /* pivot.dbc: POT_1..4 [0|1023] */
+
 static bool on_pot_feedback(app_t *a, const uint8_t *data, uint8_t dlc)
 {
     struct pivot_can_pot_feedback_t pf;
@@ -74,7 +76,12 @@ static bool on_pot_feedback(app_t *a, const uint8_t *data, uint8_t dlc)
     }
     const uint16_t c[PIVOT_WHEELS] = {pf.pot_1, pf.pot_2, pf.pot_3, pf.pot_4};
     for (int k = 0; k < PIVOT_WHEELS; k++) {
-        a->in.pot_counts[k] = c[k] > 1023u ? 1023u : c[k];
+        if (c[k] > POT_SIGNAL_MAX) {
+            return false; /* a signal outside its DBC range: a corrupt frame, none of it used */
+        }
+    }
+    for (int k = 0; k < PIVOT_WHEELS; k++) {
+        a->in.pot_counts[k] = c[k];
     }
     a->in.pots_fresh = true;
     return true;
@@ -142,7 +149,7 @@ static int16_t to_raw(float v)
 }
 
 /* A frame the HAL refuses (HAL_EFULL: no mailbox, no room) is counted. */
-static void can_send(app_t *a, uint16_t id, const uint8_t *buf, uint8_t dlc)
+void app_can_send(app_t *a, uint16_t id, const uint8_t *buf, uint8_t dlc)
 {
     if (hal_can_send(id, buf, dlc) != HAL_OK) {
         a->counters.can_tx_dropped++;
@@ -156,12 +163,12 @@ static void send_commands(app_t *a)
     struct pivot_can_steer_cmd_t s = {to_raw(o->steer_cmd[0]), to_raw(o->steer_cmd[1]),
                                       to_raw(o->steer_cmd[2]), to_raw(o->steer_cmd[3])};
     if (pivot_can_steer_cmd_pack(buf, &s, sizeof buf) == (int)PIVOT_CAN_STEER_CMD_LENGTH) {
-        can_send(a, PIVOT_CAN_STEER_CMD_FRAME_ID, buf, PIVOT_CAN_STEER_CMD_LENGTH);
+        app_can_send(a, PIVOT_CAN_STEER_CMD_FRAME_ID, buf, PIVOT_CAN_STEER_CMD_LENGTH);
     }
     struct pivot_can_drive_cmd_t d = {to_raw(o->drive_cmd[0]), to_raw(o->drive_cmd[1]),
                                       to_raw(o->drive_cmd[2]), to_raw(o->drive_cmd[3])};
     if (pivot_can_drive_cmd_pack(buf, &d, sizeof buf) == (int)PIVOT_CAN_DRIVE_CMD_LENGTH) {
-        can_send(a, PIVOT_CAN_DRIVE_CMD_FRAME_ID, buf, PIVOT_CAN_DRIVE_CMD_LENGTH);
+        app_can_send(a, PIVOT_CAN_DRIVE_CMD_FRAME_ID, buf, PIVOT_CAN_DRIVE_CMD_LENGTH);
     }
 }
 
@@ -170,9 +177,10 @@ static void send_commands(app_t *a)
 /* The failsafes on what arrived since the last step: the inhibit flags. */
 static uint32_t failsafes(app_t *a)
 {
-    const failsafe_in_t fin = {a->links.manual_fresh, a->in.pots_fresh, a->links.gcs_fresh,
-                               &a->in.js};
+    const failsafe_in_t fin = {a->links.manual_fresh, a->links.manual_neutral,
+                               a->in.pots_fresh, a->links.gcs_fresh, &a->in.js};
     a->links.manual_fresh = false;
+    a->links.manual_neutral = false;
     a->links.gcs_fresh = false;
     uint32_t events = 0u;
     const uint32_t inhibit = failsafe_update(&a->fs, &a->params, &fin, a->now_us, &events);

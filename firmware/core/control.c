@@ -131,7 +131,9 @@ void control_step(control_t *c, const params_t *p, const control_in_t *in, uint6
     }
 
     /* Setpoints follow the stick unless a fault or failsafe freezes them. */
-    const bool freeze = (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS)) != 0u;
+    /* the boot wait as a link loss: drive 0, the pivots held where they were at boot */
+    const bool freeze =
+        (flags & (FLAG_POT_FAULT_ANY | FLAG_LINK_LOSS | FLAG_CAN_LOSS | FLAG_BOOT_WAIT)) != 0u;
     float speed[PIVOT_WHEELS];
     bool limited = false;
     const steer_test_t *t = &in->test;

@@ -6,9 +6,10 @@
 void failsafe_init(failsafe_state_t *s)
 {
     memset(s, 0, sizeof *s);
+    s->boot_wait = true;
 }
 
-static bool sticks_near_zero(const joystick_t *js)
+bool failsafe_sticks_near_zero(const joystick_t *js)
 {
     return fabsf(js->x) <= FAILSAFE_NEAR_ZERO_AXIS && fabsf(js->y) <= FAILSAFE_NEAR_ZERO_AXIS &&
            fabsf(js->r) <= FAILSAFE_NEAR_ZERO_AXIS;
@@ -36,7 +37,7 @@ static uint32_t link_failsafe(failsafe_state_t *s, const params_t *p, const joys
         s->throttle_wait = true;
     }
     if (s->throttle_wait) {
-        if (sticks_near_zero(js)) {
+        if (failsafe_sticks_near_zero(js)) {
             s->throttle_wait = false;
             *events |= FS_EV_LINK_BACK;
         } else {
@@ -77,6 +78,16 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
         s->last_gcs_hb_us = now_us;
     }
     uint32_t inhibit = 0;
+    if (s->boot_wait) {
+        /* the arrival counts, not the sticks at the step: a neutral message the
+         * next one replaced before the step was still the driver at neutral */
+        if (in->neutral_fresh) {
+            s->boot_wait = false;
+            *events |= FS_EV_BOOT_CLEAR;
+        } else {
+            inhibit |= FLAG_BOOT_WAIT;
+        }
+    }
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         if (s->stalled[k]) {
             inhibit |= FLAG_STALL(k);
@@ -90,6 +101,32 @@ uint32_t failsafe_update(failsafe_state_t *s, const params_t *p, const failsafe_
     return inhibit;
 }
 
+/* The travel rule: true when the commanded travel since the pot last moved
+ * FAILSAFE_STALL_MOVE_RAD would put the pivot past the soft limit. */
+static bool travel_past_limit(failsafe_state_t *s, const params_t *p, int k, float pot_rad,
+                              float steer, uint64_t now_us)
+{
+    if (!s->travel_valid[k] || fabsf(pot_rad - s->travel_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
+        s->travel_valid[k] = true; /* the pot moved: it works, count from here */
+        s->travel_ref_rad[k] = pot_rad;
+        s->travel_rad[k] = 0.0f;
+        s->travel_last_us[k] = now_us;
+        return false;
+    }
+    const float dt_s = (float)(uint32_t)(now_us - s->travel_last_us[k]) * 1e-6f;
+    s->travel_last_us[k] = now_us;
+    /* the filter's motor model (KF_U_RATE rad/s per unit command) for the pushes
+     * only (|steer| >= STALL_CMD): a binding pivot held by a smaller command
+     * does not move and must not count as travel */
+    const float u = fabsf(steer) >= p->stall_cmd ? steer : 0.0f;
+    const float step_rad = u * p->kf_u_rate * dt_s;
+    s->travel_rad[k] += step_rad;
+    /* with the command now going out: it runs until the next step */
+    const float where = s->travel_ref_rad[k] + s->travel_rad[k] + step_rad;
+    const float lim_rad = p->arc_lim_deg * PIVOT_DEG2RAD + FAILSAFE_STALL_OVERRUN_RAD;
+    return fabsf(where) >= lim_rad && where * u > 0.0f; /* pushing further out */
+}
+
 void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
                            const uint16_t pot_counts[PIVOT_WHEELS],
                            const float steer_cmd[PIVOT_WHEELS], uint64_t now_us, uint32_t *events)
@@ -99,18 +136,23 @@ void failsafe_watch_stalls(failsafe_state_t *s, const params_t *p,
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         /* the raw pot, not the estimate: did the pivot physically move? */
         const float est = control_pot_to_rad(p, k, pot_counts[k]);
-        const bool pushing = fabsf(steer_cmd[k]) >= p->stall_cmd;
-        if (s->stalled[k] || !pushing) {
+        if (s->stalled[k]) {
             s->stall_watch[k] = false;
             continue;
         }
-        if (!s->stall_watch[k] || fabsf(est - s->stall_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
+        bool stall = travel_past_limit(s, p, k, est, steer_cmd[k], now_us);
+        const bool pushing = fabsf(steer_cmd[k]) >= p->stall_cmd;
+        if (!pushing) {
+            s->stall_watch[k] = false;
+        } else if (!s->stall_watch[k] ||
+                   fabsf(est - s->stall_ref_rad[k]) > FAILSAFE_STALL_MOVE_RAD) {
             s->stall_watch[k] = true; /* (re)start the window where the pivot is now */
             s->stall_since_us[k] = now_us;
             s->stall_ref_rad[k] = est;
-            continue;
+        } else if (now_us - s->stall_since_us[k] >= stall_us) {
+            stall = true;
         }
-        if (now_us - s->stall_since_us[k] >= stall_us) {
+        if (stall) {
             s->stalled[k] = true;
             *events |= FS_EV_STALL(k);
         }
@@ -122,5 +164,6 @@ void failsafe_clear_stalls(failsafe_state_t *s)
     for (int k = 0; k < PIVOT_WHEELS; k++) {
         s->stalled[k] = false;
         s->stall_watch[k] = false;
+        s->travel_valid[k] = false;
     }
 }

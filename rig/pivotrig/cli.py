@@ -699,6 +699,22 @@ def _add_replay_record(sub: Any) -> None:
     r.set_defaults(func=cmd_record, own_live_view=True)  # view only: the GCS records
 
 
+def cmd_faults(args: argparse.Namespace) -> int:
+    from pivotrig.run.fault_matrix import run_matrix  # start-up: loaded when it runs
+
+    folder = Path(args.scenarios)
+    if not folder.is_dir():
+        raise RigError(f"faults: {folder}: no such folder of fault scenarios")
+    rows = run_matrix(folder, Path(args.out), binary=args.firmware,
+                      progress=not args.no_progress)
+    failed = [r for r in rows if r["verdict"] != "pass"]
+    print(f"{len(rows) - len(failed)} of {len(rows)} faults answered as expected; table in "
+          f"{Path(args.out) / 'faults.md'}")
+    for r in failed:
+        print(f"  FAIL {r['scenario']}: {r['why']}")
+    return EXIT_FAIL if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pivotrig",
                                 description="HIL test rig for pivot-wheel drive firmware")
@@ -754,6 +770,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_calibrate_args(c)
     c.set_defaults(func=cmd_calibrate)
 
+    f = sub.add_parser("faults", help="run the fault matrix: faults.md and faults.json")
+    f.add_argument("--out", required=True, help="output folder (faults.md, faults.json, runs/)")
+    f.add_argument("--scenarios", default="scenarios/faults",
+                   help="folder of fault scenarios (default scenarios/faults)")
+    f.add_argument("--firmware", help="pivot-sitl binary (default: build/bin/pivot-sitl)")
+    f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    f.set_defaults(func=cmd_faults)
+
     pa = sub.add_parser("params", help="firmware parameters: load an offsets file")
     psub = pa.add_subparsers(dest="params_command", required=True)
     pl = psub.add_parser("load", help="restore offsets saved by `pivotrig calibrate --save` "
@@ -765,7 +789,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "replay"):
+    if args.command in ("run", "replay", "faults"):
         # start-up: a subcommand loads only what it runs
         from pivotrig.report import worker
 

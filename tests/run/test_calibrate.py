@@ -109,6 +109,7 @@ def crab_error_deg(url: str, rt: RealtimePlant, hold_s: float = 2.5,
     x, y = -math.sin(a), math.cos(a)  # alpha = atan2(-x, y)
     errs: list[list[float]] = []
     try:
+        link.manual_control(0.0, 0.0, 0.0)  # the sticks at rest first: the boot wait ends
         t0 = time.monotonic()
         next_js = 0.0
         while (now := time.monotonic() - t0) < hold_s:
@@ -409,14 +410,18 @@ def test_refuses_while_driving(sitl_binary, tmp_path):
         # a driver thread starved past FS_LINK_MS (it shares the GIL with the plant loop)
         # would trip the link-loss failsafe, whose throttle wait then holds the drive at 0;
         # and the jig holds wheel 4 (6.8 deg off in the firmware's eyes, steered at ~0.7):
+        # (STALL_CMD 1 keeps the travel rule from latching one too, now that the driver
+        # centres the sticks first and the firmware steers against the jig at once)
         # STALL_MS (500) after the drive starts its stall failsafe would set the drive to 0,
         # before a calibrate started on a loaded machine has read its first status
-        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0, "STALL_MS": 10000.0})
+        set_params(proc.mavlink_url, {"FS_LINK_MS": 5000.0, "STALL_MS": 10000.0,
+                                      "STALL_CMD": 1.0})
         stop = threading.Event()
         driving = threading.Event()
         driver = MavLink(proc.mavlink_url)
 
         def drive() -> None:
+            driver.manual_control(0.0, 0.0, 0.0)  # the sticks at rest first (boot wait)
             while not stop.is_set():
                 driver.heartbeat()
                 driver.manual_control(0.0, 0.5, 0.0)

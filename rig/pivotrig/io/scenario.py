@@ -19,11 +19,10 @@ from typing import Any
 import yaml
 
 from pivotrig.errors import ScenarioError
+from pivotrig.io.fault_catalogue import KINDS, LINK_FAULTS, REQUIRED, WHEEL_FAULTS, WHERE
 from pivotrig.protocol import FLAGS, MODES, STEERING
 
-WHEEL_FAULTS = ("pot_open", "pot_short", "pivot_stall")  # handled by the plant
-LINK_FAULTS = ("can_drop", "mavlink_drop", "firmware_kill")  # handled by the runner
-FAULTS = WHEEL_FAULTS + LINK_FAULTS
+FAULTS = tuple(KINDS)  # the catalogue (io/fault_catalogue.py); WHEEL_FAULTS need a wheel
 
 PARAM_NAME = re.compile(r"[A-Z][A-Z0-9_]{0,15}")
 
@@ -47,8 +46,9 @@ class Event:
     - ``steering``: {"steering": "continuous", "value": 1}
     - ``orientation``: {"value": 1..4};  ``lft``: {"value": +1 | -1}
     - ``param``: {"name": "STEER_KP", "value": 0.5} (one Event per parameter)
-    - ``fault``: {"fault": kind, "wheel": 1..4 | None, "duration_s": float | None}
-      (duration None = until the end of the run; wheel only for WHEEL_FAULTS)
+    - ``fault``: {"fault": kind, "wheel": 1..4 | None, "duration_s": float | None,
+      "params": {name: value}} (duration None = until the end of the run; wheel as the
+      kind's catalogue entry says; params: the kind's own, defaults filled in)
     """
 
     t_s: float
@@ -409,7 +409,10 @@ EXPECT: Spec = {
 SETTLE_DEFAULTS = {"tol_deg": 2.0, "within_s": 0.5}
 
 _EVENT_ACTIONS = ("mode", "orientation", "lft", "steering", "param", "fault", "command")
-COMMANDS = ("clear_faults",)  # scenario event `command:` -> firmware command
+# scenario event `command:` -> firmware command; inject_failure (MAV_CMD_INJECT_FAILURE)
+# takes unit, type and instance (0: every wheel), passed on as they are: the firmware judges
+COMMANDS = ("clear_faults", "inject_failure")
+_INJECT_KEYS = ("unit", "type", "instance")
 _EVENT: Spec = {
     "t_s": (_NONNEG, None),
     "mode": (_choice(list(MODES)), None),
@@ -421,6 +424,9 @@ _EVENT: Spec = {
     "command": (_choice(list(COMMANDS)), None),
     "wheel": (_WHEEL, None),
     "duration_s": (_POS, None),
+    "unit": (_number(0, 255, integer=True), None),
+    "type": (_number(0, 255, integer=True), None),
+    "instance": (_number(0, 255, integer=True), None),
 }
 
 def _raw(chk: _Check, v: Any, path: str) -> Any:
@@ -465,9 +471,62 @@ def _parse_joystick(chk: _Check, v: Any) -> tuple[Keyframe, ...]:
     return tuple(frames)
 
 
+def _fault_spec(item: Any) -> tuple[Spec, tuple[str, ...]]:
+    """_EVENT plus the parameters of the event's fault kind (if it names a known one)."""
+    kind = KINDS.get(item.get("fault")) if isinstance(item, dict) else None
+    if kind is None:
+        return _EVENT, ()
+    spec = dict(_EVENT)
+    for name, p in kind.params.items():
+        spec[name] = (_number(p.lo, p.hi, lo_open=p.lo_open, integer=p.integer),
+                      None if p.default is REQUIRED else p.default)
+    return spec, tuple(n for n, p in kind.params.items() if p.default is REQUIRED)
+
+
+def _shove_ok(chk: _Check, item: dict[str, Any], out: dict[str, Any], path: str) -> bool:
+    """shove: with a wheel a pivot kick (rate_rads), without one a chassis push."""
+    push = ("dx_m", "dy_m", "dyaw_deg")
+    if out["wheel"] is not None:
+        extra = [k for k in push if k in item]
+        if extra:
+            chk.fail(_join(path, extra[0]), "only for a chassis push (shove without wheel)")
+            return False
+        if out["rate_rads"] == 0.0:
+            chk.fail(_join(path, "rate_rads"), "missing or 0 (a pivot shove needs a rate kick)")
+            return False
+    elif "rate_rads" in item:
+        chk.fail(_join(path, "rate_rads"), "only with a wheel (a pivot shove)")
+        return False
+    elif all(out[k] == 0.0 for k in push):
+        chk.fail(path, "shove without wheel needs one of dx_m, dy_m, dyaw_deg (non-zero)")
+        return False
+    return True
+
+
+def _inject_keys_ok(chk: _Check, item: dict[str, Any], out: dict[str, Any], path: str) -> bool:
+    """unit and type with command: inject_failure (instance optional), never without."""
+    inject = out["command"] == "inject_failure"
+    for key in _INJECT_KEYS:
+        if key in item and not inject:
+            chk.fail(_join(path, key), "only allowed with command: inject_failure")
+            return False
+        if inject and key != "instance" and out[key] is None:
+            chk.fail(_join(path, key), "missing (required for command inject_failure)")
+            return False
+    return True
+
+
+def _command_data(out: dict[str, Any]) -> dict[str, Any]:
+    if out["command"] != "inject_failure":
+        return {"command": out["command"]}
+    return {"command": out["command"], "unit": out["unit"], "type": out["type"],
+            "instance": out["instance"] or 0}  # PX4: instance 0 is every one
+
+
 def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[Event]:
-    out = _fields(chk, item, path, _EVENT, required=("t_s",))
-    if out is None or _BAD in out.values():
+    spec, required = _fault_spec(item)
+    out = _fields(chk, item, path, spec, required=("t_s",) + required)
+    if out is None or _BAD in out.values() or not _inject_keys_ok(chk, item, out, path):
         return []
     t = out["t_s"]
     if isinstance(duration_s, float) and t > duration_s:
@@ -488,7 +547,9 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
         return []
     elif fault in LINK_FAULTS and out["wheel"] is not None:
         chk.fail(_join(path, "wheel"), f"not allowed for fault {fault} "
-                 f"(only for {', '.join(WHEEL_FAULTS)})")
+                 f"(a fault of the {WHERE[KINDS[fault].where]}, not of a wheel)")
+        return []
+    elif fault == "shove" and not _shove_ok(chk, item, out, path):
         return []
     events = []
     for kind in actions:
@@ -501,10 +562,12 @@ def _parse_event(chk: _Check, item: Any, path: str, duration_s: float) -> list[E
             events += [Event(t, "param", {"name": n, "value": val})
                        for n, val in out["param"].items()]
         elif kind == "command":
-            events.append(Event(t, "command", {"command": out["command"]}))
+            events.append(Event(t, "command", _command_data(out)))
         else:
+            params = {n: out[n] for n in KINDS[fault].params}
             events.append(Event(t, "fault", {"fault": fault, "wheel": out["wheel"],
-                                             "duration_s": out["duration_s"]}))
+                                             "duration_s": out["duration_s"],
+                                             "params": params}))
     return events
 
 

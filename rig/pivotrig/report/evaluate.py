@@ -32,6 +32,7 @@ import numpy as np
 from pivotrig.io.record import Arrays
 from pivotrig.io.scenario import SETTLE_DEFAULTS, Joystick, Scenario
 from pivotrig.protocol import FLAGS, MODE_NAMES, MODES, WIRING
+from pivotrig.report.faults import drive_while_wrong_verdict, fault_metrics
 from pivotrig.sim import estimator, steering
 
 STICK_DEADBAND = 0.05  # drive_crab ignores sticks nearer centre than this (architecture.md)
@@ -43,7 +44,8 @@ def _wheel_fault_bits(k: int) -> int:
     return FLAGS[f"pot_fault_{k + 1}"] | FLAGS[f"stall_{k + 1}"]
 
 
-_DRIVE_OFF_BITS = sum(FLAGS[n] for n in ("link_loss", "can_loss", "throttle_wait")) | sum(
+_DRIVE_OFF_BITS = sum(FLAGS[n] for n in ("link_loss", "can_loss", "throttle_wait",
+                                                   "boot_wait")) | sum(
     _wheel_fault_bits(k) for k in range(4))
 
 
@@ -516,6 +518,9 @@ def evaluate(scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> dict[s
     est = arrays.get("estimator") or estimator_arrays(scenario, arrays)
     arrays["estimator"] = est  # for plot(): the same arrays go to it (runner.write_outputs)
     metrics["filter"] = filter_metrics(run, arrays, est)
+    if run.has_tel and any(e.kind == "fault" for e in scenario.events):
+        metrics["faults"] = fault_metrics(scenario, arrays, run)
+        expectations.append(drive_while_wrong_verdict(metrics["faults"]))
     return {
         "scenario": scenario.name,
         "passed": all(e["passed"] for e in expectations),

@@ -18,6 +18,8 @@ import numpy as np
 
 from pivotrig.io.scenario import PlantConfig
 from pivotrig.protocol import K_C, POT_CENTRE
+from pivotrig.sim.faults import KINDS as PLANT_FAULT_KINDS
+from pivotrig.sim.faults import PlantFaults
 
 POT_MAX = 1023
 IN_TO_M = 0.0254
@@ -114,6 +116,7 @@ class Plant:
         self._noise_i = 0
         self._spikes: list[int] = []  # per noise sample: 1 where a wiper spike was added
         self.spike_count = [0, 0, 0, 0]  # spikes in the samples pot_counts returned
+        self.faults = PlantFaults(cfg.seed)  # the catalogue's plant faults (sim/faults.py)
 
     # ---------------------------------------------------------------- views
 
@@ -159,32 +162,42 @@ class Plant:
                                  rate * u[2] if abs(u[2]) >= band else 0.0,
                                  rate * u[3] if abs(u[3]) >= band else 0.0)
             self._steer_until_us = t_us + self._timeout_us
+            if self.faults.mech_faults:
+                self.faults.steer_targets(t_us, u, self._w_target, rate, band)
         if drive is not None:
             u = self.drive_cmd[:] = self._clamped(drive)
             vmax = self.cfg.drive_max_mps * self.lft  # WIRING = (+1, -1, -1, +1)
             self._v_target[:] = vmax * u[0], -vmax * u[1], -vmax * u[2], vmax * u[3]
             self._drive_until_us = t_us + self._timeout_us
+            if self.faults.mech_faults:
+                self.faults.drive_targets(t_us, self._v_target)
 
     # ---------------------------------------------------------------- faults
 
-    def inject_fault(self, kind: str, wheel: int, t_s: float,
-                     duration_s: float | None = None, other: int | None = None) -> None:
+    def inject_fault(self, kind: str, wheel: int | None, t_s: float,
+                     duration_s: float | None = None,
+                     params: dict[str, float] | None = None, other: int | None = None) -> None:
         """pot_open (pot reads 0), pot_short (reads 1023), pivot_stall (pivot frozen),
         pot_reversed (the pot turns the other way round its centre: 512 + offset), pot_swap
-        (wheel's and other's pot wires crossed: each input reads the other pivot's pot).
+        (wheel's and other's pot wires crossed: each input reads the other pivot's pot), and
+        the catalogue's other plant faults (sim/faults.KINDS) with their params.
 
         Active on [t_s, t_s + duration_s); duration None = for the rest of the run.
         """
-        if kind not in PLANT_FAULTS and kind not in WIRING_FAULTS:
-            raise ValueError(f"plant fault must be one of "
-                             f"{', '.join((*PLANT_FAULTS, *WIRING_FAULTS))}, got {kind!r}")
-        if wheel not in (1, 2, 3, 4):
+        known = (*PLANT_FAULTS, *WIRING_FAULTS, *PLANT_FAULT_KINDS)
+        if kind not in known:
+            raise ValueError(f"plant fault must be one of {', '.join(known)}, got {kind!r}")
+        if wheel not in (1, 2, 3, 4) and not (kind == "shove" and wheel is None):
             raise ValueError(f"fault {kind}: wheel must be 1..4, got {wheel!r}")
         if kind == "pot_swap" and (other not in (1, 2, 3, 4) or other == wheel):
             raise ValueError(f"fault pot_swap: other must be a wheel 1..4 besides {wheel}, "
                              f"got {other!r}")
         t0 = round(t_s * 1e6)
         t1 = _FOREVER_US if duration_s is None else round((t_s + duration_s) * 1e6)
+        if kind in PLANT_FAULT_KINDS:
+            self.faults.add(kind, wheel, t0, t1, params or {})
+            return
+        assert wheel is not None
         if kind in WIRING_FAULTS:
             self._wiring.append((kind, wheel - 1, (other or wheel) - 1, t0, t1))
             return
@@ -193,6 +206,26 @@ class Plant:
             self._stalls.append((wheel - 1, t0, t1))
         else:
             self._rails.append((wheel - 1, t0, t1, rail))
+
+    def end_faults(self, kinds: Sequence[str], wheel: int, t_us: int) -> int:
+        """End, at t_us, the faults of these kinds active on wheel (1..4); how many."""
+        k = wheel - 1
+        n = 0
+
+        def cut(t0: int, t1: int) -> int:
+            nonlocal n
+            if t0 <= t_us < t1:
+                n += 1
+                return t_us
+            return t1
+
+        if "pivot_stall" in kinds:
+            self._stalls = [(w, t0, cut(t0, t1) if w == k else t1) for w, t0, t1 in self._stalls]
+        rails = {r for name, r in PLANT_FAULTS.items() if name in kinds and r is not None}
+        self._rails = [(w, t0, cut(t0, t1) if w == k and r in rails else t1, r)
+                       for w, t0, t1, r in self._rails]
+        n += self.faults.end(kinds, k, t_us)
+        return n
 
     def _rewire(self, t: int, c: list[float]) -> list[float]:
         """The wiring faults active at t applied to the pot readings c (in place)."""
@@ -222,12 +255,26 @@ class Plant:
         """Latch commands (None = none received) and integrate dt_s in physics substeps."""
         if steer_cmd is not None or drive_cmd is not None:
             self.set_commands(steer_cmd, drive_cmd)
+        if self.faults.kicks:
+            self._shove()
         n_us = round(dt_s * 1e6)
         full, rest = divmod(n_us, self._h_us)
         if full:
             self._integrate(full, self._h_us, self._decay)
         if rest:
             self._integrate(1, rest, self._decay_for(rest))
+
+    def _shove(self) -> None:
+        """Shoves due now: a pivot's rate kicked, or the chassis displaced (wheels slip)."""
+        for f in self.faults.due_kicks(self.t_us):
+            p = f.p
+            if f.k >= 0:
+                self.rate_rads[f.k] += p["rate_rads"]
+                continue
+            c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+            self.x_m += c * p["dx_m"] - s * p["dy_m"]
+            self.y_m += s * p["dx_m"] + c * p["dy_m"]
+            self.yaw_rad += math.radians(p["dyaw_deg"])
 
     def _stalled(self, k: int, t_us: int) -> bool:
         return any(w == k and s <= t_us < e for w, s, e in self._stalls)
@@ -375,6 +422,8 @@ class Plant:
                 cnt[3] += sp[i + 3]
         cs = (c1, c2, c3, c4) if not self._wiring else self._rewire(t, [c1, c2, c3, c4])
         counts = [0 if c < 0.5 else POT_MAX if c >= POT_MAX else int(c + 0.5) for c in cs]
+        if self.faults.pot_faults:
+            counts = self.faults.pots(t, counts)
         railed = False
         for k, start, end, rail in self._rails:
             if start <= t < end:
