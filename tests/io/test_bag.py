@@ -154,6 +154,42 @@ def test_bag_stays_readable_after_an_exception(tmp_path: Path) -> None:
     assert len(read_bag(tmp_path / "bag", ["/joy"])["/joy"]) == 1
 
 
+def test_write_many_writes_the_file_write_raw_writes(tmp_path: Path) -> None:
+    """The bulk path packs records itself: the .mcap and metadata.yaml it leaves are those of
+    rosbags' own per-record writes, byte for byte, across chunk boundaries (> 1 MiB) and
+    with messages out of time order."""
+    msgs = []
+    for n in range(12_000):
+        t = n * 5000
+        msgs.append((t, "/pivot/truth", encode_joint_state(t, PIVOT_NAMES, (1e-3 * n, 2, 3, 4))))
+        if n % 4 == 0:
+            msgs.append((t + 20_000, "/joy", encode_joy(t + 20_000, (0.1, 0.2, n / 1e4))))
+    msgs.append((7, "/robot/odom", encode_odometry(7, 1, 2, 3, 4, 5, 6)))
+    one, bulk = tmp_path / "one" / "bag", tmp_path / "bulk" / "bag"
+    with BagWriter(one) as bag:
+        bag.set_custom_data("k", "v")
+        for t, topic, data in msgs:
+            bag.write_raw(topic, t, data)
+    with BagWriter(bulk) as bag:
+        assert bag._mcap is not None, "the bulk path is not in use with this rosbags"
+        bag.set_custom_data("k", "v")
+        bag.write_many(iter(msgs[:5000]))
+        bag.write_raw(*msgs[5000][1::-1], msgs[5000][2])  # the two paths mixed
+        bag.write_many(iter(msgs[5001:]))
+    mcap = (one / "bag.mcap").read_bytes()
+    assert mcap.count(b"\x89MCAP0\r\n") == 2 and len(mcap) > 2**21  # several chunks
+    assert (bulk / "bag.mcap").read_bytes() == mcap
+    assert (bulk / "metadata.yaml").read_text() == (one / "metadata.yaml").read_text()
+    assert len(read_bag(bulk)["/pivot/truth"]) == 12_000
+
+
+def test_write_many_names_an_unopened_topic(tmp_path: Path) -> None:
+    with (BagWriter(tmp_path / "bag", topics=["/joy"]) as bag,
+          pytest.raises(BagError, match=r"bag: topic /robot/odom not open in this bag")):
+        bag.write_many([(0, "/joy", encode_joy(0, (0, 0, 0))),
+                        (0, "/robot/odom", encode_odometry(0, 0, 0, 0, 0, 0, 0))])
+
+
 def make_record() -> RunRecord:
     rec = RunRecord({"rate_hz": 200})
     for n in range(200):  # 1 s at 200 Hz

@@ -16,19 +16,19 @@ import contextlib
 import heapq
 import json
 import math
+import struct
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from rosbags.rosbag2 import StoragePlugin, Writer
-
 from pivotrig.errors import BagError
 from pivotrig.io.record import RunRecord, json_default
 from pivotrig.protocol import FLAGS, MODE_NAMES
 
 if TYPE_CHECKING:
+    from rosbags.rosbag2 import Writer
     from typing_extensions import Self
 
 from pivotrig.io.cdr import (
@@ -76,6 +76,11 @@ OK, WARN, ERROR = 0, 1, 2
 
 # --------------------------------------------------------------------------- writer
 
+# An MCAP Message record's head: opcode 0x05, record length, channel id, sequence (0, as
+# rosbags writes it), log time, publish time; the CDR bytes follow.
+_MSG_HEAD = struct.Struct("<BQHIQQ")
+_CHUNK_BYTES = 2**20  # rosbags closes a chunk once it holds more than this
+
 
 class BagWriter:
     """Context manager writing a rosbag2 bag (mcap) with the rig's topics.
@@ -95,8 +100,12 @@ class BagWriter:
         self._writer: Writer | None = None
         self._conns: dict[str, Any] = {}
         self._write: Any = None
+        self._mcap: Any = None  # rosbags' McapWriter, when write_many may fill its chunks
 
     def open(self) -> Self:
+        # start-up: rosbags' writer (and its ruamel.yaml) only once a bag is written
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
         try:
             writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
             writer.open()
@@ -106,6 +115,7 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot create bag: {e}") from e
         self._writer = writer
         self._write = writer.write
+        self._mcap = _bulk_storage(writer)
         return self
 
     def close(self) -> None:
@@ -142,6 +152,62 @@ class BagWriter:
                            f"(open: {', '.join(self._conns) or 'none'})") from None
         self._write(conn, int(t_us) * 1000, data)
 
+    def write_many(self, messages: Iterable[tuple[int, str, bytes]]) -> None:
+        """Write (t_us, topic, cdr) messages in order: the same file as write_raw one by
+        one, byte for byte, at a fraction of the cost. rosbags spends ~20 us a message
+        on a BytesIO and five small writes per record; here each record is one
+        struct.pack and a chunk is one write. Falls back to write_raw where the storage
+        is not rosbags' McapWriter as this code knows it."""
+        st = self._mcap
+        if st is None:
+            for t_us, topic, data in messages:
+                self.write_raw(topic, t_us, data)
+            return
+        ids = {topic: conn.id for topic, conn in self._conns.items()}
+        counts = dict.fromkeys(ids.values(), 0)
+        pack = _MSG_HEAD.pack
+        first, last = st.message_start_time, st.message_end_time
+        chunk = st.chunk
+        pos, msgs = chunk.bio.tell(), chunk.msgs
+        c_first, c_last = chunk.message_start_time, chunk.message_end_time
+        parts: list[bytes] = []
+        for t_us, topic, data in messages:
+            cid = ids.get(topic)
+            if cid is None:
+                raise BagError(f"{self.path}: topic {topic} not open in this bag "
+                               f"(open: {', '.join(self._conns) or 'none'})")
+            ts = int(t_us) * 1000
+            counts[cid] += 1
+            msgs[cid].append((ts, pos))
+            parts.append(pack(0x05, 22 + len(data), cid, 0, ts, ts))
+            parts.append(data)
+            pos += 31 + len(data)
+            if ts < c_first:
+                c_first = ts
+            if ts > c_last:
+                c_last = ts
+            if pos > _CHUNK_BYTES:  # as rosbags: close the chunk after the message
+                chunk.bio.write(b"".join(parts))
+                parts.clear()
+                chunk.message_start_time, chunk.message_end_time = c_first, c_last
+                first, last = min(first, c_first), max(last, c_last)
+                st.close_chunk()
+                chunk = st.chunk
+                pos, msgs = chunk.bio.tell(), chunk.msgs
+                c_first, c_last = chunk.message_start_time, chunk.message_end_time
+        chunk.bio.write(b"".join(parts))
+        chunk.message_start_time, chunk.message_end_time = c_first, c_last
+        if parts:
+            first, last = min(first, c_first), max(last, c_last)
+        st.message_start_time, st.message_end_time = first, last
+        w = self._writer
+        assert w is not None
+        if parts:
+            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, first), max(w.max_timestamp, last)
+        for cid, n in counts.items():
+            st.channel_stats[cid] += n
+            w.counts[cid] += n
+
     def write_joy(self, t_us: int, axes: Sequence[float]) -> None:
         self.write_raw("/joy", t_us, encode_joy(t_us, axes))
 
@@ -157,6 +223,23 @@ class BagWriter:
     def write_diagnostics(self, t_us: int,
                           statuses: Iterable[tuple[int, str, str, Mapping[str, str]]]) -> None:
         self.write_raw("/diagnostics", t_us, encode_diagnostics(t_us, statuses))
+
+
+def _bulk_storage(writer: Any) -> Any:
+    """rosbags' McapWriter behind writer, if write_many can fill it directly: messages
+    stored as they are (no per-message compression) and the fields write_many keeps up
+    to date there (checked, so that another rosbags falls back to its own writes)."""
+    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
+
+    st = writer.storage
+    if (type(st) is not McapWriter or writer.compression_mode == CompressionMode.MESSAGE
+            or not isinstance(getattr(st, "chunk", None), PendingChunk)
+            or not hasattr(st, "close_chunk") or not isinstance(st.channel_stats, dict)
+            or not isinstance(getattr(writer, "counts", None), dict)
+            or not hasattr(writer, "min_timestamp") or not hasattr(writer, "max_timestamp")):
+        return None
+    return st
 
 
 def severity_level(severity: int) -> int:
@@ -258,9 +341,7 @@ def write_run(path: str | Path, record: RunRecord, truth_stride: int | None = No
     with BagWriter(path) as bag:
         for key, value in (metadata or {}).items():
             bag.set_custom_data(key, value)
-        write = bag.write_raw
-        for t, topic, data in _run_messages(record, truth_stride):
-            write(topic, t, data)
+        bag.write_many(_run_messages(record, truth_stride))
 
 
 # --------------------------------------------------------------------------- run metadata
