@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "rig" / "pivotrig"
-LAYERS = {"errors": 0, "protocol": 0, "_generated": 0, "io": 1, "sim": 2, "report": 3,
+LAYERS = {"errors": 0, "protocol": 0, "timing": 0, "_generated": 0, "io": 1, "sim": 2, "report": 3,
           "run": 4, "replay": 5, "driver_model": 5, "cli": 5, "pytest_plugin": 5,
           "ci": 5}
 

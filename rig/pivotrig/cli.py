@@ -12,6 +12,7 @@ from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
 
+from pivotrig import timing
 from pivotrig.errors import RigError
 
 EXIT_FAIL = 1  # an expectation failed
@@ -212,11 +213,13 @@ def can_log_arg(path: str | None):  # -> a context manager giving a CanLog or No
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    # start-up: a subcommand loads only what it runs
-    from pivotrig.io.scenario import load_scenario
-    from pivotrig.run.lockstep import run_scenario
+    with timing.phase("imports"):
+        # start-up: a subcommand loads only what it runs
+        from pivotrig.io.scenario import load_scenario
+        from pivotrig.run.lockstep import run_scenario
 
-    scn = load_scenario(args.scenario)
+    with timing.phase("load"):
+        scn = load_scenario(args.scenario)
     out = Path(args.out)
     key = signing_key_arg(args.signing_key)
     if args.realtime or args.target == "board":
@@ -620,7 +623,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        return _main(argv)
+    finally:
+        timing.dump()
+
+
+def _main(argv: list[str] | None) -> int:
+    with timing.phase("parse"):
+        args = build_parser().parse_args(argv)
     if args.command in ("run", "replay"):
         # start-up: a subcommand loads only what it runs
         from pivotrig.report import worker

@@ -12,6 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from pivotrig import timing
 from pivotrig.io import bag
 from pivotrig.io.bag import run_metadata
 from pivotrig.io.record import RunResult, json_default
@@ -46,19 +47,24 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
     """Bag, report.json and report.png of a run into out_dir, atomically. finish(folder,
     report) adds to the folder and the report before report.json is written (once)."""
     with atomic_dir(out_dir) as tmp:
-        arrays = result.record.arrays()
+        with timing.phase("report"):
+            arrays = result.record.arrays()
         # the rig estimate and the plot run in the report worker, the bag is written here
         meta = result.record.metadata
         job = worker.estimate_and_plot(meta.get("firmware_params", {}), arrays,
                                        not ideal_pots(meta.get("plant")),
                                        tmp / "report.png", title)
-        bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
-        arrays["estimator"] = job.result()
-        rep = evaluate(arrays)
+        with timing.phase("bag"):
+            bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
+        with timing.phase("plot"):  # what is left of the worker's estimate and plot
+            arrays["estimator"] = job.result()
+        with timing.phase("report"):
+            rep = evaluate(arrays)
         rep.setdefault("run", {}).update({"wall_s": round(result.wall_s, 3),
                                           "firmware_counters": result.counters,
                                           "link": result.link_stats})
         if finish is not None:
             finish(tmp, rep)
-        write_json(tmp / "report.json", rep)
+        with timing.phase("report"):
+            write_json(tmp / "report.json", rep)
     return rep

@@ -18,6 +18,7 @@ from typing import Any
 
 from can import CanError
 
+from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
 from pivotrig.io.can import PivotTcpBus, encode_frame
@@ -244,12 +245,14 @@ class LockstepRun:
         wall0 = time.perf_counter()
         self._pin = CpuPin() if self.pin_cpu else None
         try:
-            self._connect(*self.target.start())
-            self._pin_firmware()
-            self._configure()
-            with gc_paused():  # the loop makes many small tuples: no collection pauses
+            with timing.phase("connect"):
+                self._connect(*self.target.start())
+                self._pin_firmware()
+                self._configure()
+            with timing.phase("loop"), gc_paused():  # many small tuples: no collections
                 self._loop()
-            self._drain()
+            with timing.phase("drain"):
+                self._drain()
         except (LinkError, OSError, CanError) as e:
             if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
@@ -411,6 +414,7 @@ class LockstepRun:
         inv = 1.0 / 32767.0
         steer = drive = None
         bar = self._progress(n_ticks)
+        timing.count("exchanges", n_ticks)
         configured = False
         for n in range(n_ticks):
             t_us = n * period
