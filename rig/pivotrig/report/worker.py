@@ -152,7 +152,10 @@ def _serve() -> None:
         try:
             job, args = pickle.load(stdin)
         except EOFError:
-            return
+            # The rig is done: every answer is flushed, no file is open. Skip the
+            # interpreter's teardown of matplotlib, scipy and the rest (~0.3 s here),
+            # which the rig would otherwise wait for at its exit (_Worker.close).
+            os._exit(0)
         try:
             answer = (True, _JOBS[job](*args))
         except Exception as e:
