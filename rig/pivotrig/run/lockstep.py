@@ -22,6 +22,7 @@ from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
 from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
 from pivotrig.io.scenario import DriveInput, Event, Scenario
@@ -29,6 +30,9 @@ from pivotrig.protocol import DRIVE_ID, MODES, POT_ID, STEER_ID, STEERING, TICK_
 from pivotrig.report import evaluate, worker
 from pivotrig.report.outputs import write_outputs
 from pivotrig.run.host import CpuPin, gc_paused
+from pivotrig.run.link_faults import KINDS as LINK_FAULT_KINDS
+from pivotrig.run.link_faults import MAV_KINDS as MAV_FAULT_KINDS
+from pivotrig.run.link_faults import LinkFaults
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
 from pivotrig.sim.plant import Plant
 
@@ -50,10 +54,14 @@ class LockstepRun:
     def __init__(self, firmware_cfg: Any, plant_cfg: Any, drive: DriveInput,
                  target: Target, progress: bool = True, label: str = "",
                  on_firmware_loss: str = "abort", signing_key: bytes | None = None,
-                 telemetry_hz: int | None = None, can_log: Any = None) -> None:
+                 telemetry_hz: int | None = None, can_log: Any = None,
+                 neutral_at_start: bool = True) -> None:
         if on_firmware_loss not in ("abort", "restart"):
             raise ValueError(f"on_firmware_loss must be abort or restart, got {on_firmware_loss!r}")
         self.on_firmware_loss = on_firmware_loss
+        # before t = 0 the sticks are shown at rest once (a driver station enabling the
+        # robot), which ends the firmware's boot wait; restarts and brown-outs get none
+        self.neutral_at_start = neutral_at_start
         self.signing_key = signing_key
         self.telemetry_hz = min(telemetry_hz or firmware_cfg.telemetry_hz,
                                 target.telemetry_hz_max)
@@ -80,6 +88,7 @@ class LockstepRun:
         self._t_us = 0
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
+        self.links = LinkFaults(plant_cfg.seed)  # the catalogue's CAN and MAVLink faults
         self._last_fw_tick = -1
         self._fw_offset_us = 0  # firmware clock at the scenario's t_s = 0 (0 in lockstep)
         self._mode_sent: tuple[int, int] | None = None  # (t_us, mode) of the last mode event
@@ -189,14 +198,29 @@ class LockstepRun:
         dur = d.get("duration_s")
         t0 = round(ev.t_s * 1e6)
         t1 = (1 << 62) if dur is None else t0 + round(dur * 1e6)
-        if kind in ("pot_open", "pot_short", "pivot_stall"):
-            self.plant.inject_fault(kind, int(d["wheel"]), ev.t_s, dur)
+        if KINDS[kind].where == "plant":
+            wheel = d.get("wheel")
+            self.plant.inject_fault(kind, None if wheel is None else int(wheel), ev.t_s, dur,
+                                    d.get("params"))
+        elif kind in LINK_FAULT_KINDS:
+            if not self.link_faults:
+                raise RigError(f"fault {kind!r} at t={ev.t_s} s is staged by the lockstep "
+                               "runner only (run without --realtime)")
+            self.links.add(kind, t0, t1, d.get("params") or {})
+            if kind in MAV_FAULT_KINDS and self.link is not None:
+                self.link.tap = self.links.outgoing
         elif kind == "mavlink_drop":
             self._mav_muted_until_us = t1
         elif kind == "can_drop":
             self._can_dropped.append((t0, t1))
         elif kind == "firmware_kill":
             self.target.kill()
+        elif kind == "brownout":
+            self.target.kill()  # storage (the params file) stays; the firmware boots again
+            self.target.wait_exit(1.0)
+            self.record.add_statustext(self._t_us, 4, f"rig: brownout at t={ev.t_s:.3f} s: "
+                                       "firmware reset, storage kept")
+            self._restart("brownout")
         else:
             raise RigError(f"fault {kind!r} at t={ev.t_s} s is not supported by the lockstep "
                            "runner")
@@ -211,6 +235,8 @@ class LockstepRun:
         assert link is not None
         fw = self.fw
         link.heartbeat()
+        if self.neutral_at_start:
+            link.manual_control(0.0, 0.0, 0.0)
         self.preflight_checked = self.target.preflight(link)  # a bench profile, if any
         link.param_set("DRV_LFT", float(fw.lft))
         link.param_set("STEER_TABLE", float(STEERING[fw.steering]))
@@ -266,7 +292,7 @@ class LockstepRun:
                  "mav_seq_gaps": self.link.seq_gaps,
                  "can_bad_frames": self.bus.bad_frames if self.bus else 0,
                  "can_frames_rx": self.bus.frames_rx if self.bus else 0,
-                 "firmware_restarts": len(self.firmware_restarts)}
+                 "firmware_restarts": len(self.firmware_restarts), **self.links.stats}
         return RunResult(self.record, dict(self.params), dict(self.counters),
                          time.perf_counter() - wall0, stats)
 
@@ -274,6 +300,7 @@ class LockstepRun:
     pin_cpu = True  # rig loop and firmware on one CPU (see CpuPin)
     drain_to_last_tick = True  # after the loop: wait for the last tick's telemetry
     neutral_on_exit = False  # before disconnecting: neutral sticks (a real robot)
+    link_faults = True  # the catalogue's CAN and MAVLink faults (run/link_faults.py)
 
     def _pin_firmware(self) -> None:
         pid = self.target.firmware_pid()
@@ -284,6 +311,8 @@ class LockstepRun:
         # a board the user named may be on a robot network; what the rig starts is loopback
         self.link = MavLink(mav_url, signing_key=self.signing_key,
                             remote_ok=self.target.remote_ok)
+        if any(f.kind in MAV_FAULT_KINDS for f in self.links.faults):
+            self.link.tap = self.links.outgoing
         self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
         self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 
@@ -316,6 +345,11 @@ class LockstepRun:
         self.record.add_statustext(self._t_us, 2, f"rig: firmware lost at t={t:.3f} s ({what})")
         if self.on_firmware_loss == "abort":
             raise self._firmware_failed("lost (on_firmware_loss=abort)") from err
+        self._restart(what)
+
+    def _restart(self, what: str) -> None:
+        """Start the firmware again (its storage kept) and bring it back to the run's mode."""
+        t = self._t_us / 1e6
         self._disconnect()
         mode = self._current_mode()
         orient = int(self.record.telemetry[-1][8]) if self.record.telemetry else self.fw.orientation
@@ -333,7 +367,7 @@ class LockstepRun:
 
     def _send_joy(self, t_us: int) -> None:
         assert self.link is not None
-        x, y, r = self.drive.at(t_us * 1e-6)
+        x, y, r = self.drive.at(self.links.joy_time_us(t_us) * 1e-6)
         mx, my, mr = self.link.manual_control(x, y, r)
         self.record.add_joy(t_us, my / 1000.0, mx / 1000.0, mr / 1000.0)
 
@@ -379,13 +413,20 @@ class LockstepRun:
             # the firmware is gone: the CAN exchange that follows detects and handles it
 
     def _tick_wire(self, n: int, t_us: int, can_up: bool) -> bytes:
-        """POT_FEEDBACK (unless CAN is down) and SIM_TICK of tick n, in one write."""
-        assert self.link is not None
-        wire = encode_frame(TICK_ID, self._tick_c.encode_raw(
-            (n & 0xFFFFFF, self.link.last_seq, t_us & 0xFFFFFFFF)))
-        if can_up:
-            wire = encode_frame(POT_ID, self._pot_c.encode_raw(self.plant.pot_counts())) + wire
-        return wire
+        """POT_FEEDBACK (unless CAN is down, or as link faults deliver it) and SIM_TICK of
+        tick n, in one write. SIM_TICK carries the seq of the last MAVLink message on the
+        wire (a reordering fault may hold the newest one back)."""
+        link = self.link
+        assert link is not None
+        seq = self.links.wire_seq(link.last_seq) if link.tap is not None else link.last_seq
+        wire = encode_frame(TICK_ID, self._tick_c.encode_raw((n & 0xFFFFFF, seq,
+                                                              t_us & 0xFFFFFFFF)))
+        if not can_up:
+            return wire
+        pots = self._pot_c.encode_raw(self.plant.pot_counts())
+        if not self.links.faults:
+            return encode_frame(POT_ID, pots) + wire
+        return b"".join(encode_frame(POT_ID, d) for d in self.links.pot_frames(t_us, pots)) + wire
 
     def _tick(self, n: int, t_us: int, can_up: bool) -> tuple[bytes, bytes]:
         """The CAN exchange of tick n; a firmware lost on the way is handled (abort, or
@@ -418,7 +459,7 @@ class LockstepRun:
         configured = False
         for n in range(n_ticks):
             t_us = n * period
-            self._t_us = t_us
+            self._t_us = self.links.now_us = t_us
             events, jumped = schedule.due(t_us)
             try:
                 for ev in events:
@@ -429,11 +470,12 @@ class LockstepRun:
             self._send_due(n, t_us, jumped, joy_every, hb_every)
             can_up = not self._can_down(t_us)
             got_s, got_d = self._tick(n, t_us, can_up)
-            if can_up:
-                steer = [v * inv for v in steer_c.decode_raw(got_s)]
-                drive = [v * inv for v in drive_c.decode_raw(got_d)]
-            else:
-                steer = drive = None  # frames lost on the way: motors time out
+            if not can_up:
+                got_s = got_d = None  # frames lost on the way: motors time out
+            elif self.links.faults:
+                got_s, got_d = self.links.commands(t_us, got_s, got_d)
+            steer = None if got_s is None else [v * inv for v in steer_c.decode_raw(got_s)]
+            drive = None if got_d is None else [v * inv for v in drive_c.decode_raw(got_d)]
             rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
             if n % tel_every == 0:
                 rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
@@ -481,7 +523,8 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
                  binary: str | None = None, on_firmware_loss: str | None = None,
                  signing_key: bytes | None = None, params_file: str | None = None,
                  target: FirmwareTarget | QemuTarget | str | None = None,
-                 can_log: Any = None) -> tuple[RunResult, dict[str, Any] | None]:
+                 can_log: Any = None, neutral_at_start: bool = True
+                 ) -> tuple[RunResult, dict[str, Any] | None]:
     """Run a scenario in lockstep against a target (an object, or "sitl" / "qemu";
     default pivot-sitl); write outputs if out_dir; every CAN frame to can_log (an
     io.canlog.CanLog) if given."""
@@ -491,7 +534,8 @@ def run_scenario(scn: Scenario, out_dir: str | os.PathLike[str] | None, progress
     run = LockstepRun(scn.firmware, scn.plant, DriveInput.from_scenario(scn), target,
                       progress=progress, label=scn.name,
                       on_firmware_loss=on_firmware_loss or scn.on_firmware_loss,
-                      signing_key=signing_key, can_log=can_log)
+                      signing_key=signing_key, can_log=can_log,
+                      neutral_at_start=neutral_at_start)
     with gc_paused():  # the run and its outputs
         result = run.run()
         result.record.metadata["scenario"] = {"name": scn.name, "path": str(scn.path),
