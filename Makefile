@@ -25,10 +25,10 @@ PYTEST_SHARD += $(if $(PIVOTRIG_OUT),--pivotrig-out $(PIVOTRIG_OUT))
 # a shard may hold no real-time item (or, with many shards, nothing else): pytest's exit 5
 NO_TESTS_OK := $(if $(SHARD),|| [ $$? = 5 ])
 
-.PHONY: all deps venv gen firmware firmware-m4 test test-c test-py test-realtime fuzz fuzz-build \
+.PHONY: all deps venv gen pyc firmware firmware-m4 test test-c test-py test-realtime fuzz fuzz-build \
   durations bench bench-deps benchmarks mutation clean lint
 
-all: venv gen firmware
+all: venv gen pyc firmware
 
 # --- system packages (root or sudo) -------------------------------------------
 deps: $(BUILD)/.deps
@@ -58,6 +58,13 @@ $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) -m compileall -q $(GEN_PY)
 $(GEN_PY)/pivot.dbc: protocol/pivot.dbc $(GEN_PY)/pivot_mavlink.py
 	cp protocol/pivot.dbc $@
+
+# Bytecode of the rig, as pip writes it for an installed wheel: where
+# PYTHONDONTWRITEBYTECODE is set, Python would otherwise compile every rig module at each
+# start (~0.15 s of a `pivotrig run`). Only stale files are rewritten; a module edited
+# since is compiled in memory as usual, so this is a cache, never a source of truth.
+pyc: gen
+	$(VPY) -m compileall -q rig/pivotrig
 
 # --- firmware (CMake) -------------------------------------------------------------
 firmware: $(BUILD)/.deps $(VENV)/.stamp
