@@ -165,34 +165,36 @@ def _collections() -> tuple[list[int], object]:
 
 
 def test_gc_paused_nests_and_restores():
-    """One collection when the outermost block starts, none inside (a nested block adds
-    none), the collector on again after it, also when the block raises."""
+    """No collection when the outermost block starts (what exists is frozen instead) and
+    none inside (a nested block adds none); the collector on again after it, with nothing
+    left frozen, also when the block raises."""
     import gc
 
     from pivotrig.run.host import gc_paused
 
-    assert gc.isenabled()
+    assert gc.isenabled() and gc.get_freeze_count() == 0
     seen, cb = _collections()
     try:
         with gc_paused():
-            assert not gc.isenabled() and seen == [2]
+            assert not gc.isenabled() and seen == [] and gc.get_freeze_count() > 0
             with gc_paused():
                 assert not gc.isenabled()
             assert not gc.isenabled()
             _ = [[i] for i in range(100_000)]  # would trigger collections
             inside = list(seen)
-        assert inside == [2]
-        assert gc.isenabled()
+        assert inside == []
+        assert gc.isenabled() and gc.get_freeze_count() == 0
         with pytest.raises(ValueError), gc_paused():
             raise ValueError("inside")
-        assert gc.isenabled()
+        assert gc.isenabled() and gc.get_freeze_count() == 0
     finally:
         gc.callbacks.remove(cb)
 
 
-def test_a_run_and_its_outputs_make_one_collection(tmp_path, sitl_binary, monkeypatch):
+def test_a_run_and_its_outputs_make_no_collection(tmp_path, sitl_binary, monkeypatch):
     """run_scenario pauses the collector over the run, the bag, the report and the plot
-    (one full collection before it, none in it) and turns it back on afterwards."""
+    (no collection before it or in it: what exists is frozen) and turns it back on
+    afterwards, with nothing left frozen."""
     import gc
 
     from pivotrig.run import lockstep as runner
@@ -213,11 +215,10 @@ def test_a_run_and_its_outputs_make_one_collection(tmp_path, sitl_binary, monkey
         run_scenario(scn, tmp_path / "r", progress=False, binary=str(sitl_binary))
     finally:
         gc.callbacks.remove(cb)
-    assert seen.count(2) == 1, f"collections (generations): {seen}"
     [(enabled, before, after)] = during
     assert not enabled and before == after, "a collection while the outputs were written"
-    assert seen.index(2) < before  # the one full collection came before them
-    assert gc.isenabled()
+    assert 2 not in seen, f"collections (generations): {seen}"
+    assert gc.isenabled() and gc.get_freeze_count() == 0
     assert (tmp_path / "r" / "report.png").exists()
 
 

@@ -101,7 +101,8 @@ class CpuPin:
 
 @contextmanager
 def gc_paused() -> Iterator[None]:
-    """Collect now, then no garbage collection until the block ends; the collector's
+    """No garbage collection until the block ends (what exists before is frozen, not
+    collected: a full pass over every object the process holds took ~40 ms); the collector's
     earlier state is restored. Around a tick loop a collection would be a pause; around
     a whole run and its outputs it saves the rest: the bag, plot and comparison of a
     150 s session would otherwise trigger ~400 collections (~0.15 s, most of it full
@@ -111,9 +112,10 @@ def gc_paused() -> Iterator[None]:
     if not gc.isenabled():
         yield
         return
-    gc.collect()
+    gc.freeze()  # what exists now is never scanned meanwhile: no pass over it to start with
     gc.disable()
     try:
         yield
     finally:
         gc.enable()
+        gc.unfreeze()
