@@ -134,6 +134,7 @@ class PivotTcpBus(BusABC):
         self._sock = sock
         self._decoder = FrameDecoder()
         self._rx: deque[tuple[int, bytes]] = deque()
+        self._rcvtimeo: float | None = None  # the socket's SO_RCVTIMEO (None: no limit)
         self.channel_info = f"pivot_tcp {channel}"
         self.frames_rx = 0
         self.frames_tx = 0
@@ -184,19 +185,38 @@ class PivotTcpBus(BusABC):
                 if self._take(data):
                     return self._rx.popleft()
         deadline = None if timeout is None else time.monotonic() + timeout
+        remaining = timeout
         while True:
-            if deadline is not None:
+            if remaining is not None and remaining <= 0.0:
                 # timeout 0 still looks once (the real-time plant polls with 0)
-                remaining = max(0.0, deadline - time.monotonic())
-                r, _, _ = select.select([self._sock], [], [], remaining)
+                r, _, _ = select.select([self._sock], [], [], 0.0)
                 if not r:
                     return None
+            else:
+                # a wait is one blocking recv, the kernel keeping the time (SO_RCVTIMEO),
+                # not select and then recv: the lockstep tick waits here twice a tick
+                self._recv_timeout(remaining)
             try:
                 data = self._sock.recv(65536)
+            except BlockingIOError:
+                return None  # SO_RCVTIMEO ran out
             except OSError as e:
                 raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
             if self._take(data):
                 return self._rx.popleft()
+            if deadline is not None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return None
+
+    def _recv_timeout(self, seconds: float | None) -> None:
+        """SO_RCVTIMEO of the socket (None: wait for ever), set only when it changes."""
+        if seconds == self._rcvtimeo:
+            return
+        us = 0 if seconds is None else max(1, round(seconds * 1e6))  # 0 means no limit
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                              struct.pack("@ll", us // 1_000_000, us % 1_000_000))
+        self._rcvtimeo = seconds
 
     def _take(self, data: bytes) -> bool:
         """Queue the whole frames in data; False when none is complete yet."""

@@ -225,16 +225,23 @@ class MavLink:
             data, self._stash = self._stash, b""
             return data
         if self._sock is not None:
-            r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
-            if not r:
-                return b""
+            # a look without waiting (once per lockstep tick) is one system call: recv
+            # that does not block, no select before it
+            wait = timeout > 0.0 or self._udp
+            if wait:
+                r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
+                if not r:
+                    return b""
             try:
                 if self._udp:
                     data, peer = self._sock.recvfrom(65536)
                     if self.url.startswith("udpin:"):
                         self._udp_peer = peer  # answer the board where it sends from
                     return data
-                data = self._sock.recv(262144)
+                data = self._sock.recv(262144) if wait else self._sock.recv(
+                    262144, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return b""
             except OSError as e:
                 raise LinkError(f"{self.url}: receive failed: {e}") from e
             if not data:
