@@ -1,8 +1,11 @@
 """In-memory record of one run: append-only row lists, numpy arrays on demand.
 
-Appends are one tuple per row (no copying beyond the tuple); ``arrays()`` converts
-everything at the end. Row layouts (4-vectors are sequences in wheel order 1..4;
-pass tuples or fresh lists, a list mutated later would change the record):
+The numeric tables are kept as typed columns (:class:`Table`: one ``array.array`` per
+column, 8 bytes a number, where a list of row tuples held ~40 with a tuple per row and
+per vector and an object per float), so a record's memory is a few tens of bytes a row
+and a two-hour session fits; ``arrays()`` copies the columns into numpy at the end.
+Reading a row (``record.telemetry[-1]``, iterating) builds its tuple again, with the same
+values. Row layouts (4-vectors are sequences in wheel order 1..4):
 
 - telemetry: (time_us, setpoint_rad[4], estimate_rad[4], pot_counts[4], steer[4],
   drive[4], flags, mode, orientation, reject_count[4], lft, steering)
@@ -15,6 +18,7 @@ pass tuples or fresh lists, a list mutated later would change the record):
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -43,6 +47,77 @@ _COLUMNS: dict[str, tuple[tuple[str, int, Any], ...]] = {
 }
 
 
+_TYPECODE = {np.int64: "q", np.float64: "d"}
+
+
+class Table:
+    """Rows of one fixed layout ((name, width, dtype), ...) as typed columns: width 0 is a
+    scalar, w > 0 a w-vector; int64 and float64 columns are ``array.array`` ('q', 'd'),
+    object columns lists. A sequence of row tuples to read (index, slice, iterate, len),
+    ``append(row)`` and ``clear()`` to write. A value that does not fit its column's
+    type raises TypeError (an int column refuses a float)."""
+
+    def __init__(self, columns: tuple[tuple[str, int, Any], ...]) -> None:
+        self.columns = columns
+        self._widths = tuple(w for _, w, _ in columns)
+        self._cols: list[Any] = []
+        self.clear()
+
+    def clear(self) -> None:
+        self._cols = [[] if dt is object else array(_TYPECODE[dt]) for _, _, dt in self.columns]
+        self._n = 0
+
+    def append(self, row: Sequence[Any]) -> None:
+        for col, w, v in zip(self._cols, self._widths, row, strict=True):
+            if w:
+                if len(v) != w:
+                    raise ValueError(f"expected {w} values, got {len(v)}")
+                col.extend(v)
+            else:
+                col.append(v)
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __bool__(self) -> bool:
+        return self._n > 0
+
+    def _row(self, i: int) -> tuple[Any, ...]:
+        return tuple(col[i] if not w else tuple(col[i * w:(i + 1) * w])
+                     for col, w in zip(self._cols, self._widths))
+
+    def __getitem__(self, i: int | slice) -> Any:
+        if isinstance(i, slice):
+            return [self._row(j) for j in range(*i.indices(self._n))]
+        if i < 0:
+            i += self._n
+        if not 0 <= i < self._n:
+            raise IndexError("table row out of range")
+        return self._row(i)
+
+    def __iter__(self) -> Iterator[tuple[Any, ...]]:
+        cols = []
+        for col, w in zip(self._cols, self._widths):
+            if w:
+                it = iter(col)
+                cols.append(zip(*([it] * w)))  # w values at a time, as a tuple
+            else:
+                cols.append(iter(col))
+        return zip(*cols)
+
+    def column(self, k: int) -> np.ndarray:
+        """Column k as a fresh numpy array, (N,) or (N, width)."""
+        _, w, dtype = self.columns[k]
+        col = self._cols[k]
+        if dtype is object:
+            arr = np.empty(len(col), dtype=object)
+            arr[:] = col
+        else:
+            arr = np.frombuffer(col, dtype=dtype).copy() if len(col) else np.zeros(0, dtype)
+        return arr.reshape(self._n, w) if w else arr
+
+
 # A callback per recorded row, tap(record, table, row): what a live view feeds on.
 Tap = Callable[["RunRecord", str, tuple[Any, ...]], None]
 _tap: Tap | None = None
@@ -64,12 +139,15 @@ class RunRecord:
 
     def __init__(self, metadata: dict[str, Any] | None = None) -> None:
         self.tap = _tap
-        self.telemetry: list[tuple[Any, ...]] = []
-        self.truth: list[tuple[Any, ...]] = []
-        self.odom: list[tuple[Any, ...]] = []
-        self.joy: list[tuple[Any, ...]] = []
+        self.telemetry = Table(_COLUMNS["telemetry"])
+        self.truth = Table(_COLUMNS["truth"])
+        self.odom = Table(_COLUMNS["odom"])
+        self.joy = Table(_COLUMNS["joy"])
         self.statustext: list[tuple[Any, ...]] = []
         self.acks: list[tuple[Any, ...]] = []
+        # add_truth, 200 times a simulated second: the columns' appends bound once
+        cols = self.truth._cols
+        self._truth_add = (cols[0].append, cols[1].extend, cols[2].extend)
         self.metadata: dict[str, Any] = dict(metadata or {})
 
     def add_telemetry(self, time_us: int, setpoint: Sequence[float], estimate: Sequence[float],
@@ -86,10 +164,16 @@ class RunRecord:
     def add_truth(self, time_us: int, angle_rad: Sequence[float],
                   rate_rads: Sequence[float]) -> None:
         """Plant state; copies the sequences (the plant updates its lists in place)."""
-        row = (time_us, tuple(angle_rad), tuple(rate_rads))
-        self.truth.append(row)
+        if len(angle_rad) != 4 or len(rate_rads) != 4:
+            raise ValueError(f"truth: expected 4 angles and 4 rates, got {len(angle_rad)} "
+                             f"and {len(rate_rads)}")
+        add_t, add_angle, add_rate = self._truth_add
+        add_t(time_us)
+        add_angle(angle_rad)
+        add_rate(rate_rads)
+        self.truth._n += 1
         if self.tap is not None:
-            self.tap(self, "truth", row)
+            self.tap(self, "truth", (time_us, tuple(angle_rad), tuple(rate_rads)))
 
     def add_odom(self, time_us: int, x: float, y: float, yaw: float, vx: float, vy: float,
                  wz: float) -> None:
@@ -121,17 +205,13 @@ class RunRecord:
         out: Arrays = {}
         for table, columns in _COLUMNS.items():
             rows = getattr(self, table)
-            cols = list(zip(*rows, strict=True)) if rows else [()] * len(columns)
-            arrays: dict[str, np.ndarray] = {}
-            for (name, width, dtype), values in zip(columns, cols, strict=True):
-                if dtype is object:
-                    arr = np.empty(len(values), dtype=object)
-                    arr[:] = values
-                else:
-                    arr = np.array(values, dtype=dtype)
-                if width:
-                    arr = arr.reshape(len(values), width)
-                arrays[name] = arr
+            if isinstance(rows, Table):
+                arrays = {name: rows.column(k) for k, (name, _, _) in enumerate(columns)}
+            else:
+                t = Table(columns)
+                for row in rows:
+                    t.append(row)
+                arrays = {name: t.column(k) for k, (name, _, _) in enumerate(columns)}
             arrays["t_s"] = arrays["time_us"] * 1e-6
             out[table] = arrays
         return out
