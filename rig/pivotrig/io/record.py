@@ -68,13 +68,18 @@ class Table:
         self._n = 0
 
     def append(self, row: Sequence[Any]) -> None:
-        for col, w, v in zip(self._cols, self._widths, row, strict=True):
-            if w:
-                if len(v) != w:
-                    raise ValueError(f"expected {w} values, got {len(v)}")
-                col.extend(v)
-            else:
-                col.append(v)
+        try:
+            for col, w, v in zip(self._cols, self._widths, row, strict=True):
+                if w:
+                    if len(v) != w:
+                        raise ValueError(f"expected {w} values, got {len(v)}")
+                    col.extend(v)
+                else:
+                    col.append(v)
+        except (TypeError, ValueError, OverflowError):
+            for col, w in zip(self._cols, self._widths):  # the row goes in whole or not at all
+                del col[self._n * max(w, 1):]
+            raise
         self._n += 1
 
     def __len__(self) -> int:
