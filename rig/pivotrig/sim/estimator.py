@@ -93,6 +93,108 @@ def _command_rate(cfg: KfConfig, w0: float, cmd: float, dt: float) -> tuple[floa
     return target + (w0 - target) * cfg.u_tau * (1.0 - a) / dt, target + (w0 - target) * a
 
 
+class Estimator:
+    """The rig estimate fed as telemetry arrives (the report worker runs it during a run):
+    ``feed`` rows in time order, any number at a time, then ``result()``. Fed in one go
+    or in pieces, the arithmetic is the same, operation for operation: each wheel's
+    filter sees the same samples in the same order, and the control input of a sample
+    is worked out when the next sample's time is known."""
+
+    def __init__(self, cfg: KfConfig) -> None:
+        self.cfg = cfg
+        self._H = np.array([[1.0, 0.0]])
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._u_arr = np.zeros((1, 1))
+        self._z_arr = np.zeros((1, 1))
+        self._kf = []
+        for _ in range(4):
+            kf = _kalman_filter()
+            kf.H = self._H
+            kf.R = np.array([[cfg.r]])
+            self._kf.append(kf)
+        # per wheel: primed, reject run, control input u, modelled rate w, last estimate
+        self._primed = [False] * 4
+        self._run = [0] * 4
+        self._u = [0.0] * 4
+        self._w = [0.0] * 4
+        self._last = [math.nan] * 4
+        self.rejects = np.zeros(4, dtype=np.int64)
+        self._out: list[np.ndarray] = []
+        self._t_prev: float | None = None
+        self._steer_prev: np.ndarray | None = None  # the last sample's steering command
+        self.n = 0
+
+    def feed(self, t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None) -> None:
+        """The next samples: t_s (n,), pot_counts (n, 4), steer (n, 4) or None."""
+        cfg = self.cfg
+        t_s = np.asarray(t_s, dtype=float)
+        counts = np.asarray(pot_counts)
+        n = len(t_s)
+        if counts.shape != (n, 4):
+            raise ValueError(f"pot_counts must be (N, 4) with N = len(t_s) = {n}, "
+                             f"got shape {counts.shape}")
+        if steer is not None and np.shape(steer) != (n, 4):
+            raise ValueError(f"steer must be (N, 4) like pot_counts, got shape "
+                             f"{np.shape(steer)}")
+        meas = pot_to_rad(counts, cfg.pot_ofs)
+        valid = (counts >= cfg.pot_min) & (counts <= cfg.pot_max)
+        out = np.full((n, 4), math.nan)
+        kfs, primed, runs, us, ws, lasts = (self._kf, self._primed, self._run, self._u,
+                                            self._w, self._last)
+        cache, u_arr, z_arr = self._cache, self._u_arr, self._z_arr
+        for i in range(n):
+            t_i = t_s[i]
+            for k in range(4):
+                kf = kfs[k]
+                if self._t_prev is not None and self._steer_prev is not None:
+                    us[k], ws[k] = _command_rate(cfg, ws[k], float(self._steer_prev[k]),
+                                                 float(t_i - self._t_prev))
+                z = float(meas[i, k])
+                if not valid[i, k]:
+                    primed[k] = False
+                elif not primed[k]:
+                    kf.x = np.array([[z], [0.0]])
+                    kf.P = np.diag([cfg.r, RATE_VAR0])
+                    primed[k], runs[k] = True, 0
+                else:
+                    dt = max(0.0, float(t_i - self._t_prev))  # type: ignore[operator]
+                    mats = cache.get(dt)
+                    if mats is None:  # telemetry has one period: build F, B, Q once
+                        mats = cache[dt] = (
+                            np.array([[dt], [0.0]]), np.array([[1.0, dt], [0.0, 1.0]]),
+                            np.array([[cfg.q_angle * dt + cfg.q_rate * dt ** 3 / 3.0,
+                                       cfg.q_rate * dt ** 2 / 2.0],
+                                      [cfg.q_rate * dt ** 2 / 2.0, cfg.q_rate * dt]]))
+                    u_arr[0, 0] = us[k]
+                    kf.predict(u=u_arr, B=mats[0], F=mats[1], Q=mats[2])
+                    y = z - float(kf.x[0, 0])
+                    sv = float(kf.P[0, 0]) + cfg.r
+                    if cfg.gate > 0.0 and y * y > cfg.gate * cfg.gate * sv:
+                        if runs[k] >= REJECT_RUN:
+                            kf.x = np.array([[z], [0.0]])
+                            kf.P = np.diag([cfg.r, RATE_VAR0])
+                            runs[k] = 0
+                        else:
+                            runs[k] += 1
+                            self.rejects[k] += 1
+                    else:
+                        z_arr[0, 0] = z
+                        kf.update(z_arr)
+                        runs[k] = 0
+                if primed[k]:
+                    lasts[k] = float(kf.x[0, 0])
+                out[i, k] = lasts[k]
+            self._t_prev = t_i
+            self._steer_prev = None if steer is None else steer[i]
+        self._out.append(out)
+        self.n += n
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """(angle_rad (N, 4), rejects (4,)) of everything fed so far."""
+        out = np.concatenate(self._out) if self._out else np.full((0, 4), math.nan)
+        return out, self.rejects.copy()
+
+
 def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
              cfg: KfConfig) -> tuple[np.ndarray, np.ndarray]:
     """Run one filter per wheel: (angle_rad (N, 4), rejects (4,)).
@@ -101,64 +203,6 @@ def estimate(t_s: np.ndarray, pot_counts: np.ndarray, steer: np.ndarray | None,
     sent at each sample (applied until the next), or None for no control input. Samples of
     a faulted pot hold the last estimate (NaN before the first valid reading).
     """
-    t_s = np.asarray(t_s, dtype=float)
-    counts = np.asarray(pot_counts)
-    n = len(t_s)
-    if counts.shape != (n, 4):
-        raise ValueError(f"pot_counts must be (N, 4) with N = len(t_s) = {n}, "
-                         f"got shape {counts.shape}")
-    if steer is not None and np.shape(steer) != (n, 4):
-        raise ValueError(f"steer must be (N, 4) like pot_counts, got shape {np.shape(steer)}")
-    meas = pot_to_rad(counts, cfg.pot_ofs)
-    valid = (counts >= cfg.pot_min) & (counts <= cfg.pot_max)
-    out = np.full((n, 4), math.nan)
-    rejects = np.zeros(4, dtype=np.int64)
-    H = np.array([[1.0, 0.0]])
-    cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    u_arr = np.zeros((1, 1))
-    z_arr = np.zeros((1, 1))
-    for k in range(4):
-        kf = _kalman_filter()
-        kf.H = H
-        kf.R = np.array([[cfg.r]])
-        primed, run, u, w = False, 0, 0.0, 0.0
-        last = math.nan
-        for i in range(n):
-            z = float(meas[i, k])
-            if not valid[i, k]:
-                primed = False
-            elif not primed:
-                kf.x = np.array([[z], [0.0]])
-                kf.P = np.diag([cfg.r, RATE_VAR0])
-                primed, run = True, 0
-            else:
-                dt = max(0.0, float(t_s[i] - t_s[i - 1]))
-                mats = cache.get(dt)
-                if mats is None:  # telemetry has one period: build F, B, Q once
-                    mats = cache[dt] = (
-                        np.array([[dt], [0.0]]), np.array([[1.0, dt], [0.0, 1.0]]),
-                        np.array([[cfg.q_angle * dt + cfg.q_rate * dt ** 3 / 3.0,
-                                   cfg.q_rate * dt ** 2 / 2.0],
-                                  [cfg.q_rate * dt ** 2 / 2.0, cfg.q_rate * dt]]))
-                u_arr[0, 0] = u
-                kf.predict(u=u_arr, B=mats[0], F=mats[1], Q=mats[2])
-                y = z - float(kf.x[0, 0])
-                s = float(kf.P[0, 0]) + cfg.r
-                if cfg.gate > 0.0 and y * y > cfg.gate * cfg.gate * s:
-                    if run >= REJECT_RUN:
-                        kf.x = np.array([[z], [0.0]])
-                        kf.P = np.diag([cfg.r, RATE_VAR0])
-                        run = 0
-                    else:
-                        run += 1
-                        rejects[k] += 1
-                else:
-                    z_arr[0, 0] = z
-                    kf.update(z_arr)
-                    run = 0
-            if primed:
-                last = float(kf.x[0, 0])
-            out[i, k] = last
-            if steer is not None and i + 1 < n:
-                u, w = _command_rate(cfg, w, float(steer[i, k]), float(t_s[i + 1] - t_s[i]))
-    return out, rejects
+    est = Estimator(cfg)
+    est.feed(t_s, pot_counts, steer)
+    return est.result()
