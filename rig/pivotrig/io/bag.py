@@ -229,6 +229,7 @@ def _bulk_storage(writer: Any) -> Any:
     """rosbags' McapWriter behind writer, if write_many can fill it directly: messages
     stored as they are (no per-message compression) and the fields write_many keeps up
     to date there (checked, so that another rosbags falls back to its own writes)."""
+    # start-up: rosbags' writer modules only once a bag is written
     from rosbags.rosbag2.enums import CompressionMode
     from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk
 

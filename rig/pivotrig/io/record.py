@@ -111,6 +111,11 @@ class Table:
                 cols.append(iter(col))
         return zip(*cols)
 
+    def raw(self, k: int, lo: int, hi: int) -> Any:
+        """Rows lo..hi of column k as its own typed values (an array.array, flat)."""
+        w = max(self._widths[k], 1)
+        return self._cols[k][lo * w:hi * w]
+
     def column(self, k: int) -> np.ndarray:
         """Column k as a fresh numpy array, (N,) or (N, width)."""
         _, w, dtype = self.columns[k]
@@ -229,6 +234,7 @@ class RunResult:
     counters: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     link_stats: dict[str, int] = field(default_factory=dict)
+    estimate_stream: int | None = None  # the report worker's stream of this run's estimate
 
 
 def json_default(o: Any) -> Any:

@@ -541,12 +541,18 @@ def estimator_arrays(scenario: Scenario | None, arrays: Arrays) -> dict[str, np.
 
 
 def estimator_arrays_for(params: Mapping[str, float], tel: Mapping[str, np.ndarray],
-                         run_filter: bool = True) -> dict[str, np.ndarray]:
+                         run_filter: bool = True,
+                         rig_estimate: tuple[np.ndarray, np.ndarray] | None = None
+                         ) -> dict[str, np.ndarray]:
     """estimator_arrays from the firmware params and the telemetry table alone.
-    run_filter=False (ideal pots): raw only, "rig" all NaN and "rig_skipped" set."""
+    run_filter=False (ideal pots): raw only, "rig" all NaN and "rig_skipped" set.
+    rig_estimate: (estimate, rejects) already worked out from this telemetry (the report
+    worker's EstimateStream), used as it is."""
     cfg = estimator.KfConfig.from_params(params)
     n = len(tel["t_s"])
-    if run_filter:
+    if run_filter and rig_estimate is not None:
+        rig, rejects = rig_estimate
+    elif run_filter:
         rig, rejects = estimator.estimate(tel["t_s"], tel["pot_counts"].reshape(-1, 4),
                                           tel["steer"].reshape(-1, 4), cfg)
     else:

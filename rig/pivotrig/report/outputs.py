@@ -54,7 +54,8 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
         with timing.phase("plot"):  # without a worker: the whole estimate and plot
             job = worker.estimate_and_plot(meta.get("firmware_params", {}), arrays,
                                                not ideal_pots(meta.get("plant")),
-                                               tmp / "report.png", title)
+                                               tmp / "report.png", title,
+                                               result.estimate_stream)
         with timing.phase("bag"):
             bag.write_run(tmp / "bag", result.record, metadata=run_metadata(result.record))
         with timing.phase("plot"):  # what is left of the worker's estimate and plot

@@ -5,7 +5,8 @@ the rig estimate and the plot take a few hundred milliseconds more. A lockstep
 run spends most of its time waiting for the firmware, so this work overlaps it
 on the other core: :func:`start` launches ``python -m pivotrig.report.worker``
 (which imports both while the run goes on); :func:`estimate_and_plot` then runs
-there. One worker per rig process, reused by every run in it (the
+there. A lockstep run also feeds its telemetry to an :class:`EstimateStream` as it goes,
+so the rig estimate is done by the time the run ends, and only the plot is left. One worker per rig process, reused by every run in it (the
 pytest suite, bench loops). Requests and answers are pickles on the worker's
 stdin and stdout, one at a time, in order.
 
@@ -17,8 +18,10 @@ pytest-xdist worker (see :func:`enabled`).
 from __future__ import annotations
 
 import atexit
+import itertools
 import os
 import pickle
+import queue
 import subprocess
 import sys
 import threading
@@ -39,18 +42,78 @@ def _warm() -> None:
     from pivotrig.sim import estimator  # noqa: F401
 
 
+# In the worker: the rig estimates fed during runs, by stream id: [params, run_filter,
+# Estimator, [(time_us, pot_counts, steer) fed], error]. A run's stream is used by its
+# estimate_and_plot when what was fed is exactly the run's telemetry; else (a feed
+# failed, a real-time run cleared its warm-up, ...) the estimate is worked out again.
+_STREAMS: dict[int, list[Any]] = {}
+_KEEP_STREAMS = 4  # a run that failed never asks for its stream: keep only the newest
+
+
+def _estimate_begin(sid: int, params: dict[str, float], run_filter: bool) -> None:
+    # in the worker process only (the point of the worker: not in the run's)
+    from pivotrig.sim.estimator import Estimator, KfConfig
+
+    while len(_STREAMS) >= _KEEP_STREAMS:
+        del _STREAMS[min(_STREAMS)]
+    try:
+        est = Estimator(KfConfig.from_params(params)) if run_filter else None
+        _STREAMS[sid] = [params, run_filter, est, [], None]
+    except Exception as e:  # bad params: estimate_and_plot reports it as before
+        _STREAMS[sid] = [params, run_filter, None, [], e]
+
+
+def _estimate_feed(sid: int, time_us: Any, pot_counts: Any, steer: Any) -> None:
+    # in the worker process only (the point of the worker: not in the run's)
+    import numpy as np
+
+    st = _STREAMS.get(sid)
+    if st is None or st[4] is not None or st[2] is None:
+        return
+    try:
+        t = np.frombuffer(time_us, dtype=np.int64)
+        pots = np.frombuffer(pot_counts, dtype=np.int64).reshape(-1, 4)
+        cmd = np.frombuffer(steer, dtype=np.float64).reshape(-1, 4)
+        st[2].feed(t * 1e-6, pots, cmd)
+        st[3].append((t, pots, cmd))
+    except Exception as e:
+        st[4] = e
+
+
+def _streamed(sid: int | None, params: dict[str, float], run_filter: bool,
+              tel: dict[str, Any]) -> Any:
+    """The stream's (estimate, rejects) if it saw exactly this telemetry, else None."""
+    import numpy as np
+
+    st = _STREAMS.pop(sid, None) if sid is not None else None
+    if st is None or st[4] is not None or st[2] is None or st[0] != params or not st[1] \
+            or not run_filter:
+        return None
+    fed = st[3]
+    got = [np.concatenate([f[i] for f in fed]) if fed else np.zeros((0,) if i == 0 else (0, 4))
+           for i in range(3)]
+    want = (tel["time_us"], tel["pot_counts"].reshape(-1, 4), tel["steer"].reshape(-1, 4))
+    if not all(np.array_equal(a, b) for a, b in zip(got, want)):
+        return None
+    return st[2].result()
+
+
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
-                       path: str, title: str) -> dict[str, Any]:
+                       path: str, title: str, stream: int | None = None) -> dict[str, Any]:
     # in the worker process only (the point of the worker: not in the run's)
     from pivotrig.report.evaluate import estimator_arrays_for
     from pivotrig.report.plot import plot
 
-    est = estimator_arrays_for(params, arrays["telemetry"], run_filter)
+    tel = arrays["telemetry"]
+    est = estimator_arrays_for(params, tel, run_filter,
+                               rig_estimate=_streamed(stream, params, run_filter, tel))
     plot({**arrays, "estimator": est}, path, title)
     return est
 
 
-_JOBS = {"estimate_and_plot": _estimate_and_plot}
+_JOBS = {"estimate_and_plot": _estimate_and_plot, "estimate_begin": _estimate_begin,
+         "estimate_feed": _estimate_feed}
+_ONE_WAY = {"estimate_begin", "estimate_feed"}  # no answer: the rig does not wait for them
 
 
 class _Worker:
@@ -59,8 +122,34 @@ class _Worker:
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL)
         self.lock = threading.Lock()  # one request at a time, answers in order
+        # one-way requests (the estimate's feed) go out from a thread of their own, so a
+        # worker still importing (its pipe full) never holds up the run
+        self.posts: queue.Queue[tuple[str, tuple[Any, ...]]] = queue.Queue()
+        self.broken = False
+        threading.Thread(target=self._post_loop, daemon=True).start()
+
+    def post(self, job: str, args: tuple[Any, ...]) -> None:
+        """Send a one-way request; requests go out in order, before any later call."""
+        if not self.broken:
+            self.posts.put((job, args))
+
+    def _post_loop(self) -> None:
+        while True:
+            job, args = self.posts.get()
+            try:
+                if not self.broken:
+                    with self.lock:
+                        assert self.proc.stdin is not None
+                        pickle.dump((job, args), self.proc.stdin,
+                                    protocol=pickle.HIGHEST_PROTOCOL)
+                        self.proc.stdin.flush()
+            except (OSError, ValueError):
+                self.broken = True  # the worker died: the call that follows finds out
+            finally:
+                self.posts.task_done()
 
     def call(self, job: str, args: tuple[Any, ...]) -> Any:
+        self.posts.join()  # what was posted before goes first
         with self.lock:
             assert self.proc.stdin is not None and self.proc.stdout is not None
             pickle.dump((job, args), self.proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
@@ -71,6 +160,7 @@ class _Worker:
         return value
 
     def close(self) -> None:
+        self.broken = True  # nothing more goes out from the post thread
         if self.proc.poll() is None:
             try:
                 assert self.proc.stdin is not None
@@ -139,9 +229,37 @@ def _submit(job: str, *args: Any) -> Future:
 
 
 def estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
-                      path: Any, title: str) -> Future:
-    """One job: the estimate, then report.png with it; the future gives the estimate."""
-    return _submit("estimate_and_plot", params, arrays, run_filter, str(path), title)
+                      path: Any, title: str, stream: int | None = None) -> Future:
+    """One job: the estimate (the stream's, if one was fed, see EstimateStream), then
+    report.png with it; the future gives the estimate."""
+    return _submit("estimate_and_plot", params, arrays, run_filter, str(path), title, stream)
+
+
+_SIDS = itertools.count(1)
+
+
+class EstimateStream:
+    """The rig estimate of one run, worked out by the worker while the run goes on:
+    ``feed`` the telemetry columns as they grow; ``sid`` goes to estimate_and_plot."""
+
+    def __init__(self, worker: _Worker, params: dict[str, float], run_filter: bool) -> None:
+        self._worker = worker
+        self.sid = next(_SIDS)
+        worker.post("estimate_begin", (self.sid, dict(params), run_filter))
+
+    def feed(self, time_us: Any, pot_counts: Any, steer: Any) -> None:
+        """Telemetry rows in order: time_us (int64 buffer), pot_counts and steer (int64 and
+        float64 buffers, 4 a row)."""
+        self._worker.post("estimate_feed", (self.sid, time_us, pot_counts, steer))
+
+
+def estimate_stream(params: dict[str, float], run_filter: bool) -> EstimateStream | None:
+    """A stream for a run's estimate, or None where the work stays in this process (no
+    worker, or no filter to run)."""
+    start()
+    if not run_filter or _WORKER is None or not enabled() or _WORKER.broken:
+        return None
+    return EstimateStream(_WORKER, params, run_filter)
 
 
 def _serve() -> None:
@@ -156,6 +274,9 @@ def _serve() -> None:
             # interpreter's teardown of matplotlib, scipy and the rest (~0.3 s here),
             # which the rig would otherwise wait for at its exit (_Worker.close).
             os._exit(0)
+        if job in _ONE_WAY:
+            _JOBS[job](*args)  # catches its own errors: there is no one to answer
+            continue
         try:
             answer = (True, _JOBS[job](*args))
         except Exception as e:

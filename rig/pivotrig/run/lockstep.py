@@ -34,6 +34,7 @@ from pivotrig.run.link_faults import KINDS as LINK_FAULT_KINDS
 from pivotrig.run.link_faults import MAV_KINDS as MAV_FAULT_KINDS
 from pivotrig.run.link_faults import LinkFaults
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
+from pivotrig.sim.estimator import ideal_pots
 from pivotrig.sim.plant import Plant
 
 REPLY_TIMEOUT_S = 5.0
@@ -100,6 +101,8 @@ class LockstepRun:
         self._offset_watch: list[float] | None = None
         self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
         self._pin: CpuPin | None = None
+        self._stream: worker.EstimateStream | None = None  # the rig estimate, fed as we go
+        self._fed = 0  # telemetry rows fed to it
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -269,6 +272,9 @@ class LockstepRun:
     def run(self) -> RunResult:
         worker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
+        meta = self.record.metadata
+        self._stream = worker.estimate_stream(meta.get("firmware_params", {}),
+                                              not ideal_pots(meta.get("plant")))
         self._pin = CpuPin() if self.pin_cpu else None
         try:
             with timing.phase("connect"):
@@ -279,6 +285,7 @@ class LockstepRun:
                 self._loop()
             with timing.phase("drain"):
                 self._drain()
+                self._feed_estimate()
         except (LinkError, OSError, CanError) as e:
             if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
@@ -294,7 +301,16 @@ class LockstepRun:
                  "can_frames_rx": self.bus.frames_rx if self.bus else 0,
                  "firmware_restarts": len(self.firmware_restarts), **self.links.stats}
         return RunResult(self.record, dict(self.params), dict(self.counters),
-                         time.perf_counter() - wall0, stats)
+                         time.perf_counter() - wall0, stats,
+                         None if self._stream is None else self._stream.sid)
+
+    def _feed_estimate(self) -> None:
+        """The telemetry rows since the last feed to the report worker's estimate."""
+        tel = self.record.telemetry
+        lo, hi = self._fed, len(tel)
+        if self._stream is not None and hi > lo:
+            self._stream.feed(tel.raw(0, lo, hi), tel.raw(3, lo, hi), tel.raw(4, lo, hi))
+            self._fed = hi
 
     # What differs between the lockstep and the real-time run, besides the tick loop:
     pin_cpu = True  # rig loop and firmware on one CPU (see CpuPin)
@@ -489,8 +505,10 @@ class LockstepRun:
                 self._check_configured()
                 configured = True
             plant.step(steer, drive, dt_s)
-            if bar is not None and n % rate == 0:
-                bar.update(min(rate, n_ticks - bar.n))
+            if n % rate == 0:
+                self._feed_estimate()  # once a simulated second
+                if bar is not None:
+                    bar.update(min(rate, n_ticks - bar.n))
         if bar is not None:
             bar.close()
 
