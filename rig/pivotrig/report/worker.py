@@ -83,7 +83,7 @@ def _estimate_feed(sid: int, time_us: Any, pot_counts: Any, steer: Any) -> None:
 def _streamed(sid: int | None, params: dict[str, float], run_filter: bool,
               tel: dict[str, Any]) -> Any:
     """The stream's (estimate, rejects) if it saw exactly this telemetry, else None."""
-    import numpy as np
+    import numpy as np  # in the worker (or a run's own process): this module loads light
 
     st = _STREAMS.pop(sid, None) if sid is not None else None
     if st is None or st[4] is not None or st[2] is None or st[0] != params or not st[1] \
