@@ -1,7 +1,8 @@
 """The report's heavy half in a second process, started before a run.
 
 filterpy pulls in scipy.stats (~1.4 s to import) and matplotlib another ~0.9 s;
-the rig estimate and the plot take a few hundred milliseconds more. A lockstep
+the rig estimate and the plot take a few hundred milliseconds more. The worker imports
+matplotlib as it starts, filterpy only for a run that has a filter to run. A lockstep
 run spends most of its time waiting for the firmware, so this work overlaps it
 on the other core: :func:`start` launches ``python -m pivotrig.report.worker``
 (which imports both while the run goes on); :func:`estimate_and_plot` then runs
@@ -34,7 +35,8 @@ def _warm() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import filterpy.kalman  # noqa: F401
+    # not filterpy (scipy.stats, ~1.4 s): a run with a filter to run imports it when it
+    # opens its EstimateStream, at its start; a run with ideal pots never needs it
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
     from matplotlib.figure import Figure  # noqa: F401
 
