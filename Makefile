@@ -52,12 +52,15 @@ $(VENV)/.stamp: pyproject.toml
 # --- code generated from protocol/ ----------------------------------------------
 # The package's copies (shipped as package data, so pivotrig installs as a wheel); git
 # ignores $(GEN_PY): protocol/ stays the one source.
-gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc
+gen: $(GEN_PY)/pivot_mavlink.py $(GEN_PY)/pivot.dbc $(GEN_PY)/pivot_can.json
 $(GEN_PY)/pivot_mavlink.py: protocol/pivot.xml protocol/gen.py $(VENV)/.stamp
 	$(VPY) protocol/gen.py python $(GEN_PY) > /dev/null
 	$(VPY) -m compileall -q $(GEN_PY)
 $(GEN_PY)/pivot.dbc: protocol/pivot.dbc $(GEN_PY)/pivot_mavlink.py
 	cp protocol/pivot.dbc $@
+# the fast codecs' layouts, so that a run need not import cantools (protocol._can_layouts)
+$(GEN_PY)/pivot_can.json: $(GEN_PY)/pivot.dbc
+	$(VPY) -c 'from pivotrig.protocol import write_can_layouts; write_can_layouts()'
 
 # Bytecode of the rig, as pip writes it for an installed wheel: where
 # PYTHONDONTWRITEBYTECODE is set, Python would otherwise compile every rig module at each

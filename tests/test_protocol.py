@@ -98,3 +98,25 @@ def test_wire_constants_follow_the_sources():
     assert got == (ids["POT_FEEDBACK"], ids["SIM_TICK"], ids["STEER_CMD"], ids["DRIVE_CMD"])
     with pytest.raises(AttributeError):
         _ = protocol.NO_SUCH_ID
+
+
+def test_the_layout_cache_is_the_dbc_and_a_stale_one_is_ignored(tmp_path, monkeypatch):
+    """`make gen` caches the codecs' layouts (a run then needs no cantools); the cache
+    says what cantools reads from the DBC, and one written for another DBC is not used."""
+    import json
+
+    from pivotrig import protocol
+
+    doc = json.loads(protocol.LAYOUTS_PATH.read_text())
+    assert doc["messages"] == protocol._layouts_from_dbc()
+    stale = tmp_path / "pivot_can.json"
+    doc["dbc_sha256"] = "0" * 64
+    doc["messages"]["STEER_CMD"]["frame_id"] = 0x7FF
+    stale.write_text(json.dumps(doc))
+    monkeypatch.setattr(protocol, "LAYOUTS_PATH", stale)
+    protocol._can_layouts.cache_clear()
+    try:
+        assert protocol._can_layouts()["STEER_CMD"].frame_id == dbc().get_message_by_name(
+            "STEER_CMD").frame_id
+    finally:
+        protocol._can_layouts.cache_clear()

@@ -12,6 +12,8 @@
 from __future__ import annotations
 
 import importlib
+import hashlib
+import json
 import math
 import struct
 from functools import cache, lru_cache
@@ -82,8 +84,56 @@ _CAN_IDS = {"POT_ID": "POT_FEEDBACK", "TICK_ID": "SIM_TICK", "STEER_ID": "STEER_
 
 def __getattr__(name: str) -> int:
     if name in _CAN_IDS:
-        return int(dbc().get_message_by_name(_CAN_IDS[name]).frame_id)
+        return int(_can_layouts()[_CAN_IDS[name]].frame_id)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# The layouts the FastCodecs need, cached as JSON by `make gen` beside the DBC copy, with
+# the DBC's SHA-256: a run reads them in a millisecond where cantools' import and the
+# DBC parse took ~0.1-0.4 s. A cache that does not match the DBC is ignored (cantools).
+LAYOUTS_PATH = GENERATED_DIR / "pivot_can.json"
+
+
+class _Layout:
+    """What FastCodec reads of a cantools Message (and of a signal), from the cache."""
+
+    def __init__(self, **kw: Any) -> None:
+        self.__dict__.update(kw)
+
+
+def _layouts_from_dbc() -> dict[str, dict[str, Any]]:
+    return {m.name: {"name": m.name, "frame_id": int(m.frame_id), "length": int(m.length),
+                     "signals": [{"name": s.name, "start": int(s.start), "length": int(s.length),
+                                  "is_signed": bool(s.is_signed), "scale": float(s.scale),
+                                  "offset": float(s.offset), "byte_order": s.byte_order}
+                                 for s in m.signals]}
+            for m in dbc().messages}
+
+
+def _dbc_sha256() -> str:
+    try:
+        return hashlib.sha256(DBC_PATH.read_bytes()).hexdigest()
+    except OSError as e:
+        raise RigError(f"{DBC_PATH}: cannot load the CAN database (run `make gen`): {e}") from e
+
+
+def write_can_layouts(path: Path = LAYOUTS_PATH) -> None:
+    """The cache of the DBC's message layouts (`make gen`)."""
+    doc = {"dbc_sha256": _dbc_sha256(), "messages": _layouts_from_dbc()}
+    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+
+
+@lru_cache(maxsize=1)
+def _can_layouts() -> dict[str, Any]:
+    """Message layouts by name: the cache when it matches the DBC, else from cantools."""
+    try:
+        doc = json.loads(LAYOUTS_PATH.read_text())
+        fresh = doc.get("dbc_sha256") == _dbc_sha256()
+    except (OSError, ValueError, AttributeError):
+        fresh = False
+    msgs = doc["messages"] if fresh else _layouts_from_dbc()
+    return {name: _Layout(**{**m, "signals": [_Layout(**sg) for sg in m["signals"]]})
+            for name, m in msgs.items()}
 
 
 class FastCodec:
@@ -93,7 +143,7 @@ class FastCodec:
     other layout raises at construction so a DBC edit cannot go unnoticed.
     """
 
-    def __init__(self, message: cantools.database.Message) -> None:
+    def __init__(self, message: cantools.database.Message | _Layout) -> None:
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
@@ -173,4 +223,7 @@ def dbc() -> cantools.database.Database:
 
 @cache
 def codec(name: str) -> FastCodec:
-    return FastCodec(dbc().get_message_by_name(name))
+    try:
+        return FastCodec(_can_layouts()[name])
+    except KeyError:
+        raise RigError(f"{DBC_PATH}: no CAN message {name!r}") from None
