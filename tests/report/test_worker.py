@@ -3,6 +3,7 @@ the run's telemetry, and then it is the estimate of that telemetry, bit for bit.
 
 from __future__ import annotations
 
+import itertools
 from array import array
 
 import numpy as np
@@ -27,7 +28,7 @@ def _record(n: int = 300) -> RunRecord:
 
 def _feed(sid: int, rec: RunRecord, cuts: list[int]) -> None:
     tel = rec.telemetry
-    for lo, hi in zip(cuts, cuts[1:]):
+    for lo, hi in itertools.pairwise(cuts):
         worker._estimate_feed(sid, tel.raw(0, lo, hi), tel.raw(3, lo, hi), tel.raw(4, lo, hi))
 
 

@@ -3,6 +3,7 @@ estimate of the whole telemetry at once, bit for bit."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -31,7 +32,7 @@ def test_fed_in_pieces_is_the_estimate_at_once(seed: int, with_steer: bool) -> N
     assert rejects.sum() > 0 and np.isfinite(whole).any()  # the gate and faults are exercised
     est = Estimator(cfg)
     cuts = [0, 1, 2, 50, 51, 300, 599, 600]
-    for lo, hi in zip(cuts, cuts[1:]):
+    for lo, hi in itertools.pairwise(cuts):
         est.feed(t[lo:hi], counts[lo:hi], steer[lo:hi] if with_steer else None)
     pieces, rejects_p = est.result()
     assert est.n == 600

@@ -203,7 +203,8 @@ class BagWriter:
         w = self._writer
         assert w is not None
         if parts:
-            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, first), max(w.max_timestamp, last)
+            w.min_timestamp = min(w.min_timestamp, first)
+            w.max_timestamp = max(w.max_timestamp, last)
         for cid, n in counts.items():
             st.channel_stats[cid] += n
             w.counts[cid] += n

@@ -77,7 +77,8 @@ class Table:
                 else:
                     col.append(v)
         except (TypeError, ValueError, OverflowError):
-            for col, w in zip(self._cols, self._widths):  # the row goes in whole or not at all
+            # the row goes in whole or not at all
+            for col, w in zip(self._cols, self._widths, strict=True):
                 del col[self._n * max(w, 1):]
             raise
         self._n += 1
@@ -90,7 +91,7 @@ class Table:
 
     def _row(self, i: int) -> tuple[Any, ...]:
         return tuple(col[i] if not w else tuple(col[i * w:(i + 1) * w])
-                     for col, w in zip(self._cols, self._widths))
+                     for col, w in zip(self._cols, self._widths, strict=True))
 
     def __getitem__(self, i: int | slice) -> Any:
         if isinstance(i, slice):
@@ -103,13 +104,13 @@ class Table:
 
     def __iter__(self) -> Iterator[tuple[Any, ...]]:
         cols = []
-        for col, w in zip(self._cols, self._widths):
+        for col, w in zip(self._cols, self._widths, strict=True):
             if w:
                 it = iter(col)
-                cols.append(zip(*([it] * w)))  # w values at a time, as a tuple
+                cols.append(zip(*([it] * w), strict=True))  # w values at a time, as a tuple
             else:
                 cols.append(iter(col))
-        return zip(*cols)
+        return zip(*cols, strict=True)
 
     def raw(self, k: int, lo: int, hi: int) -> Any:
         """Rows lo..hi of column k as its own typed values (an array.array, flat)."""

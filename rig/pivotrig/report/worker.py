@@ -7,7 +7,8 @@ run spends most of its time waiting for the firmware, so this work overlaps it
 on the other core: :func:`start` launches ``python -m pivotrig.report.worker``
 (which imports both while the run goes on); :func:`estimate_and_plot` then runs
 there. A lockstep run also feeds its telemetry to an :class:`EstimateStream` as it goes,
-so the rig estimate is done by the time the run ends, and only the plot is left. One worker per rig process, reused by every run in it (the
+so the rig estimate is done by the time the run ends, and only the plot is left. One
+worker per rig process, reused by every run in it (the
 pytest suite, bench loops). Requests and answers are pickles on the worker's
 stdin and stdout, one at a time, in order.
 
@@ -95,7 +96,7 @@ def _streamed(sid: int | None, params: dict[str, float], run_filter: bool,
     got = [np.concatenate([f[i] for f in fed]) if fed else np.zeros((0,) if i == 0 else (0, 4))
            for i in range(3)]
     want = (tel["time_us"], tel["pot_counts"].reshape(-1, 4), tel["steer"].reshape(-1, 4))
-    if not all(np.array_equal(a, b) for a, b in zip(got, want)):
+    if not all(np.array_equal(a, b) for a, b in zip(got, want, strict=True)):
         return None
     return st[2].result()
 
