@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import itertools
 import json
 import math
 import struct
@@ -293,7 +294,7 @@ def _run_messages(record: RunRecord, truth_stride: int | None
 
     def truth() -> Iterator[tuple[int, str, bytes]]:
         stride = truth_stride or _stride(tel, record.truth)
-        for t, angle, _rate in record.truth[::stride]:
+        for t, angle, _rate in itertools.islice(record.truth, 0, None, stride):  # no copy
             yield t, "/pivot/truth", encode_joint_state(t, PIVOT_NAMES, angle)
 
     def odom() -> Iterator[tuple[int, str, bytes]]:
