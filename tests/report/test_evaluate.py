@@ -285,3 +285,4 @@ def test_arrays_shapes() -> None:
     assert data["truth"]["angle"].shape == (201, 4)
     assert data["telemetry"]["flags"].dtype == np.int64
     assert data["joy"]["t_s"][-1] == pytest.approx(1.0)
+

@@ -19,6 +19,36 @@ _PANEL_OF_WHEEL = {3: (0, 0), 4: (0, 1), 2: (1, 0), 1: (1, 1)}  # seen from abov
 _WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front"}
 
 
+# A line of report.png keeps at most this many points: a longer one (a session longer
+# than ~200 s at 200 Hz) is drawn from its min/max envelope (envelope()), so the plot's
+# memory does not grow with the session. The shipped scenarios and sessions are shorter:
+# their plots are drawn from every sample, as before.
+MAX_LINE_POINTS = 40_000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) as they are when short enough, else its min/max envelope: the samples split
+    into max_points / 2 runs of consecutive ones, each kept as its lowest and its highest
+    sample (in time order), plus the first and the last; NaNs (gaps) count as neither."""
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    size = -(-n // (max_points // 2))  # samples per run
+    rows = -(-n // size)
+    vals = np.asarray(y, dtype=float)
+    lo = np.full(rows * size, np.inf)
+    hi = np.full(rows * size, -np.inf)
+    lo[:n] = np.where(np.isnan(vals), np.inf, vals)
+    hi[:n] = np.where(np.isnan(vals), -np.inf, vals)
+    base = np.arange(rows) * size
+    i_lo = base + np.argmin(lo.reshape(rows, size), axis=1)
+    i_hi = base + np.argmax(hi.reshape(rows, size), axis=1)
+    keep = np.unique(np.concatenate(([0, n - 1], np.minimum(i_lo, n - 1),
+                                     np.minimum(i_hi, n - 1))))
+    return t[keep], y[keep]
+
+
 def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
     """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
     out as on the robot, front up), the path from odometry and the drive commands, written
@@ -38,15 +68,16 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
         ax = fig.add_subplot(grid[row, col])
         k = wheel - 1
         if len(filt["t_s"]):
-            ax.plot(filt["t_s"], np.degrees(filt["raw"][:, k]), lw=0.5, color="0.7",
-                    label="raw pot", zorder=1)
-        ax.plot(truth["t_s"], np.degrees(truth["angle"][:, k]), lw=1.0, label="truth")
-        ax.step(tel["t_s"], np.degrees(tel["setpoint"][:, k]), where="post", lw=1.0,
-                label="setpoint")
-        ax.plot(tel["t_s"], np.degrees(tel["estimate"][:, k]), lw=0.8, ls="--",
+            ax.plot(*envelope(filt["t_s"], np.degrees(filt["raw"][:, k])), lw=0.5,
+                    color="0.7", label="raw pot", zorder=1)
+        ax.plot(*envelope(truth["t_s"], np.degrees(truth["angle"][:, k])), lw=1.0,
+                label="truth")
+        ax.step(*envelope(tel["t_s"], np.degrees(tel["setpoint"][:, k])), where="post",
+                lw=1.0, label="setpoint")
+        ax.plot(*envelope(tel["t_s"], np.degrees(tel["estimate"][:, k])), lw=0.8, ls="--",
                 label="estimate")
         if len(filt["t_s"]) and not bool(filt.get("rig_skipped", False)):
-            ax.plot(filt["t_s"], np.degrees(filt["rig"][:, k]), lw=0.8, ls=":",
+            ax.plot(*envelope(filt["t_s"], np.degrees(filt["rig"][:, k])), lw=0.8, ls=":",
                     label="rig estimate (filterpy)")
         for lim in (-135.0, 135.0):
             ax.axhline(lim, color="red", lw=0.6, ls=":")
@@ -57,7 +88,11 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
         if wheel == 3:
             ax.legend(fontsize=7, loc="upper right")
     ax = fig.add_subplot(grid[2, 0])
-    ax.plot(odom["x"], odom["y"], lw=1.0)
+    ox, oy = odom["x"], odom["y"]
+    if len(ox) > MAX_LINE_POINTS:  # a path: every n-th point (and the last), not an envelope
+        step = -(-len(ox) // MAX_LINE_POINTS)
+        ox, oy = np.append(ox[::step], ox[-1]), np.append(oy[::step], oy[-1])
+    ax.plot(ox, oy, lw=1.0)
     if len(odom["x"]):
         ax.plot(odom["x"][:1], odom["y"][:1], "go", ms=4)
         ax.plot(odom["x"][-1:], odom["y"][-1:], "rs", ms=4)
@@ -68,7 +103,7 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
     ax.grid(True, lw=0.3)
     ax = fig.add_subplot(grid[2, 1])
     for k in range(4):
-        ax.plot(tel["t_s"], tel["drive"][:, k], lw=0.8, label=f"drive {k + 1}")
+        ax.plot(*envelope(tel["t_s"], tel["drive"][:, k]), lw=0.8, label=f"drive {k + 1}")
     ax.set_ylim(-1.1, 1.1)
     ax.set_title("drive commands", fontsize=9)
     ax.set_xlabel("t (s)")
