@@ -35,6 +35,11 @@ def test_rows_read_back_as_written() -> None:
     assert list(rec.joy)[3] == (60_000, 0.003, -1.0, 1.0)
     with pytest.raises(IndexError):
         rec.joy[5]
+    rec.joy[:] = [(r[0] + 5, *r[1:]) for r in rec.joy if r[0] >= 40_000]  # as realtime restamps
+    assert list(rec.joy) == [(40_005, 0.002, -1.0, 1.0), (60_005, 0.003, -1.0, 1.0),
+                             (80_005, 0.004, -1.0, 1.0)]
+    with pytest.raises(TypeError):
+        rec.joy[1:] = []
     rec.telemetry.clear()
     assert len(rec.telemetry) == 0 and not rec.telemetry and list(rec.telemetry) == []
 

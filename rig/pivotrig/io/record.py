@@ -102,6 +102,15 @@ class Table:
             raise IndexError("table row out of range")
         return self._row(i)
 
+    def __setitem__(self, i: slice, rows: Any) -> None:
+        """``table[:] = rows``: every row replaced (a real-time run restamps its telemetry)."""
+        if i != slice(None):
+            raise TypeError("a Table takes only table[:] = rows")
+        rows = list(rows)
+        self.clear()
+        for row in rows:
+            self.append(row)
+
     def __iter__(self) -> Iterator[tuple[Any, ...]]:
         cols = []
         for col, w in zip(self._cols, self._widths, strict=True):
