@@ -18,6 +18,7 @@ from typing import Any
 
 from can import CanError
 
+from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
 from pivotrig.io.can import PivotTcpBus, encode_frame
@@ -43,6 +44,7 @@ from pivotrig.run.link_faults import KINDS as LINK_FAULT_KINDS
 from pivotrig.run.link_faults import MAV_KINDS as MAV_FAULT_KINDS
 from pivotrig.run.link_faults import LinkFaults
 from pivotrig.run.targets import FirmwareTarget, QemuTarget, Target, make_target
+from pivotrig.sim.estimator import ideal_pots
 from pivotrig.sim.inject import stage_request
 from pivotrig.sim.plant import Plant
 
@@ -110,6 +112,8 @@ class LockstepRun:
         self._offset_watch: list[float] | None = None
         self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
         self._pin: CpuPin | None = None
+        self._stream: worker.EstimateStream | None = None  # the rig estimate, fed as we go
+        self._fed = 0  # telemetry rows fed to it
 
     # -- messages from the firmware --------------------------------------------
     def _handle(self, msgs: Iterable[Any]) -> None:
@@ -282,14 +286,20 @@ class LockstepRun:
     def run(self) -> RunResult:
         worker.start()  # its imports overlap this run
         wall0 = time.perf_counter()
+        meta = self.record.metadata
+        self._stream = worker.estimate_stream(meta.get("firmware_params", {}),
+                                              not ideal_pots(meta.get("plant")))
         self._pin = CpuPin() if self.pin_cpu else None
         try:
-            self._connect(*self.target.start())
-            self._pin_firmware()
-            self._configure()
-            with gc_paused():  # the loop makes many small tuples: no collection pauses
+            with timing.phase("connect"):
+                self._connect(*self.target.start())
+                self._pin_firmware()
+                self._configure()
+            with timing.phase("loop"), gc_paused():  # many small tuples: no collections
                 self._loop()
-            self._drain()
+            with timing.phase("drain"):
+                self._drain()
+                self._feed_estimate()
         except (LinkError, OSError, CanError) as e:
             if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
@@ -305,7 +315,16 @@ class LockstepRun:
                  "can_frames_rx": self.bus.frames_rx if self.bus else 0,
                  "firmware_restarts": len(self.firmware_restarts), **self.links.stats}
         return RunResult(self.record, dict(self.params), dict(self.counters),
-                         time.perf_counter() - wall0, stats)
+                         time.perf_counter() - wall0, stats,
+                         None if self._stream is None else self._stream.sid)
+
+    def _feed_estimate(self) -> None:
+        """The telemetry rows since the last feed to the report worker's estimate."""
+        tel = self.record.telemetry
+        lo, hi = self._fed, len(tel)
+        if self._stream is not None and hi > lo:
+            self._stream.feed(tel.raw(0, lo, hi), tel.raw(3, lo, hi), tel.raw(4, lo, hi))
+            self._fed = hi
 
     # What differs between the lockstep and the real-time run, besides the tick loop:
     pin_cpu = True  # rig loop and firmware on one CPU (see CpuPin)
@@ -471,6 +490,7 @@ class LockstepRun:
         inv = 1.0 / 32767.0
         steer = drive = None
         bar = self._progress(n_ticks)
+        timing.count("exchanges", n_ticks)
         configured = False
         for n in range(n_ticks):
             t_us = n * period
@@ -504,8 +524,10 @@ class LockstepRun:
                 self._check_configured()
                 configured = True
             plant.step(steer, drive, dt_s)
-            if bar is not None and n % rate == 0:
-                bar.update(min(rate, n_ticks - bar.n))
+            if n % rate == 0:
+                self._feed_estimate()  # once a simulated second
+                if bar is not None:
+                    bar.update(min(rate, n_ticks - bar.n))
         if bar is not None:
             bar.close()
 
