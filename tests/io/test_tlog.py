@@ -49,12 +49,14 @@ def test_run_tlog_opens_in_mavlogdump_with_the_pivot_dialect(tmp_path: Path, sit
     got_us = [int(re.search(r"time_usec : (\d+)", ln).group(1)) for ln in status]  # type: ignore[union-attr]
     bag_us = [t // 1000 for t, _ in bag["/pivot/setpoint"]]
     assert got_us == bag_us
-    # the rig's side: every MANUAL_CONTROL it sent, as /joy records it
+    # the rig's side: every MANUAL_CONTROL it sent: first the neutral one before t = 0 (the
+    # driver station enabling the robot: the firmware's boot wait), then /joy's samples
     joy = _dump(tlog, "MANUAL_CONTROL")
-    assert len(joy) == len(bag["/joy"]) > 10
-    first = re.search(r"x : (-?\d+), y : (-?\d+)", joy[0])
-    assert first is not None and (int(first.group(1)), int(first.group(2))) == (600, 0), joy[0]
+    assert len(joy) == len(bag["/joy"]) + 1 > 11
+    axes = [re.search(r"x : (-?\d+), y : (-?\d+)", ln) for ln in joy[:2]]
+    assert all(axes), joy[:2]
+    assert [(int(m.group(1)), int(m.group(2))) for m in axes] == [(0, 0), (600, 0)], joy[:2]
     # stamped in firmware time: the rig's own session reader replays it as the run's /joy
     session = load_session(tlog)
-    assert len(session.t_us) == len(bag["/joy"])
-    assert session.t_us == [t // 1000 - bag["/joy"][0][0] // 1000 for t, _ in bag["/joy"]]
+    assert len(session.t_us) == len(bag["/joy"]) + 1 and session.t_us[0] == 0
+    assert session.t_us[1:] == [t // 1000 - bag["/joy"][0][0] // 1000 for t, _ in bag["/joy"]]
