@@ -104,9 +104,12 @@ def test_split_covers_everything_once_and_balances(suite, n: int) -> None:
     assert len(shards) == n
     ran = [m for chosen, _s in shards for u in chosen for m in u.members]
     assert sorted(ran) == sorted(items), "the union of the shards is not the suite, once"
-    holding_rt = [k for k, (chosen, _s) in enumerate(shards)
-                  if any(m in realtime for u in chosen for m in u.members)]
-    assert len(holding_rt) == 1, f"real-time items on shards {holding_rt}"
+    # each module's real-time items on one shard, whole (they run there one at a time)
+    for module in {i.partition("::")[0] for i in realtime}:
+        holding = [k for k, (chosen, _s) in enumerate(shards)
+                   if any(m in realtime and m.startswith(module + "::")
+                          for u in chosen for m in u.members)]
+        assert len(holding) == 1, f"{module}'s real-time items on shards {holding}"
     total = sum(ci.unit_durations(units, durations).values())
     longest = max(s for _c, s in shards)
     assert longest <= 1.25 * total / n, (f"N={n}: longest shard {longest:.0f} s > 1.25 x "
@@ -115,11 +118,13 @@ def test_split_covers_everything_once_and_balances(suite, n: int) -> None:
 
 def test_plugin_selects_the_planned_shards(suite, collected) -> None:
     """--pivotrig-shard K/N through pytest itself: the three shards of N=3 are disjoint,
-    together the suite, and one of them holds the real-time group."""
+    together the suite, and each module's real-time items are on one of them."""
     items, realtime = suite
     shards = [[i for i, _rt in collected[f"{k}/3"]] for k in (1, 2, 3)]
     assert sorted(i for s in shards for i in s) == sorted(items)
-    assert sorted(len(realtime & set(s)) for s in shards) == [0, 0, len(realtime)]
+    for module in {i.partition("::")[0] for i in realtime}:
+        mine = {i for i in realtime if i.startswith(module + "::")}
+        assert sorted(len(mine & set(s)) for s in shards) == [0, 0, len(mine)], module
 
 
 def test_bad_shard_is_a_usage_error() -> None:

@@ -4,13 +4,16 @@
 shards. The split is pytest-split's ``least_duration`` algorithm (longest first, each to
 the least loaded shard) over the durations pytest-split stored (``make durations``:
 ``--store-durations`` into the committed ``.test_durations``). One thing is added: the
-items marked ``realtime`` are one unit, whose duration is the sum of theirs, so the whole
-real-time group lands on one shard (real-time items must not share a host with other
-real-time items; there they run alone, after the xdist part). Every other item, the C
-unit tests and the fuzzers included (``tests/firmware``), is a unit of its own. Items
-without a stored duration count the mean of the stored ones, as in pytest-split. The plan
-is made over every collected item before ``-m`` filters them, so the xdist run (``-m "not
-realtime"``) and the real-time run of one shard agree on it.
+items marked ``realtime`` of one test module are one unit, whose duration is the sum of
+theirs, so each module's real-time group lands whole on one shard, and a shard runs its
+real-time items one at a time, alone, after its xdist part: a real-time item never shares
+a host with another real-time item (each shard is a machine of its own). One group for
+the whole suite would be ~43 % of it (217 of 509 s measured), beyond the 1.25 x total/N
+bound for N >= 3; the largest module group (tests/run/test_calibrate.py) is ~25 %.
+Every other item, the C unit tests and the fuzzers included (``tests/firmware``), is a
+unit of its own. Items without a stored duration count the mean of the stored ones, as in
+pytest-split. The plan is made over every collected item before ``-m`` filters them, so the
+xdist run (``-m "not realtime"``) and the real-time run of one shard agree on it.
 
 **Summary.** ``python -m pivotrig.ci summary FILE.xml… [--merged OUT.xml]`` merges the
 shards' JUnit files with junitparser and prints a Markdown table (item, verdict, key
@@ -31,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-REALTIME_GROUP = "pivotrig::realtime-group"  # the id of the real-time unit in a plan
+REALTIME_GROUP = "pivotrig::realtime-group"  # the id prefix of a real-time unit in a plan
 
 
 class _HasNodeid(Protocol):
@@ -82,18 +85,20 @@ def load_durations(path: Path) -> dict[str, float]:
 
 def units_of(items: Iterable[tuple[str, bool]]) -> list[Unit]:
     """(nodeid, is_realtime) pairs in collection order -> units: each non-real-time item
-    alone, the real-time items together at the place of the first."""
+    alone, the real-time items of one module together at the place of its first."""
     units: list[Unit] = []
-    group: list[str] = []
+    groups: dict[str, list[str]] = {}
     for nodeid, realtime in items:
         if realtime:
-            if not group:
-                units.append(Unit(REALTIME_GROUP, ()))
-            group.append(nodeid)
+            module = nodeid.partition("::")[0]
+            if module not in groups:
+                groups[module] = []
+                units.append(Unit(f"{REALTIME_GROUP}::{module}", ()))
+            groups[module].append(nodeid)
         else:
             units.append(Unit(nodeid, (nodeid,)))
-    return [Unit(REALTIME_GROUP, tuple(group)) if u.nodeid == REALTIME_GROUP else u
-            for u in units]
+    return [Unit(u.nodeid, tuple(groups[u.nodeid.removeprefix(REALTIME_GROUP + "::")]))
+            if u.nodeid.startswith(REALTIME_GROUP + "::") else u for u in units]
 
 
 def unit_durations(units: Sequence[Unit], durations: Mapping[str, float]) -> dict[str, float]:
