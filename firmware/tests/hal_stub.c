@@ -7,12 +7,14 @@ uint8_t g_stub_mav[65536];
 size_t g_stub_mav_len;
 stub_can_frame_t g_stub_can[256];
 size_t g_stub_can_count;
+int g_stub_storage_fail;
 static uint8_t g_store[HAL_STORAGE_SLOTS][HAL_STORAGE_SLOT_SIZE];
 
 void stub_reset(void)
 {
     g_stub_mav_len = 0;
     g_stub_can_count = 0;
+    g_stub_storage_fail = 0;
 }
 
 int hal_mavlink_write(const uint8_t *buf, size_t len)
@@ -51,6 +53,9 @@ int hal_storage_erase(uint32_t slot)
     if (slot >= HAL_STORAGE_SLOTS) {
         return HAL_ERANGE;
     }
+    if (g_stub_storage_fail) {
+        return HAL_EIO;
+    }
     memset(g_store[slot], 0xFF, HAL_STORAGE_SLOT_SIZE);
     return HAL_OK;
 }
@@ -59,6 +64,9 @@ int hal_storage_write(uint32_t slot, uint32_t offset, const void *buf, size_t le
 {
     if (slot >= HAL_STORAGE_SLOTS || offset + len > HAL_STORAGE_SLOT_SIZE) {
         return HAL_ERANGE;
+    }
+    if (g_stub_storage_fail) {
+        return HAL_EIO;
     }
     memcpy(&g_store[slot][offset], buf, len);
     return HAL_OK;

@@ -16,6 +16,7 @@ extern uint8_t g_stub_mav[65536];
 extern size_t g_stub_mav_len;
 extern stub_can_frame_t g_stub_can[256];
 extern size_t g_stub_can_count;
+extern int g_stub_storage_fail; /* nonzero: every storage erase and write fails (HAL_EIO) */
 
 void stub_reset(void);
 
