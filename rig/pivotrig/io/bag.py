@@ -25,7 +25,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import BagError
-from pivotrig.io.record import RunRecord, json_default
+from pivotrig.io.record import RunRecord, Table, json_default
 from pivotrig.protocol import FLAGS, MODE_NAMES
 
 if TYPE_CHECKING:
@@ -324,12 +324,22 @@ def _run_messages(record: RunRecord, truth_stride: int | None
     return heapq.merge(*streams, key=lambda m: m[0])
 
 
-def _stride(telemetry: list[tuple[Any, ...]], truth: list[tuple[Any, ...]]) -> int:
+def _stride(telemetry: Sequence[Any], truth: Sequence[Any]) -> int:
     """Truth rows per telemetry row (truth decimated to the telemetry rate)."""
-    if len(telemetry) < 2 or len(truth) < 2:
+    return time_stride(_times(telemetry), _times(truth))
+
+
+def _times(rows: Sequence[Any]) -> Sequence[int]:
+    return rows.times() if isinstance(rows, Table) else [r[0] for r in rows]
+
+
+def time_stride(tel_t: Sequence[int], truth_t: Sequence[int]) -> int:
+    """_stride from the two tables' time columns (the live feed asks at every truth row:
+    reading two times costs nothing, building rows did)."""
+    if len(tel_t) < 2 or len(truth_t) < 2:
         return 1
-    tel_dt = (telemetry[-1][0] - telemetry[0][0]) / (len(telemetry) - 1)
-    truth_dt = (truth[-1][0] - truth[0][0]) / (len(truth) - 1)
+    tel_dt = (tel_t[-1] - tel_t[0]) / (len(tel_t) - 1)
+    truth_dt = (truth_t[-1] - truth_t[0]) / (len(truth_t) - 1)
     return max(1, round(tel_dt / truth_dt)) if truth_dt > 0 else 1
 
 

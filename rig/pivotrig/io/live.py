@@ -27,7 +27,7 @@ from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import LinkError, RigError
-from pivotrig.io.bag import TOPICS, _stride, ack_status, flags_status, statustext_status
+from pivotrig.io.bag import TOPICS, ack_status, flags_status, statustext_status, time_stride
 from pivotrig.io.cdr import (
     DRIVE_NAMES,
     PIVOT_NAMES,
@@ -170,7 +170,8 @@ class LiveFeed:
             self._wait(t)
         # the bag keeps truth[::stride], stride from the telemetry rate: serve the same rows
         i = len(record.truth) - 1
-        if i and (len(record.telemetry) < 2 or i % _stride(record.telemetry, record.truth)):
+        if i and (len(record.telemetry) < 2
+                  or i % time_stride(record.telemetry.times(), record.truth.times())):
             return
         if self._due("/pivot/truth", time.monotonic()):
             self.server.publish("/pivot/truth", t, encode_joint_state(t, PIVOT_NAMES, row[1]))

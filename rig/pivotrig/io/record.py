@@ -92,6 +92,10 @@ class Table:
     def __bool__(self) -> bool:
         return self._n > 0
 
+    def times(self) -> Sequence[int]:
+        """The first column (every layout's ``time_us``), as stored: no rows built."""
+        return self._cols[0]
+
     def _row(self, i: int) -> tuple[Any, ...]:
         return tuple(col[i] if not w else tuple(col[i * w:(i + 1) * w])
                      for col, w in zip(self._cols, self._widths, strict=True))
