@@ -86,19 +86,19 @@ def load_durations(path: Path) -> dict[str, float]:
 def units_of(items: Iterable[tuple[str, bool]]) -> list[Unit]:
     """(nodeid, is_realtime) pairs in collection order -> units: each non-real-time item
     alone, the real-time items of one module together at the place of its first."""
-    units: list[Unit] = []
+    placed: list[Unit | str] = []  # a str: the module whose real-time group goes there
     groups: dict[str, list[str]] = {}
     for nodeid, realtime in items:
         if realtime:
             module = nodeid.partition("::")[0]
             if module not in groups:
                 groups[module] = []
-                units.append(Unit(f"{REALTIME_GROUP}::{module}", ()))
+                placed.append(module)
             groups[module].append(nodeid)
         else:
-            units.append(Unit(nodeid, (nodeid,)))
-    return [Unit(u.nodeid, tuple(groups[u.nodeid.removeprefix(REALTIME_GROUP + "::")]))
-            if u.nodeid.startswith(REALTIME_GROUP + "::") else u for u in units]
+            placed.append(Unit(nodeid, (nodeid,)))
+    return [Unit(f"{REALTIME_GROUP}::{u}", tuple(groups[u])) if isinstance(u, str) else u
+            for u in placed]
 
 
 def unit_durations(units: Sequence[Unit], durations: Mapping[str, float]) -> dict[str, float]:

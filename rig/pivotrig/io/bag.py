@@ -25,7 +25,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import BagError
-from pivotrig.io.record import RunRecord, Table, json_default
+from pivotrig.io.record import RunRecord, json_default
 from pivotrig.protocol import FLAGS, MODE_NAMES
 
 if TYPE_CHECKING:
@@ -293,7 +293,7 @@ def _run_messages(record: RunRecord, truth_stride: int | None
             yield t, "/drive/command", encode_joint_state(t, DRIVE_NAMES, (), row[5])
 
     def truth() -> Iterator[tuple[int, str, bytes]]:
-        stride = truth_stride or _stride(tel, record.truth)
+        stride = truth_stride or time_stride(tel.times(), record.truth.times())
         for t, angle, _rate in itertools.islice(record.truth, 0, None, stride):  # no copy
             yield t, "/pivot/truth", encode_joint_state(t, PIVOT_NAMES, angle)
 
@@ -324,18 +324,10 @@ def _run_messages(record: RunRecord, truth_stride: int | None
     return heapq.merge(*streams, key=lambda m: m[0])
 
 
-def _stride(telemetry: Sequence[Any], truth: Sequence[Any]) -> int:
-    """Truth rows per telemetry row (truth decimated to the telemetry rate)."""
-    return time_stride(_times(telemetry), _times(truth))
-
-
-def _times(rows: Sequence[Any]) -> Sequence[int]:
-    return rows.times() if isinstance(rows, Table) else [r[0] for r in rows]
-
-
 def time_stride(tel_t: Sequence[int], truth_t: Sequence[int]) -> int:
-    """_stride from the two tables' time columns (the live feed asks at every truth row:
-    reading two times costs nothing, building rows did)."""
+    """Truth rows per telemetry row (truth decimated to the telemetry rate), from the two
+    tables' time columns (the live feed asks at every truth row: reading two times costs
+    nothing, building rows did)."""
     if len(tel_t) < 2 or len(truth_t) < 2:
         return 1
     tel_dt = (tel_t[-1] - tel_t[0]) / (len(tel_t) - 1)
