@@ -10,10 +10,14 @@ import sys
 import threading
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pivotrig import timing
 from pivotrig.errors import RigError
+
+if TYPE_CHECKING:
+    from pivotrig.io.calrecord import HistoryRow
+    from pivotrig.io.mavlink import MavLink
 
 EXIT_FAIL = 1  # an expectation failed
 EXIT_ERROR = 2  # bad input or a rig/firmware error
@@ -438,75 +442,90 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     # start-up: a subcommand loads only what it runs
     from pivotrig.io import calrecord as rec
     from pivotrig.io.mavlink import MavLink
+
+    if args.history:
+        return _calibration_history(args)
+    history = rec.read_history(_history_file(args), robot=args.robot)  # a bad file: first
+    link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
+    try:
+        return calibrate_on(link, args, history)
+    finally:
+        link.close()
+
+
+def calibrate_on(link: MavLink, args: argparse.Namespace,
+                 history: list[HistoryRow] | None = None) -> int:
+    """`pivotrig calibrate` (parsed args) on an open link: the guided alignment, the
+    firmware's run, the per-wheel write-back, the records and the check drive; the exit
+    code. history: the robot's rows of the history file (default: read here). Whatever
+    waits reads the link's clock, so on a run/stepper.py SteppedLink the whole command
+    runs in lockstep (tests/run/test_calibrate_lockstep.py)."""
+    # start-up: a subcommand loads only what it runs
+    from pivotrig.io import calrecord as rec
     from pivotrig.run import calguide as guide
     from pivotrig.run.board import firmware_version
     from pivotrig.run.calibrate import calibrate
 
-    if args.history:
-        return _calibration_history(args)
     settle_s = guide.SETTLE_S if args.settle_s is None else args.settle_s
     warn_delta = guide.CAL_WARN_DELTA if args.warn_delta is None else args.warn_delta
     wheels = sorted(set(args.wheel or (1, 2, 3, 4)))
     hist_path = _history_file(args)
-    history = rec.read_history(hist_path, robot=args.robot)  # a bad file fails before all else
+    if history is None:
+        history = rec.read_history(hist_path, robot=args.robot)
     verify = sys.stdout.isatty() if args.verify is None else args.verify
-    link = MavLink(args.url, signing_key=signing_key_arg(args.signing_key), remote_ok=True)
+    version = firmware_version(link)
+    old = guide.read_offsets(link)
+    named = ", ".join(map(str, wheels))
+    print(f"pivotrig calibrate: firmware {version} on {link.url}, wheel(s) {named}")
+    print(f"  align wheel(s) {named} straight; sampling starts once the pots are still "
+          f"for {settle_s:g} s" + ("" if args.yes else " after you press Enter"))
+    readout = None if args.no_progress else guide.Readout(sys.stdout, settle_s)
     try:
-        version = firmware_version(link)
-        old = guide.read_offsets(link)
-        named = ", ".join(map(str, wheels))
-        print(f"pivotrig calibrate: firmware {version} on {args.url}, wheel(s) {named}")
-        print(f"  align wheel(s) {named} straight; sampling starts once the pots are still "
-              f"for {settle_s:g} s" + ("" if args.yes else " after you press Enter"))
-        readout = None if args.no_progress else guide.Readout(sys.stdout, settle_s)
-        try:
-            guide.align(link, readout, wait_enter=not args.yes, settle_s=settle_s)
-        finally:
-            if readout is not None:
-                readout.close()
-        progress = None if args.no_progress else Progress(sys.stdout)
-        try:
-            res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
-        finally:
-            if progress is not None:
-                progress.close()
-        st = guide.apply_wheels(link, res, wheels, old)
-        flagged = guide.check_deltas(st, res, history, warn_delta)
-        for w in st.warnings:
-            print(f"WARNING: {w}")
-        if flagged and not args.yes and not guide.ask_yes("store anyway? [y/N] "):
-            guide.revert(link, st, flagged)
-            print(f"  wheel(s) {', '.join(map(str, flagged))}: old offsets put back")
-        print(guide.format_wheels(res, st))
-        when = rec.now_iso()
-        by = {w.wheel: w for w in res.wheels}
-        measured = [rec.Measured(k, by[k].offset_counts, by[k].sigma_counts,
-                                 by[k].noise_counts, by[k].verdict_text, st.stored.get(k, False))
-                    for k in wheels]
-        rec.append_history(hist_path, args.robot, when, version, measured)
-        print(f"  history: {hist_path}")
-        if args.save and st.all_stored:
-            rec.save_offsets(Path(args.save), rec.OffsetsRecord(args.robot, when, version,
-                                                                st.final, measured))
-            print(f"  saved: {args.save}")
-        elif args.save:
-            print(f"  not saved to {args.save}: nothing was stored")
-        rc = 0 if st.all_stored else EXIT_FAIL
-        if verify and st.all_stored and not args.yes and not guide.ask_yes(
-                "check drive next: each pivot turns to +-90 deg, the drive held at 0. Wheels "
-                "off the ground? [y/N] "):
-            print("  check drive skipped (run it later with the robot on blocks)")
-        elif verify and st.all_stored:
-            # start-up: a subcommand loads only what it runs
-            from pivotrig.run.calverify import format_verify, verify_drive
-
-            rep = verify_drive(link, progress=None if args.no_progress else print)
-            print(format_verify(rep))
-            if not rep.ok:
-                rc = EXIT_FAIL
-        return rc
+        guide.align(link, readout, wait_enter=not args.yes, settle_s=settle_s)
     finally:
-        link.close()
+        if readout is not None:
+            readout.close()
+    progress = None if args.no_progress else Progress(sys.stdout)
+    try:
+        res = calibrate(link, cal_time_ms=args.cal_time_ms, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    st = guide.apply_wheels(link, res, wheels, old)
+    flagged = guide.check_deltas(st, res, history, warn_delta)
+    for w in st.warnings:
+        print(f"WARNING: {w}")
+    if flagged and not args.yes and not guide.ask_yes("store anyway? [y/N] "):
+        guide.revert(link, st, flagged)
+        print(f"  wheel(s) {', '.join(map(str, flagged))}: old offsets put back")
+    print(guide.format_wheels(res, st))
+    when = rec.now_iso()
+    by = {w.wheel: w for w in res.wheels}
+    measured = [rec.Measured(k, by[k].offset_counts, by[k].sigma_counts,
+                             by[k].noise_counts, by[k].verdict_text, st.stored.get(k, False))
+                for k in wheels]
+    rec.append_history(hist_path, args.robot, when, version, measured)
+    print(f"  history: {hist_path}")
+    if args.save and st.all_stored:
+        rec.save_offsets(Path(args.save), rec.OffsetsRecord(args.robot, when, version,
+                                                            st.final, measured))
+        print(f"  saved: {args.save}")
+    elif args.save:
+        print(f"  not saved to {args.save}: nothing was stored")
+    rc = 0 if st.all_stored else EXIT_FAIL
+    if verify and st.all_stored and not args.yes and not guide.ask_yes(
+            "check drive next: each pivot turns to +-90 deg, the drive held at 0. Wheels "
+            "off the ground? [y/N] "):
+        print("  check drive skipped (run it later with the robot on blocks)")
+    elif verify and st.all_stored:
+        # start-up: a subcommand loads only what it runs
+        from pivotrig.run.calverify import format_verify, verify_drive
+
+        rep = verify_drive(link, progress=None if args.no_progress else print)
+        print(format_verify(rep))
+        if not rep.ok:
+            rc = EXIT_FAIL
+    return rc
 
 
 def cmd_params_load(args: argparse.Namespace) -> int:

@@ -291,13 +291,19 @@ class MavLink:
             out.append(m)
         return out
 
+    def clock(self) -> float:
+        """Seconds on the link's clock: the wall clock (time.monotonic). Whatever waits on
+        a link reads this, so a link that steps a lockstep firmware as it waits
+        (run/stepper.py SteppedLink) gives it the firmware's time instead."""
+        return time.monotonic()
+
     def recv_match(self, type_: str | tuple[str, ...], timeout: float,
                    cond: Any = None, keep: list[Any] | None = None) -> Any:
         """First message of type(s) within timeout (others go to keep), else None."""
         types = (type_,) if isinstance(type_, str) else type_
-        deadline = time.monotonic() + timeout
+        deadline = self.clock() + timeout
         while True:
-            remaining = deadline - time.monotonic()
+            remaining = deadline - self.clock()
             if remaining < 0:
                 return None
             msgs = self.poll(min(remaining, 0.05))

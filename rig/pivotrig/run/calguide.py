@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import select
 import sys
-import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -128,12 +127,12 @@ def align(link: MavLink, readout: Readout | None, wait_enter: bool,
     readings have been still for settle_s. Refuses (CalibrationError) while driving.
     Returns the last reading."""
     buf: deque[Reading] = deque()
-    t0 = time.monotonic()
+    t0 = link.clock()
     last_hb = 0.0
     entered = not wait_enter
     last: Reading | None = None
     while True:
-        now = time.monotonic()
+        now = link.clock()
         if now - t0 > timeout_s:
             raise CalibrationError(f"alignment: the pots were not still ({still_counts:g} "
                                    f"counts) for {settle_s:g} s within {timeout_s:g} s")
@@ -143,7 +142,7 @@ def align(link: MavLink, readout: Readout | None, wait_enter: bool,
         for m in link.poll(0.05):
             if m.get_type() != "PIVOT_STATUS":
                 continue
-            r = _status(m, time.monotonic())
+            r = _status(m, link.clock())
             refuse_if_driving(r)
             last = r
             buf.append(r)

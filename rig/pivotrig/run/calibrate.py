@@ -8,7 +8,6 @@ wheel, then reads POT1_OFS..POT4_OFS back to show what was stored.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -123,7 +122,7 @@ def calibrate(link: MavLink, cal_time_ms: int | None = None,
         raise CalibrationError(f"wheel results for {sorted(results)}, expected wheels 1..4")
     stored = all(w.stored for w in wheels)
     params = {name: read_param(link, name) for name in POT_PARAMS}
-    return CalibrationResult(wheels, stored, params, messages, time.monotonic() - t0)
+    return CalibrationResult(wheels, stored, params, messages, link.clock() - t0)
 
 
 def _start(link: MavLink, messages: list[str]) -> float:
@@ -134,9 +133,9 @@ def _start(link: MavLink, messages: list[str]) -> float:
     # polarity move then proves each pivot turns, so start from cleared faults
     link.command_long(mav.MAV_CMD_PIVOT_CLEAR_FAULTS)
     link.command_long(mav.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, CAL_PARAM5, 0, 0)
-    t0 = time.monotonic()
+    t0 = link.clock()
     ack = None
-    while ack is None and time.monotonic() - t0 < 3.0:
+    while ack is None and link.clock() - t0 < 3.0:
         for m in link.poll(0.05):
             if m.get_type() == "COMMAND_ACK" and m.command == mav.MAV_CMD_PREFLIGHT_CALIBRATION:
                 ack = m
@@ -161,7 +160,7 @@ def _collect(link: MavLink, t0: float, expected_s: float, deadline_s: float,
     final = ""
     last_hb = 0.0
     while not (len(results) == 4 and final):
-        now = time.monotonic()
+        now = link.clock()
         elapsed = now - t0
         if elapsed > deadline_s:
             raise CalibrationError(

@@ -14,7 +14,6 @@ A wheel failing 1 skips 2 (closed loop on a miswired pot runs away).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from math import degrees
@@ -87,7 +86,7 @@ class _Tel:
         self._hb = 0.0
 
     def pump(self, timeout: float = 0.02) -> list[tuple[float, tuple[float, ...]]]:
-        now = time.monotonic()
+        now = self.link.clock()
         if now - self._hb > 0.5:
             self.link.heartbeat()
             self._hb = now
@@ -96,20 +95,20 @@ class _Tel:
             if m.get_type() == "PIVOT_STATUS":
                 self.last = tuple(degrees(v) for v in m.estimate_rad)
                 self.flags = int(m.flags)
-                out.append((time.monotonic(), self.last))
+                out.append((self.link.clock(), self.last))
         return out
 
     def collect(self, seconds: float) -> list[tuple[float, tuple[float, ...]]]:
         out: list[tuple[float, tuple[float, ...]]] = []
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
+        t_end = self.link.clock() + seconds
+        while self.link.clock() < t_end:
             out += self.pump()
         return out
 
     def current(self) -> tuple[float, ...]:
-        t_end = time.monotonic() + 2.0
+        t_end = self.link.clock() + 2.0
         got = self.pump()
-        while not got and time.monotonic() < t_end:
+        while not got and self.link.clock() < t_end:
             got = self.pump()
         if not got:
             raise VerifyError(f"{self.link.url}: no PIVOT_STATUS within 2 s")
@@ -120,8 +119,8 @@ def _steer_test(link: MavLink, wheel: int, mode: int, value: float, hold_ms: flo
     link.command_long(mav.MAV_CMD_PIVOT_STEER_TEST, float(wheel), float(mode), float(value),
                       float(hold_ms))
     texts: list[str] = []
-    t_end = time.monotonic() + 2.0
-    while time.monotonic() < t_end:
+    t_end = link.clock() + 2.0
+    while link.clock() < t_end:
         for m in link.poll(0.05):
             if m.get_type() == "STATUSTEXT":
                 t = m.text
@@ -168,20 +167,20 @@ def _angles(link: MavLink, tel: _Tel, chk: WheelCheck,
     prev = rest[k - 1]
     for target in ANGLES_DEG:
         _steer_test(link, k, 0, target, (STEP_TIMEOUT_S + 1.0) * 1000.0)
-        t0 = time.monotonic()
+        t0 = link.clock()
         samples: list[tuple[float, tuple[float, ...]]] = []
         settled = False
-        while time.monotonic() - t0 < STEP_TIMEOUT_S:
+        while link.clock() - t0 < STEP_TIMEOUT_S:
             samples += tel.pump()
-            win = [e for t, e in samples if t >= time.monotonic() - SETTLE_WINDOW_S]
-            if (time.monotonic() - t0 > SETTLE_WINDOW_S + 0.1 and len(win) >= 5
+            win = [e for t, e in samples if t >= link.clock() - SETTLE_WINDOW_S]
+            if (link.clock() - t0 > SETTLE_WINDOW_S + 0.1 and len(win) >= 5
                     and max(e[k - 1] for e in win) - min(e[k - 1] for e in win) < 0.5):
                 settled = True
                 break
         for _, e in samples:
             chk.cross_deg = max(chk.cross_deg, *(abs(e[j] - rest[j]) for j in range(4)
                                                   if j != k - 1))
-        win = [e[k - 1] for t, e in samples if t >= time.monotonic() - SETTLE_WINDOW_S] or [
+        win = [e[k - 1] for t, e in samples if t >= link.clock() - SETTLE_WINDOW_S] or [
             float("nan")]
         mean = sum(win) / len(win)
         if on_settled is not None:
