@@ -386,8 +386,9 @@ def _add_calibrate_args(c: argparse.ArgumentParser) -> None:
                    "Enter, store an offset that moved more than --warn-delta")
     v = c.add_mutually_exclusive_group()
     v.add_argument("--verify", dest="verify", action="store_true", default=None,
-                   help="after storing, drive each pivot to 0, +-45, +-90 deg (wheels off the "
-                   "ground, drive held at 0) and judge it (default on a terminal)")
+                   help="after storing, drive each calibrated pivot (--wheel; all four by "
+                   "default) to 0, +-45, +-90 deg (wheels off the ground, drive held at 0) "
+                   "and judge it (default on a terminal)")
     v.add_argument("--no-verify", dest="verify", action="store_false", help="skip the check drive")
     c.add_argument("--save", metavar="FILE", help="write the stored offsets with sigma, noise, "
                    "firmware version, time and robot name to this YAML file")
@@ -514,14 +515,14 @@ def calibrate_on(link: MavLink, args: argparse.Namespace,
         print(f"  not saved to {args.save}: nothing was stored")
     rc = 0 if st.all_stored else EXIT_FAIL
     if verify and st.all_stored and not args.yes and not guide.ask_yes(
-            "check drive next: each pivot turns to +-90 deg, the drive held at 0. Wheels "
-            "off the ground? [y/N] "):
+            f"check drive next: wheel(s) {named} turn to +-90 deg, the drive held at 0. "
+            "Wheels off the ground? [y/N] "):
         print("  check drive skipped (run it later with the robot on blocks)")
     elif verify and st.all_stored:
         # start-up: a subcommand loads only what it runs
         from pivotrig.run.calverify import format_verify, verify_drive
 
-        rep = verify_drive(link, progress=None if args.no_progress else print)
+        rep = verify_drive(link, wheels, progress=None if args.no_progress else print)
         print(format_verify(rep))
         if not rep.ok:
             rc = EXIT_FAIL
