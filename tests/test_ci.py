@@ -104,12 +104,10 @@ def test_split_covers_everything_once_and_balances(suite, n: int) -> None:
     assert len(shards) == n
     ran = [m for chosen, _s in shards for u in chosen for m in u.members]
     assert sorted(ran) == sorted(items), "the union of the shards is not the suite, once"
-    # each module's real-time items on one shard, whole (they run there one at a time)
-    for module in {i.partition("::")[0] for i in realtime}:
-        holding = [k for k, (chosen, _s) in enumerate(shards)
-                   if any(m in realtime and m.startswith(module + "::")
-                          for u in chosen for m in u.members)]
-        assert len(holding) == 1, f"{module}'s real-time items on shards {holding}"
+    # the whole real-time group on one shard (it runs there one item at a time)
+    holding_rt = [k for k, (chosen, _s) in enumerate(shards)
+                  if any(m in realtime for u in chosen for m in u.members)]
+    assert len(holding_rt) == 1, f"real-time items on shards {holding_rt}"
     total = sum(ci.unit_durations(units, durations).values())
     longest = max(s for _c, s in shards)
     assert longest <= 1.25 * total / n, (f"N={n}: longest shard {longest:.0f} s > 1.25 x "
@@ -118,13 +116,22 @@ def test_split_covers_everything_once_and_balances(suite, n: int) -> None:
 
 def test_plugin_selects_the_planned_shards(suite, collected) -> None:
     """--pivotrig-shard K/N through pytest itself: the three shards of N=3 are disjoint,
-    together the suite, and each module's real-time items are on one of them."""
+    together the suite, and one of them holds the whole real-time group."""
     items, realtime = suite
     shards = [[i for i, _rt in collected[f"{k}/3"]] for k in (1, 2, 3)]
     assert sorted(i for s in shards for i in s) == sorted(items)
-    for module in {i.partition("::")[0] for i in realtime}:
-        mine = {i for i in realtime if i.startswith(module + "::")}
-        assert sorted(len(mine & set(s)) for s in shards) == [0, 0, len(mine)], module
+    assert sorted(len(realtime & set(s)) for s in shards) == [0, 0, len(realtime)]
+
+
+def test_the_real_time_items_are_one_unit() -> None:
+    units = ci.units_of([("a.py::x", False), ("b.py::y", True), ("c.py::z", False),
+                         ("d.py::w", True)])
+    assert [(u.nodeid, u.members) for u in units] == [
+        ("a.py::x", ("a.py::x",)), (ci.REALTIME_GROUP, ("b.py::y", "d.py::w")),
+        ("c.py::z", ("c.py::z",))]
+    durations = {"a.py::x": 1.0, "b.py::y": 2.0, "d.py::w": 3.0}  # c: the mean, 2 s
+    assert ci.unit_durations(units, durations) == {"a.py::x": 1.0, ci.REALTIME_GROUP: 5.0,
+                                                   "c.py::z": 2.0}
 
 
 def test_bad_shard_is_a_usage_error() -> None:

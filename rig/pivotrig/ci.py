@@ -4,16 +4,16 @@
 shards. The split is pytest-split's ``least_duration`` algorithm (longest first, each to
 the least loaded shard) over the durations pytest-split stored (``make durations``:
 ``--store-durations`` into the committed ``.test_durations``). One thing is added: the
-items marked ``realtime`` of one test module are one unit, whose duration is the sum of
-theirs, so each module's real-time group lands whole on one shard, and a shard runs its
-real-time items one at a time, alone, after its xdist part: a real-time item never shares
-a host with another real-time item (each shard is a machine of its own). One group for
-the whole suite would be ~43 % of it (217 of 509 s measured), beyond the 1.25 x total/N
-bound for N >= 3; the largest module group (tests/run/test_calibrate.py) is ~25 %.
-Every other item, the C unit tests and the fuzzers included (``tests/firmware``), is a
-unit of its own. Items without a stored duration count the mean of the stored ones, as in
-pytest-split. The plan is made over every collected item before ``-m`` filters them, so the
-xdist run (``-m "not realtime"``) and the real-time run of one shard agree on it.
+items marked ``realtime`` are one unit, whose duration is the sum of theirs, so the whole
+real-time group lands on one shard (real-time items must not share a host with other
+real-time items; there they run alone, one at a time, after the xdist part). That unit
+must stay below the 1.25 x total/N bound for N up to 4 (31 % of the suite): what needs
+no wall clock is proven in lockstep (the calibration: tests/run/test_calibrate_lockstep.py),
+keeping the real-time group near 28 % of the suite. Every other item, the C unit
+tests and the fuzzers included (``tests/firmware``), is a unit of its own. Items without
+a stored duration count the mean of the stored ones, as in pytest-split. The plan is made
+over every collected item before ``-m`` filters them, so the xdist run (``-m "not
+realtime"``) and the real-time run of one shard agree on it.
 
 **Summary.** ``python -m pivotrig.ci summary FILE.xml… [--merged OUT.xml]`` merges the
 shards' JUnit files with junitparser and prints a Markdown table (item, verdict, key
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-REALTIME_GROUP = "pivotrig::realtime-group"  # the id prefix of a real-time unit in a plan
+REALTIME_GROUP = "pivotrig::realtime-group"  # the id of the real-time unit in a plan
 
 
 class _HasNodeid(Protocol):
@@ -85,20 +85,20 @@ def load_durations(path: Path) -> dict[str, float]:
 
 def units_of(items: Iterable[tuple[str, bool]]) -> list[Unit]:
     """(nodeid, is_realtime) pairs in collection order -> units: each non-real-time item
-    alone, the real-time items of one module together at the place of its first."""
-    placed: list[Unit | str] = []  # a str: the module whose real-time group goes there
-    groups: dict[str, list[str]] = {}
+    alone, all the real-time items together at the place of the first."""
+    units: list[Unit] = []
+    group: list[str] = []
+    at = -1  # where the real-time unit goes
     for nodeid, realtime in items:
         if realtime:
-            module = nodeid.partition("::")[0]
-            if module not in groups:
-                groups[module] = []
-                placed.append(module)
-            groups[module].append(nodeid)
+            if not group:
+                at = len(units)
+            group.append(nodeid)
         else:
-            placed.append(Unit(nodeid, (nodeid,)))
-    return [Unit(f"{REALTIME_GROUP}::{u}", tuple(groups[u])) if isinstance(u, str) else u
-            for u in placed]
+            units.append(Unit(nodeid, (nodeid,)))
+    if group:
+        units.insert(at, Unit(REALTIME_GROUP, tuple(group)))
+    return units
 
 
 def unit_durations(units: Sequence[Unit], durations: Mapping[str, float]) -> dict[str, float]:
