@@ -1,5 +1,5 @@
 """The alignment's stillness rule and the refusal while driving (run/calguide.py), on
-hand-made PIVOT_STATUS readings; the same against SITL is in test_calibrate.py."""
+hand-made PIVOT_STATUS readings; the same against SITL is in test_calibrate_lockstep.py."""
 
 from __future__ import annotations
 
