@@ -109,6 +109,9 @@ def check_live_args(args: argparse.Namespace) -> None:
         raise RigError("--live-pace needs --live")
     if pace is not None and not pace > 0:
         raise RigError(f"--live-pace {pace:g}: expected a factor > 0")
+    if pace is not None and _is_realtime(args):
+        raise RigError("--live-pace: a real-time run already goes at 1 x real time "
+                       "(the pace is for lockstep runs)")
     if live is not None and not 0 <= live <= 65535:
         raise RigError(f"--live {live}: expected a TCP port 0..65535")
 
@@ -121,7 +124,12 @@ def live_view(args: argparse.Namespace) -> AbstractContextManager[Any]:
     # start-up: only --live loads the view (and the SDK)
     from pivotrig.io.live import serving
 
-    return serving(args.live, getattr(args, "live_pace", None))
+    return serving(args.live, getattr(args, "live_pace", None), realtime=_is_realtime(args))
+
+
+def _is_realtime(args: argparse.Namespace) -> bool:
+    """A run that goes at the firmware's own pace (its live feed sends every row)."""
+    return bool(getattr(args, "realtime", False)) or getattr(args, "target", None) == "board"
 
 
 @contextlib.contextmanager

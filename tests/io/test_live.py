@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
@@ -21,9 +23,11 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from pivotrig.io.bag import TOPICS
+from pivotrig.io.bag import TOPICS, _run_messages
 from pivotrig.io.cdr import TYPESTORE, encode_joy
+from pivotrig.io.live import CHECK_US, MIN_GAP_S, LiveFeed, LiveServer
 from pivotrig.io.live_client import LiveClient
+from pivotrig.io.record import RunRecord, tapped
 from pivotrig.run.rtsched import NO_RT
 from pivotrig.run.sitl import SitlProcess
 
@@ -157,6 +161,146 @@ def test_without_the_sdk_live_names_the_extra(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "'live' extra" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+class _Server:
+    """What LiveFeed needs of a LiveServer: which topics clients want, what it sent."""
+
+    cpus: set[int] = set()  # the server's threads' CPUs: unknown, so never moved
+
+    def __init__(self, wanted: set[str] | None = None) -> None:
+        self.topics = set(TOPICS) if wanted is None else wanted
+        self.sent: list[tuple[str, int, bytes]] = []
+        self.times: list[int] = []
+
+    def wanted(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def publish(self, topic: str, t_us: int, data: bytes) -> None:
+        self.sent.append((topic, t_us, data))
+
+    def broadcast_time(self, t_us: int) -> None:
+        self.times.append(t_us)
+
+    def keep_off(self, cpus: set[int]) -> None:
+        self.kept_off = cpus
+
+
+class _Clock:
+    def __init__(self, step_s: float) -> None:
+        self.t, self.step_s = 0.0, step_s
+
+    def __call__(self) -> float:
+        self.t += self.step_s
+        return self.t
+
+
+def _a_run(feed: LiveFeed, seconds: float = 2.0) -> RunRecord:
+    """A lockstep run's rows as the tick loop appends them (truth every 5 ms tick, then
+    telemetry, odom and joy at 50 Hz), flags changing, a STATUSTEXT and an ack."""
+    with tapped(feed):
+        rec = RunRecord()
+    for n in range(round(seconds * 200) + 1):
+        t = n * 5000
+        a = [math.sin(n * 1e-2 + k) for k in range(4)]
+        rec.add_truth(t, a, [0.1 * v for v in a])
+        if n % 4 == 0:
+            rec.add_telemetry(t, a, [v + 0.01 for v in a], [n, n, n, n], a, [0.5, -0.5, 0, 1],
+                              (n // 60) % 3, 1, 1, [0, 0, 0, 0])
+            rec.add_odom(t, 0.01 * n, 0.0, 0.1, 0.2, 0.0, 0.0)
+            rec.add_joy(t, 0.0, a[0], 0.0)
+        if n == 77:
+            rec.add_statustext(t, 4, "a warning")
+            rec.add_ack(t, 176, 0)
+    return rec
+
+
+def _bag_of(rec: RunRecord) -> list[tuple[str, int, bytes]]:
+    return [(topic, t, data) for t, topic, data in _run_messages(rec, None)]
+
+
+def test_an_unthinned_feed_sends_every_message_of_the_bag():
+    """Paced, or a real-time run: per topic exactly the bag's messages in the bag's order,
+    the diagnostics among them; the record is read at every truth row."""
+    for feed_args in ({"pace": 1000.0}, {"thin": False}):
+        server = _Server()
+        feed = LiveFeed(server, **feed_args)
+        rec = _a_run(feed)
+        assert rec.tap_due_us == rec.truth[-1][0] + 1, feed_args
+        feed.flush()  # the rows after the last truth row (serving() does it at the end)
+        bag = _bag_of(rec)
+        for topic in TOPICS:
+            assert [m for m in server.sent if m[0] == topic] == \
+                [m for m in bag if m[0] == topic], (feed_args, topic)
+        assert server.times == sorted(set(server.times)) and server.times[-1] == 2_000_000
+
+
+def test_a_thinned_feed_sends_the_latest_rows_at_most_rate_hz_and_every_diagnostic():
+    """Unpaced: one look per CHECK_US of run time; a wall clock that moves 1/(3 RATE_HZ)
+    per look lets every third look send. What goes out is the bag's messages, the latest
+    of each topic at a send, and all of /diagnostics."""
+    server = _Server()
+    rec = _a_run(LiveFeed(server, clock=_Clock(MIN_GAP_S / 3 + 1e-12)))
+    bag = _bag_of(rec)
+    looks = range(0, 2_000_000 // CHECK_US + 1, 3)  # the looks that send
+    for topic in set(TOPICS) - {"/diagnostics"}:
+        got = [m for m in server.sent if m[0] == topic]
+        assert set(got) <= set(bag), topic
+        # at look k the truth row of k * CHECK_US is in (the latest the bag keeps: stride
+        # 4, every 20 ms); the other tables' rows of that tick come after it
+        want = [k * CHECK_US for k in looks] if topic == "/pivot/truth" else \
+            [(k - 1) * CHECK_US for k in looks if k]
+        assert [t for _, t, _ in got] == want, topic
+    assert [m for m in server.sent if m[0] == "/diagnostics"] == \
+        [m for m in bag if m[0] == "/diagnostics"]
+    # a frozen wall clock: only the first look sends; at the end flush() sends the latest
+    # row of each topic and every diagnostic since
+    server = _Server()
+    feed = LiveFeed(server, clock=lambda: 5.0)
+    frozen = _a_run(feed)
+    assert {t for _, t, _ in server.sent} == {0}
+    feed.flush()
+    assert {t for topic, t, _ in server.sent if topic != "/diagnostics"} == {0, 2_000_000}
+    assert [m for m in server.sent if m[0] == "/diagnostics"] == \
+        [m for m in _bag_of(frozen) if m[0] == "/diagnostics"]
+
+
+def test_a_feed_without_subscribers_encodes_nothing_and_flush_sends_the_rest():
+    server = _Server(wanted=set())
+    feed = LiveFeed(server, clock=lambda: 5.0)
+    _a_run(feed)
+    assert server.sent == []
+    server.topics = {"/joy", "/pivot/truth"}  # a client subscribes after the last look
+    feed.flush()  # thinned: the latest row of each
+    assert [(topic, t) for topic, t, _ in server.sent] == \
+        [("/pivot/truth", 2_000_000), ("/joy", 2_000_000)]
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_the_servers_threads_leave_the_cpu_a_lockstep_run_pins():
+    """The tick thread and the firmware share one CPU (run/host.CpuPin): at its first
+    look from a pinned thread the feed moves the SDK's threads to the others."""
+    server = LiveServer(0)
+    try:
+        assert server.threads and server.cpus == set(os.sched_getaffinity(0))
+        cpu = min(server.cpus)
+        fake = _Server()
+        fake.cpus = server.cpus
+
+        def pinned_run() -> None:
+            os.sched_setaffinity(0, {cpu})
+            _a_run(LiveFeed(fake), seconds=0.1)
+
+        t = threading.Thread(target=pinned_run)
+        t.start()
+        t.join()
+        assert fake.kept_off == {cpu}
+        server.keep_off({cpu})
+        assert all(os.sched_getaffinity(tid) == server.cpus - {cpu} for tid in server.threads)
+        server.keep_off(server.cpus)  # nothing would be left: they stay where they are
+        assert all(os.sched_getaffinity(tid) == server.cpus - {cpu} for tid in server.threads)
+    finally:
+        server.stop()
 
 
 # --------------------------------------------------------------------------- sitl --live

@@ -5,12 +5,14 @@ types and CDR bytes as ``io/bag.py`` writes, ``ros2msg`` schemas) on a ``foxglov
 server on loopback. Message ``logTime`` = header stamp = firmware time, and the server
 broadcasts that time (the ``time`` capability), so a viewer's clock follows the run.
 
-The feed is a ``io.record.tapped`` callback: every row a RunRecord appends goes through
-``LiveFeed``, so the tick loops do not know about the view. With no clients subscribed
-nothing is encoded. Without ``--live-pace`` each topic is thinned to at most one message
-per ``MIN_INTERVAL_S`` of wall time (diagnostics are never thinned), so a lockstep run
-keeps its speed. The SDK queues per client and drops the oldest data for a slow client:
-``log()`` never blocks the run.
+The feed is a ``io.record.tapped`` callback (``LiveFeed``): a RunRecord calls it when a
+truth row reaches the time it asked for, and it reads what is new in the record's
+tables, so the tick loops do not know about the view and a tick costs one comparison.
+Without ``--live-pace`` a lockstep run keeps its speed: the feed looks once per 20 ms of
+run time and sends the latest row of each topic at most ~60 times a wall second
+(diagnostics are never thinned); with no clients subscribed nothing is encoded. The SDK
+queues per client and drops the oldest data for a slow client: ``log()`` never blocks
+the run.
 
 ``foxglove-sdk`` is the ``live`` extra; without it ``--live`` is a one-line RigError.
 """
@@ -19,11 +21,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import threading
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import LinkError, RigError
@@ -47,7 +50,9 @@ if TYPE_CHECKING:
     from typing_extensions import Self
 
 HOST = "127.0.0.1"  # loopback only
-MIN_INTERVAL_S = 0.01  # unpaced: at most 100 messages/s of each topic reach a viewer
+RATE_HZ = 60.0  # unpaced: at most ~60 messages/s of each topic reach a viewer
+CHECK_US = 20_000  # unpaced: the feed looks once per 20 ms of run time (a telemetry period)
+MIN_GAP_S = 1.0 / RATE_HZ
 EXTRA = "live"
 MISSING_SDK = (f"--live needs the foxglove-sdk package: install the rig's '{EXTRA}' extra "
                f"(pip install -e '.[{EXTRA}]')")
@@ -60,6 +65,21 @@ def sdk() -> Any:
     except ImportError:
         raise RigError(MISSING_SDK) from None
     return foxglove
+
+
+def _threads() -> set[int]:
+    """This process's thread ids (Linux); empty elsewhere."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+
+
+def _affinity(tid: int) -> set[int]:
+    try:
+        return set(os.sched_getaffinity(tid))
+    except (OSError, AttributeError):
+        return set()
 
 
 def _schema_text(msgtype: str) -> bytes:
@@ -89,17 +109,32 @@ class LiveServer:
         if services:
             caps.append(Capability.Services)
             kw |= {"services": services, "supported_encodings": ["cdr", "json"]}
+        before = _threads()
+        self.cpus = _affinity(0)  # what the server's threads may use (none pinned yet)
         try:
             self.server = fg.start_server(name="pivotrig", host=HOST, port=port,
                                           capabilities=caps, context=self.context, **kw)
         except RuntimeError as e:  # the SDK's FoxgloveError (bind failed, port in use)
             raise RigError(f"--live {port}: cannot serve on {HOST}:{port}: {e}") from None
+        self.threads = _threads() - before  # the SDK's runtime (tokio) threads
         self.port = self.server.port
         self.channels = {
             topic: fg.Channel(topic, message_encoding="cdr", context=self.context,
                               schema=fg.Schema(name=msgtype, encoding="ros2msg",
                                                data=_schema_text(msgtype)))
             for topic, msgtype in TOPICS.items()}
+
+    def keep_off(self, cpus: set[int]) -> None:
+        """Move the server's threads off these CPUs (a lockstep run's tick thread and
+        firmware share one, see run/host.CpuPin, which moves the report worker the same
+        way): a message they send then never preempts the exchange. No-op where not
+        allowed, or when nothing would be left."""
+        others = self.cpus - cpus
+        if not others or not cpus:
+            return
+        for tid in self.threads:
+            with suppress(OSError):
+                os.sched_setaffinity(tid, others)
 
     def wanted(self, topic: str) -> bool:
         """Has any client subscribed to the topic?"""
@@ -116,99 +151,171 @@ class LiveServer:
 
 
 class LiveFeed:
-    """record.Tap: each recorded row -> the server, thinned, paced with ``pace``."""
+    """record.Tap: what is new in a record -> the server.
 
-    def __init__(self, server: LiveServer, pace: float | None = None) -> None:
+    The record calls it at a truth row (once a tick) when due, with that row's time; it
+    reads the tables from where it last stopped. Unpaced (``thin``, a lockstep run at
+    full speed) it is due every ``CHECK_US`` of run time, and it sends the latest row of
+    each topic only if ``MIN_GAP_S`` (1 / RATE_HZ) of wall time has passed since it last
+    sent: a viewer gets at most ~RATE_HZ messages a second of each, however fast the run,
+    and the run pays one comparison a tick and a clock reading per check. Paced (``pace``
+    F) it is due at every truth row, holds the run at F x real time, and sends every new
+    row; so does a feed with ``thin=False`` (a real-time run), without holding.
+    /diagnostics (flag changes, STATUSTEXT, acks, in stamp order as the bag has them) is
+    never thinned: each send carries all of it since the last. Nothing is encoded for a
+    topic no client has subscribed to. Truth goes out only on the rows the bag keeps
+    (``truth[::stride]``, the stride from the telemetry rate as the writer computes it).
+    """
+
+    def __init__(self, server: LiveServer, pace: float | None = None, thin: bool = True,
+                 clock: Any = time.monotonic) -> None:
         self.server = server
         self.pace = pace
-        self.min_interval_s = 0.0 if pace else MIN_INTERVAL_S
-        self._last: dict[str, float] = dict.fromkeys((*TOPICS, "time"), float("-inf"))
-        self._flags: int | None = None
+        self.thin = thin and not pace
+        self.clock = clock
+        self._last_sent = float("-inf")  # wall time of the last thinned send
         self._t0_wall: float | None = None
         self._time_us = -1
+        self._record: RunRecord | None = None
+        self._at: dict[str, int] = {}  # table -> rows read so far
+        self._flags: int | None = None
 
-    def __call__(self, record: RunRecord, table: str, row: tuple[Any, ...]) -> None:
-        getattr(self, "_" + table)(record, row)
+    def __call__(self, record: RunRecord, t_us: int) -> int:
+        if self.pace:
+            self._wait(t_us)
+        if not self.thin:
+            self._send(record, every=True)
+            return t_us + 1
+        now = self.clock()
+        if now - self._last_sent >= MIN_GAP_S:  # (the diagnostics since the last send too)
+            self._last_sent = now
+            self._send(record, every=False)
+        return t_us + CHECK_US
 
-    def _due(self, topic: str, now: float) -> bool:
-        if now - self._last[topic] < self.min_interval_s or not self.server.wanted(topic):
-            return False
-        self._last[topic] = now
-        return True
+    def flush(self) -> None:
+        """What the last record holds that has not gone out (the run's end): the rest of
+        its rows, or thinned the latest of each."""
+        if self._record is not None:
+            self._send(self._record, every=not self.thin)
+
+    def _new(self, record: RunRecord, table: str, key: str = "") -> range:
+        """Rows of the table added since the last look under key (default: the table's
+        name). A table cleared or rewritten meanwhile (a real-time run's telemetry) is
+        read on from its end."""
+        key = key or table
+        hi = len(getattr(record, table))
+        lo = min(self._at.get(key, 0), hi)
+        self._at[key] = hi
+        return range(lo, hi)
+
+    def _send(self, record: RunRecord, every: bool) -> None:
+        """The new rows of every topic (every), or the latest of each."""
+        self._diagnostics(record)
+        wanted, pub = self.server.wanted, self.server.publish
+        tel = record.telemetry
+        new = self._new(record, "telemetry")
+        rows = [tel[i] for i in (new if every else new[-1:])]
+        for topic, k in (("/pivot/setpoint", 1), ("/pivot/estimate", 2)):
+            if wanted(topic):
+                for row in rows:
+                    pub(topic, row[0], encode_joint_state(row[0], PIVOT_NAMES, row[k]))
+        if wanted("/drive/command"):
+            for row in rows:
+                pub("/drive/command", row[0],
+                    encode_joint_state(row[0], DRIVE_NAMES, (), row[5]))
+        if rows:
+            self._time(rows[-1][0])
+        # the bag keeps truth[::stride], stride from the telemetry rate: serve the same rows
+        new = self._new(record, "truth")
+        if len(tel) >= 2:
+            stride = time_stride(tel.times(), record.truth.times())
+        else:  # no rate yet: only the first row is known to be kept, the rest stay new
+            new = range(new.start, min(new.stop, 1))
+            self._at["truth"], stride = new.stop, 1
+        if every:
+            kept = [i for i in new if i % stride == 0]
+        else:  # the latest kept row, if it is new
+            last = new.stop - 1 - (new.stop - 1) % stride
+            kept = [last] if new and last >= new.start else []
+        if kept and wanted("/pivot/truth"):
+            for i in kept:
+                t, angle, _rate = record.truth[i]
+                pub("/pivot/truth", t, encode_joint_state(t, PIVOT_NAMES, angle))
+        for table, topic, encode in (("odom", "/robot/odom", _odom_cdr),
+                                     ("joy", "/joy", _joy_cdr)):
+            new = self._new(record, table)
+            if new and wanted(topic):
+                rows_of = getattr(record, table)
+                for i in (new if every else new[-1:]):
+                    row = rows_of[i]
+                    pub(topic, row[0], encode(row))
+
+    def _diagnostics(self, record: RunRecord) -> None:
+        """Flag changes in the telemetry since the last look, STATUSTEXT and acks: never
+        thinned, in stamp order (flags first at one stamp, as the bag has them)."""
+        if record is not self._record:  # a fresh record: everything in it is new
+            self._record, self._at, self._flags = record, {}, None
+            # called from the run's tick thread: if the run pinned it, the server's
+            # threads go to the other CPUs
+            pinned = _affinity(0)
+            if pinned and pinned != self.server.cpus:
+                self.server.keep_off(pinned)
+        items: list[tuple[int, Any]] = []
+        tel = record.telemetry
+        new = self._new(record, "telemetry", "flags")
+        if new:
+            times, flags = tel.raw(0, new.start, new.stop), tel.raw(6, new.start, new.stop)
+            for t, f in zip(times, flags, strict=True):
+                if f != self._flags:
+                    self._flags = f
+                    items.append((t, flags_status(f)))
+        for i in self._new(record, "statustext"):
+            t, severity, text = record.statustext[i]
+            items.append((t, statustext_status(severity, text)))
+        for i in self._new(record, "acks"):
+            t, command, result = record.acks[i]
+            items.append((t, ack_status(command, result)))
+        if items and self.server.wanted("/diagnostics"):
+            items.sort(key=lambda item: item[0])
+            for t, status in items:
+                self.server.publish("/diagnostics", t, encode_diagnostics(t, [status]))
 
     def _time(self, t_us: int) -> None:
         if t_us > self._time_us:
             self._time_us = t_us
             self.server.broadcast_time(t_us)
 
-    def _diag(self, t_us: int, status: Any) -> None:
-        if self.server.wanted("/diagnostics"):
-            self.server.publish("/diagnostics", t_us, encode_diagnostics(t_us, [status]))
-
-    def _telemetry(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        t = row[0]
-        if len(record.telemetry) == 1:
-            self._flags = None  # a fresh record (a real-time run clears its warm-up)
-        if row[6] != self._flags:
-            self._flags = row[6]
-            self._diag(t, flags_status(row[6]))
-        now = time.monotonic()
-        pub = self.server.publish
-        if self._due("/pivot/setpoint", now):
-            pub("/pivot/setpoint", t, encode_joint_state(t, PIVOT_NAMES, row[1]))
-        if self._due("/pivot/estimate", now):
-            pub("/pivot/estimate", t, encode_joint_state(t, PIVOT_NAMES, row[2]))
-        if self._due("/drive/command", now):
-            pub("/drive/command", t, encode_joint_state(t, DRIVE_NAMES, (), row[5]))
-        if now - self._last["time"] >= self.min_interval_s:
-            self._last["time"] = now
-            self._time(t)
-
-    def _truth(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        t = row[0]
-        if self.pace:
-            self._wait(t)
-        # the bag keeps truth[::stride], stride from the telemetry rate: serve the same rows
-        i = len(record.truth) - 1
-        if i and (len(record.telemetry) < 2
-                  or i % time_stride(record.telemetry.times(), record.truth.times())):
-            return
-        if self._due("/pivot/truth", time.monotonic()):
-            self.server.publish("/pivot/truth", t, encode_joint_state(t, PIVOT_NAMES, row[1]))
-
     def _wait(self, t_us: int) -> None:
         """Hold the run at pace x real time (sim time t_us is due at t0 + t/pace)."""
-        now = time.monotonic()
+        now = self.clock()
         if self._t0_wall is None:
             self._t0_wall = now - t_us * 1e-6 / self.pace  # type: ignore[operator]
         ahead = self._t0_wall + t_us * 1e-6 / self.pace - now  # type: ignore[operator]
         if ahead > 0:
             time.sleep(ahead)
 
-    def _odom(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        if self._due("/robot/odom", time.monotonic()):
-            self.server.publish("/robot/odom", row[0], encode_odometry(*row))
 
-    def _joy(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        if self._due("/joy", time.monotonic()):
-            self.server.publish("/joy", row[0], encode_joy(row[0], row[1:]))
+def _odom_cdr(row: tuple[Any, ...]) -> bytes:
+    return encode_odometry(*row)
 
-    def _statustext(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        self._diag(row[0], statustext_status(row[1], row[2]))
 
-    def _acks(self, record: RunRecord, row: tuple[Any, ...]) -> None:
-        self._diag(row[0], ack_status(row[1], row[2]))
+def _joy_cdr(row: tuple[Any, ...]) -> bytes:
+    return encode_joy(row[0], row[1:])
 
 
 @contextmanager
-def serving(port: int, pace: float | None = None) -> Iterator[LiveServer]:
-    """For a command's whole run (run, replay): a LiveServer fed from every RunRecord."""
+def serving(port: int, pace: float | None = None, realtime: bool = False
+            ) -> Iterator[LiveServer]:
+    """For a command's whole run (run, replay): a LiveServer fed from every RunRecord;
+    thinned unless paced or realtime (a real-time run: every row, never held)."""
     server = LiveServer(port)
     print(f"pivotrig: live view on ws://{HOST}:{server.port} (Foxglove: Open connection, "
           "Foxglove WebSocket; layout docs/foxglove-layout.json)", flush=True)
+    feed = LiveFeed(server, pace, thin=not realtime)
     try:
-        with tapped(LiveFeed(server, pace)):
+        with tapped(feed):
             yield server
+        feed.flush()
     finally:
         server.stop()
 
@@ -254,14 +361,13 @@ class FirmwareView:
         self._acks: dict[int, tuple[int, int]] = {}  # command -> (answers so far, result)
         self.server = LiveServer(port, listener=self if drive else None,
                                  services=self._services() if drive else None)
-        self.feed = LiveFeed(self.server)
+        self.feed = LiveFeed(self.server, thin=False)  # real time: every row
         self.record = self._fresh_record()
         self._thread = threading.Thread(target=self._loop, name="live-firmware", daemon=True)
 
     def _fresh_record(self) -> RunRecord:
-        rec = RunRecord()
-        rec.tap = self.feed
-        return rec
+        with tapped(self.feed):
+            return RunRecord()
 
     def __enter__(self) -> Self:
         self._thread.start()
@@ -272,6 +378,7 @@ class FirmwareView:
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join(2.0)
+        self.feed.flush()
         self.server.stop()
 
     def _send(self, fn: Any, *args: Any) -> Any:

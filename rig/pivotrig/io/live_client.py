@@ -20,11 +20,13 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 class LiveClient:
     """A Foxglove WebSocket client on a thread: subscribes to every channel it is told of.
 
-    messages: [(topic, log_time_ns, payload)], times: [ns], server_info: the first JSON.
+    messages: [(topic, log_time_ns, payload)], times: [ns], server_info: the first JSON;
+    on_message(topic, log_time_ns, payload), if given, is called with each as it comes
+    (on the client's thread: what a viewer does with it, e.g. decode).
     """
 
     def __init__(self, port: int, connect_timeout: float = 30.0, subscribe: bool = True,
-                 host: str = HOST) -> None:
+                 host: str = HOST, on_message: Any = None) -> None:
         # the 'live' extra: optional, loaded only by a client
         from websockets.exceptions import ConnectionClosed
         from websockets.sync import client as websockets
@@ -33,6 +35,7 @@ class LiveClient:
         self.host = host
         self.port = port
         self.subscribe = subscribe
+        self.on_message = on_message
         self.messages: list[tuple[str, int, bytes]] = []
         self.times: list[int] = []
         self.server_info: dict = {}
@@ -73,7 +76,10 @@ class LiveClient:
                     self._on_text(json.loads(frame))
                 elif frame[0] == 0x01:  # message data: sub id u32, logTime u64, payload
                     sub, t_ns = struct.unpack_from("<IQ", frame, 1)
-                    self.messages.append((self._subs[sub], t_ns, bytes(frame[13:])))
+                    msg = (self._subs[sub], t_ns, bytes(frame[13:]))
+                    self.messages.append(msg)
+                    if self.on_message is not None:
+                        self.on_message(*msg)
                 elif frame[0] == 0x02:  # time: u64
                     self.times.append(struct.unpack_from("<Q", frame, 1)[0])
                 elif frame[0] == 0x03:  # service call response

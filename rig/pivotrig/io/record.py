@@ -145,14 +145,19 @@ class Table:
         return arr.reshape(self._n, w) if w else arr
 
 
-# A callback per recorded row, tap(record, table, row): what a live view feeds on.
-Tap = Callable[["RunRecord", str, tuple[Any, ...]], None]
+# What a live view feeds on: tap(record, time_us) -> the next due time, called by a
+# RunRecord when a truth row (once a tick) reaches record.tap_due_us. It reads what is new
+# in the record's tables itself, so a tick costs one integer comparison, with or without.
+Tap = Callable[["RunRecord", int], int]
 _tap: Tap | None = None
+NEVER_US = 1 << 62  # tap_due_us of a record without a tap
 
 
 @contextmanager
 def tapped(tap: Tap) -> Iterator[None]:
-    """Every RunRecord created inside calls ``tap`` after each row it appends."""
+    """Every RunRecord created inside calls ``tap(record, time_us)`` when a truth row of
+    time_us reaches its ``tap_due_us`` (0 at first), and takes the returned time as the
+    next one."""
     global _tap
     prev, _tap = _tap, tap
     try:
@@ -166,6 +171,7 @@ class RunRecord:
 
     def __init__(self, metadata: dict[str, Any] | None = None) -> None:
         self.tap = _tap
+        self.tap_due_us = 0 if _tap is not None else NEVER_US
         self.telemetry = Table(_COLUMNS["telemetry"])
         self.truth = Table(_COLUMNS["truth"])
         self.odom = Table(_COLUMNS["odom"])
@@ -186,8 +192,6 @@ class RunRecord:
         row = (time_us, setpoint, estimate, pot_counts, steer, drive, flags, mode, orientation,
                reject_count, lft, steering)
         self.telemetry.append(row)
-        if self.tap is not None:
-            self.tap(self, "telemetry", row)
 
     def add_truth(self, time_us: int, angle_rad: Sequence[float],
                   rate_rads: Sequence[float]) -> None:
@@ -200,33 +204,25 @@ class RunRecord:
         add_angle(angle_rad)
         add_rate(rate_rads)
         self.truth._n += 1
-        if self.tap is not None:
-            self.tap(self, "truth", (time_us, tuple(angle_rad), tuple(rate_rads)))
+        if time_us >= self.tap_due_us:
+            self.tap_due_us = self.tap(self, time_us)  # type: ignore[misc]
 
     def add_odom(self, time_us: int, x: float, y: float, yaw: float, vx: float, vy: float,
                  wz: float) -> None:
         row = (time_us, x, y, yaw, vx, vy, wz)
         self.odom.append(row)
-        if self.tap is not None:
-            self.tap(self, "odom", row)
 
     def add_joy(self, time_us: int, x: float, y: float, r: float) -> None:
         row = (time_us, x, y, r)
         self.joy.append(row)
-        if self.tap is not None:
-            self.tap(self, "joy", row)
 
     def add_statustext(self, time_us: int, severity: int, text: str) -> None:
         row = (time_us, severity, text)
         self.statustext.append(row)
-        if self.tap is not None:
-            self.tap(self, "statustext", row)
 
     def add_ack(self, time_us: int, command: int, result: int) -> None:
         row = (time_us, command, result)
         self.acks.append(row)
-        if self.tap is not None:
-            self.tap(self, "acks", row)
 
     def arrays(self) -> Arrays:
         """{table: {column: array}}; 4-vectors are (N, 4); every table also has t_s."""
