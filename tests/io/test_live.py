@@ -631,6 +631,9 @@ def _call_services(client: LiveClient) -> None:
     (["--live-pace", "2"], "--live-pace needs --live"),
     (["--live", "8765", "--live-pace", "0"], "--live-pace 0: expected a factor > 0"),
     (["--live", "70000"], "--live 70000: expected a TCP port 0..65535"),
+    (["--realtime", "--live", "8765", "--live-pace", "1"],
+     "--live-pace: a real-time run already goes at 1 x real time (the pace is for lockstep "
+     "runs)"),
 ])
 def test_bad_live_flags_are_one_line_exit_2(tmp_path, flags, says):
     r = subprocess.run(PIVOTRIG + ["run", str(SCENARIO), "--out", str(tmp_path / "o"), *flags],
