@@ -20,6 +20,7 @@ from pivotrig.io.cdr import (
     ODOMETRY,
     PIVOT_NAMES,
     TYPESTORE,
+    encode_diagnostics,
     encode_joint_state,
     encode_joy,
     encode_odometry,
@@ -94,6 +95,29 @@ def test_odometry_bytes_equal_rosbags(frame_id: str, child: str) -> None:
     args = (12_345, 1.5, -2.25, 0.7, 3.0, -0.5, 1.25)
     got = encode_odometry(*args, frame_id=frame_id, child_frame_id=child)
     assert got == reference(odometry(*args, frame_id, child), ODOMETRY)
+
+
+@pytest.mark.parametrize(("t_us", "statuses", "hardware_id"), [
+    (0, [], "pivot_firmware"),
+    (1_500_000, [(1, "pivot_firmware/statustext", "pot 2 fault", {"severity": "4"})],
+     "pivot_firmware"),
+    (7, [(0, "a", "", {}), (2, "bb", "ccc", {"k": "v", "key2": "value 2"}),
+         (3, "flags", "stall, arc", {"flags": 17})], "x"),  # strings ending off alignment
+    (2_000_000_000_123, [(0, "ünï", "cödé", {"ä": "ß"})], ""),  # UTF-8, bytes not chars
+])
+def test_diagnostics_bytes_equal_rosbags(t_us: int, statuses: list, hardware_id: str) -> None:
+    kv, status = T["diagnostic_msgs/msg/KeyValue"], T["diagnostic_msgs/msg/DiagnosticStatus"]
+    msg = T[DIAGNOSTIC_ARRAY](header=header(t_us), status=[
+        status(level=level, name=name, message=message, hardware_id=hardware_id,
+               values=[kv(key=str(k), value=str(v)) for k, v in values.items()])
+        for level, name, message, values in statuses])
+    got = encode_diagnostics(t_us, statuses, hardware_id)
+    assert got == reference(msg, DIAGNOSTIC_ARRAY)
+
+
+def test_a_diagnostic_level_outside_a_byte_is_refused() -> None:
+    with pytest.raises(ValueError):
+        encode_diagnostics(0, [(256, "a", "b", {})])
 
 
 # --------------------------------------------------------------------------- round trip

@@ -177,18 +177,41 @@ def encode_odometry(t_us: int, x: float, y: float, yaw: float, vx: float, vy: fl
 
 def encode_diagnostics(t_us: int, statuses: Iterable[tuple[int, str, str, Mapping[str, str]]],
                        hardware_id: str = HARDWARE_ID) -> bytes:
-    """diagnostic_msgs/msg/DiagnosticArray via rosbags (rare messages, not hot)."""
-    t = TYPESTORE.types
+    """diagnostic_msgs/msg/DiagnosticArray as CDR bytes, packed piece by piece (its strings
+    vary, so no precompiled shape). rosbags' serialiser did it in ~20 us a message, but its
+    first call generated the code for five nested types (~22 ms), which a live view paid
+    inside the run."""
     sec, nsec = _stamp(t_us)
-    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec,
-                                      nanosec=nsec), frame_id="")
-    kv = t["diagnostic_msgs/msg/KeyValue"]
-    status = [t["diagnostic_msgs/msg/DiagnosticStatus"](
-        level=int(level), name=name, message=message, hardware_id=hardware_id,
-        values=[kv(key=str(k), value=str(v)) for k, v in values.items()])
-        for level, name, message, values in statuses]
-    msg = t[DIAGNOSTIC_ARRAY](header=header, status=status)
-    return bytes(TYPESTORE.serialize_cdr(msg, DIAGNOSTIC_ARRAY))
+    out = bytearray(_ENCAPSULATION)
+    out += _TIME.pack(sec, nsec)
+    _put_string(out, "")  # header.frame_id
+    statuses = list(statuses)
+    _put_u32(out, len(statuses))
+    for level, name, message, values in statuses:
+        out.append(int(level))  # byte: no alignment; outside 0..255 is a ValueError
+        for text in (name, message, hardware_id):
+            _put_string(out, text)
+        _put_u32(out, len(values))
+        for key, value in values.items():
+            _put_string(out, str(key))
+            _put_string(out, str(value))
+    return bytes(out)
+
+
+_TIME = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+def _put_u32(out: bytearray, v: int) -> None:
+    out += bytes(-(len(out) - 4) % 4)  # aligned relative to the payload (after the header)
+    out += _U32.pack(v)
+
+
+def _put_string(out: bytearray, text: str) -> None:
+    b = text.encode()
+    _put_u32(out, len(b) + 1)
+    out += b
+    out.append(0)
 
 
 # --------------------------------------------------------------------------- decoders
