@@ -53,7 +53,10 @@ class LiveClient:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                ws = self._websockets.connect(f"ws://{self.host}:{self.port}",
+                # a refused TCP connect costs microseconds, a refused websockets.connect
+                # ~1.5 ms of CPU: a client waiting for a run to serve polls with the former
+                sock = socket.create_connection((self.host, self.port), timeout=2)
+                ws = self._websockets.connect(f"ws://{self.host}:{self.port}", sock=sock,
                                               subprotocols=[SUBPROTOCOL], open_timeout=2,
                                               max_size=None)
                 return ws.__enter__()  # what `with connect(...)` does; closed in close()
