@@ -121,8 +121,9 @@ def live_view(args: argparse.Namespace) -> AbstractContextManager[Any]:
     without --live."""
     if getattr(args, "live", None) is None:
         return nullcontext()
-    # start-up: only --live loads the view (and the SDK)
-    from pivotrig.io.live import serving
+    with timing.phase("live"):
+        # start-up: only --live loads the view (and the SDK)
+        from pivotrig.io.live import serving
 
     return serving(args.live, getattr(args, "live_pace", None), realtime=_is_realtime(args))
 

@@ -29,6 +29,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from typing import TYPE_CHECKING, Any
 
+from pivotrig import timing
 from pivotrig.errors import LinkError, RigError
 from pivotrig.io.bag import TOPICS, ack_status, flags_status, statustext_status, time_stride
 from pivotrig.io.cdr import (
@@ -308,7 +309,8 @@ def serving(port: int, pace: float | None = None, realtime: bool = False
             ) -> Iterator[LiveServer]:
     """For a command's whole run (run, replay): a LiveServer fed from every RunRecord;
     thinned unless paced or realtime (a real-time run: every row, never held)."""
-    server = LiveServer(port)
+    with timing.phase("live"):
+        server = LiveServer(port)
     print(f"pivotrig: live view on ws://{HOST}:{server.port} (Foxglove: Open connection, "
           "Foxglove WebSocket; layout docs/foxglove-layout.json)", flush=True)
     feed = LiveFeed(server, pace, thin=not realtime)
