@@ -69,3 +69,58 @@ def test_a_value_that_does_not_fit_is_refused() -> None:
         RunRecord().add_truth(0, (1.0, 2.0, 3.0), (0.0,) * 4)
     with pytest.raises(ValueError, match="expected 4 values, got 2"):
         Table(_COLUMNS["truth"]).append((0, (1.0, 2.0), (0.0,) * 4))
+
+
+def test_arrays_lend_the_columns_and_later_rows_go_to_a_copy() -> None:
+    """arrays() hands out the stored columns themselves (read-only, no second copy of a
+    long run); a row appended afterwards lands in a copy, and the arrays keep what they
+    saw."""
+    rec = _filled()
+    a = rec.arrays()
+    sp, angle = a["telemetry"]["setpoint"], a["truth"]["angle"]
+    assert not sp.flags.writeable and not sp.flags.owndata
+    with pytest.raises(ValueError):
+        sp[0, 0] = 1.0
+    rec.add_telemetry(100_000, (9.0,) * 4, (0.0,) * 4, (1,) * 4, (0.0,) * 4, (0.0,) * 4, 0, 1,
+                      1, (0,) * 4)
+    rec.add_truth(25_000, [7.0] * 4, [0.0] * 4)
+    rec.add_truth(30_000, [8.0] * 4, [0.0] * 4)
+    assert sp.shape == (5, 4) and angle.shape == (5, 4) and angle[-1].tolist() == [
+        0.04, 2.0, -3.0, 4.5]
+    assert len(rec.telemetry) == 6 and rec.telemetry[-1][1] == (9.0,) * 4
+    assert [r[1][0] for r in rec.truth] == [0.0, 0.01, 0.02, 0.03, 0.04, 7.0, 8.0]
+    b = rec.arrays()
+    assert b["truth"]["angle"][:5].tolist() == angle.tolist() and len(b["truth"]["t_s"]) == 7
+
+
+def test_frames_are_kept_in_a_file_and_read_back_in_order() -> None:
+    """record.mavlink (run.tlog's frames) holds nothing in memory but its count: frames
+    come back as appended, also while more are written, across read blocks."""
+    import tracemalloc
+
+    from pivotrig.io import record as record_mod
+
+    rec = RunRecord()
+    assert len(rec.mavlink) == 0 and list(rec.mavlink) == []
+    frames = [(n * 1000 - 5, bytes([n % 256]) * (n % 300)) for n in range(4000)]
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for f in frames[:3000]:
+            rec.mavlink.append(f)
+        held = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert held < 20_000  # the frames themselves are ~450 kB
+    it = iter(rec.mavlink)
+    assert next(it) == frames[0]
+    for f in frames[3000:]:
+        rec.mavlink.append(f)  # an open reader sees the frames of when it started
+    assert [frames[0], *it] == frames[:3000]
+    old = record_mod._READ_BYTES
+    record_mod._READ_BYTES = 97  # frames cut across reads
+    try:
+        assert list(rec.mavlink) == frames and len(rec.mavlink) == 4000
+    finally:
+        record_mod._READ_BYTES = old
+    rec.mavlink.close()

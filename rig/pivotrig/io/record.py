@@ -16,11 +16,16 @@ values. Row layouts (4-vectors are sequences in wheel order 1..4):
 - acks: (time_us, command, result)
 
 ``mavlink`` holds every MAVLink frame both ways as (time_us, bytes), the run's
-``run.tlog`` (not a table: written as it is).
+``run.tlog`` (not a table: written as it is). It is a :class:`FrameLog`, kept in a
+temporary file as the run goes, not in memory: ~100 frames a simulated second at ~160
+bytes of Python objects each were a third of a long session's record.
 """
 
 from __future__ import annotations
 
+import os
+import struct
+import tempfile
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -72,6 +77,20 @@ class Table:
 
     def append(self, row: Sequence[Any]) -> None:
         try:
+            self._append(row)
+        except BufferError:  # a column is lent to numpy (column()): go on in a copy
+            self._unlend()
+            self._append(row)
+
+    def _unlend(self) -> None:
+        """Every column replaced by a copy of itself, cut back to the rows counted: the
+        arrays column() lent out keep the old ones (an array.array lent as a buffer
+        cannot grow)."""
+        self._cols = [col[:] for col in self._cols]
+        self._truncate()
+
+    def _append(self, row: Sequence[Any]) -> None:
+        try:
             for col, w, v in zip(self._cols, self._widths, row, strict=True):
                 if w:
                     if len(v) != w:
@@ -79,12 +98,15 @@ class Table:
                     col.extend(v)
                 else:
                     col.append(v)
-        except (TypeError, ValueError, OverflowError):
-            # the row goes in whole or not at all
-            for col, w in zip(self._cols, self._widths, strict=True):
-                del col[self._n * max(w, 1):]
+        except (TypeError, ValueError, OverflowError, BufferError):
+            self._truncate()  # the row goes in whole or not at all
             raise
         self._n += 1
+
+    def _truncate(self) -> None:
+        """Every column cut back to the rows counted (what a failed append left)."""
+        for col, w in zip(self._cols, self._widths, strict=True):
+            del col[self._n * max(w, 1):]
 
     def __len__(self) -> int:
         return self._n
@@ -134,15 +156,73 @@ class Table:
         return self._cols[k][lo * w:hi * w]
 
     def column(self, k: int) -> np.ndarray:
-        """Column k as a fresh numpy array, (N,) or (N, width)."""
+        """Column k as a numpy array, (N,) or (N, width): numeric columns are read-only
+        views of the stored values (no copy: a long session's report would otherwise hold
+        its record twice), object columns a fresh array. Rows appended later go to a copy
+        of the columns (see append); the view keeps the rows it saw."""
         _, w, dtype = self.columns[k]
         col = self._cols[k]
         if dtype is object:
             arr = np.empty(len(col), dtype=object)
             arr[:] = col
+        elif len(col):
+            arr = np.frombuffer(col, dtype=dtype)
+            arr.flags.writeable = False
         else:
-            arr = np.frombuffer(col, dtype=dtype).copy() if len(col) else np.zeros(0, dtype)
+            arr = np.zeros(0, dtype)
         return arr.reshape(self._n, w) if w else arr
+
+
+_READ_BYTES = 1 << 20
+
+
+class FrameLog:
+    """MAVLink frames (time_us, bytes) in the order appended, kept in an anonymous
+    temporary file (opened at the first frame, deleted when closed or collected):
+    ``append`` writes, iterating reads them back, ``len`` counts them."""
+
+    _HEAD = struct.Struct("<qI")  # time_us, length of the frame
+
+    def __init__(self) -> None:
+        self._file: Any = None
+        self._n = 0
+
+    def append(self, frame: tuple[int, bytes]) -> None:
+        t_us, data = frame
+        if self._file is None:
+            self._file = tempfile.TemporaryFile(prefix="pivotrig-frames-")
+        self._file.write(self._HEAD.pack(t_us, len(data)) + data)
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator[tuple[int, bytes]]:
+        """The frames appended so far (os.pread: the writer's position stays)."""
+        f = self._file
+        if f is None:
+            return
+        f.flush()
+        fd, end, pos = f.fileno(), f.tell(), 0
+        unpack, size = self._HEAD.unpack_from, self._HEAD.size
+        buf, i = b"", 0
+        while True:
+            avail = len(buf) - i
+            if avail >= size:
+                t_us, n = unpack(buf, i)
+                if avail >= size + n:
+                    yield t_us, buf[i + size:i + size + n]
+                    i += size + n
+                    continue
+            if pos >= end:
+                return
+            block = os.pread(fd, min(_READ_BYTES, end - pos), pos)
+            pos += len(block)
+            buf, i = buf[i:] + block, 0
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
 
 
 # A callback per recorded row, tap(record, table, row): what a live view feeds on.
@@ -172,7 +252,7 @@ class RunRecord:
         self.joy = Table(_COLUMNS["joy"])
         self.statustext: list[tuple[Any, ...]] = []
         self.acks: list[tuple[Any, ...]] = []
-        self.mavlink: list[tuple[int, bytes]] = []  # MAVLink frames both ways -> run.tlog
+        self.mavlink = FrameLog()  # MAVLink frames both ways -> run.tlog
         # add_truth, 200 times a simulated second: the columns' appends bound once
         cols = self.truth._cols
         self._truth_add = (cols[0].append, cols[1].extend, cols[2].extend)
@@ -196,9 +276,18 @@ class RunRecord:
             raise ValueError(f"truth: expected 4 angles and 4 rates, got {len(angle_rad)} "
                              f"and {len(rate_rads)}")
         add_t, add_angle, add_rate = self._truth_add
-        add_t(time_us)
-        add_angle(angle_rad)
-        add_rate(rate_rads)
+        try:
+            add_t(time_us)
+            add_angle(angle_rad)
+            add_rate(rate_rads)
+        except BufferError:  # the columns are lent to numpy (arrays()): go on in a copy
+            self.truth._unlend()
+            cols = self.truth._cols
+            self._truth_add = add_t, add_angle, add_rate = (cols[0].append, cols[1].extend,
+                                                            cols[2].extend)
+            add_t(time_us)
+            add_angle(angle_rad)
+            add_rate(rate_rads)
         self.truth._n += 1
         if self.tap is not None:
             self.tap(self, "truth", (time_us, tuple(angle_rad), tuple(rate_rads)))
