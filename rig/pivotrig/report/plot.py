@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -24,29 +25,50 @@ _WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front
 # memory does not grow with the session. The shipped scenarios and sessions are shorter:
 # their plots are drawn from every sample, as before.
 MAX_LINE_POINTS = 40_000
+# An envelope's runs: a time panel of report.png is ~440 pixels wide, so each pixel
+# column still gets the lowest and the highest sample of its stretch (~4 runs each).
+ENVELOPE_RUNS = 2048
+_BLOCK_RUNS = 256  # runs worked out at a time: an envelope's temporaries stay small
 
 
-def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """(t, y) as they are when short enough, else its min/max envelope: the samples split
-    into max_points / 2 runs of consecutive ones, each kept as its lowest and its highest
-    sample (in time order), plus the first and the last; NaNs (gaps) count as neither."""
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS,
+             f: Callable[[np.ndarray], np.ndarray] | None = None,
+             runs: int = ENVELOPE_RUNS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, f(y)) as they are when short enough (f: an elementwise map, e.g. np.degrees;
+    none: y itself), else its min/max envelope: the samples split into ``runs`` runs of
+    consecutive ones, each kept as its lowest and its highest sample (in time order),
+    plus the first and the last; NaNs count as neither, but a run with a gap (NaN) keeps
+    its first NaN too, so that the line still breaks there. The long case reads y a
+    block of runs at a time (f applied to that block only), so it needs no copy of the
+    whole line."""
     n = len(y)
     if n <= max_points:
-        return t, y
-    size = -(-n // (max_points // 2))  # samples per run
-    rows = -(-n // size)
-    vals = np.asarray(y, dtype=float)
-    lo = np.full(rows * size, np.inf)
-    hi = np.full(rows * size, -np.inf)
-    lo[:n] = np.where(np.isnan(vals), np.inf, vals)
-    hi[:n] = np.where(np.isnan(vals), -np.inf, vals)
-    base = np.arange(rows) * size
-    i_lo = base + np.argmin(lo.reshape(rows, size), axis=1)
-    i_hi = base + np.argmax(hi.reshape(rows, size), axis=1)
-    keep = np.unique(np.concatenate(([0, n - 1], np.minimum(i_lo, n - 1),
-                                     np.minimum(i_hi, n - 1))))
-    return t[keep], y[keep]
+        return t, (y if f is None else f(y))
+    size = -(-n // runs)  # samples per run
+    keep = [np.array([0, n - 1])]
+    for a in range(0, n, size * _BLOCK_RUNS):
+        seg = np.asarray(y[a:a + size * _BLOCK_RUNS], dtype=float)
+        if f is not None:
+            seg = f(seg)
+        m = len(seg)
+        rows = -(-m // size)
+        nan = np.isnan(seg)
+        lo = np.full(rows * size, np.inf)
+        hi = np.full(rows * size, -np.inf)
+        lo[:m] = np.where(nan, np.inf, seg)
+        hi[:m] = np.where(nan, -np.inf, seg)
+        base = a + np.arange(rows) * size
+        keep.append(np.minimum(base + np.argmin(lo.reshape(rows, size), axis=1), n - 1))
+        keep.append(np.minimum(base + np.argmax(hi.reshape(rows, size), axis=1), n - 1))
+        if nan.any():  # a run with a gap keeps its first NaN: the line breaks there
+            gaps = np.zeros(rows * size, dtype=bool)
+            gaps[:m] = nan
+            gaps2 = gaps.reshape(rows, size)
+            has = gaps2.any(axis=1)
+            keep.append((base + np.argmax(gaps2, axis=1))[has])
+    idx = np.unique(np.concatenate(keep))
+    ys = y[idx]
+    return t[idx], (ys if f is None else f(ys))
 
 
 def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
@@ -68,16 +90,16 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
         ax = fig.add_subplot(grid[row, col])
         k = wheel - 1
         if len(filt["t_s"]):
-            ax.plot(*envelope(filt["t_s"], np.degrees(filt["raw"][:, k])), lw=0.5,
+            ax.plot(*envelope(filt["t_s"], filt["raw"][:, k], f=np.degrees), lw=0.5,
                     color="0.7", label="raw pot", zorder=1)
-        ax.plot(*envelope(truth["t_s"], np.degrees(truth["angle"][:, k])), lw=1.0,
+        ax.plot(*envelope(truth["t_s"], truth["angle"][:, k], f=np.degrees), lw=1.0,
                 label="truth")
-        ax.step(*envelope(tel["t_s"], np.degrees(tel["setpoint"][:, k])), where="post",
+        ax.step(*envelope(tel["t_s"], tel["setpoint"][:, k], f=np.degrees), where="post",
                 lw=1.0, label="setpoint")
-        ax.plot(*envelope(tel["t_s"], np.degrees(tel["estimate"][:, k])), lw=0.8, ls="--",
+        ax.plot(*envelope(tel["t_s"], tel["estimate"][:, k], f=np.degrees), lw=0.8, ls="--",
                 label="estimate")
         if len(filt["t_s"]) and not bool(filt.get("rig_skipped", False)):
-            ax.plot(*envelope(filt["t_s"], np.degrees(filt["rig"][:, k])), lw=0.8, ls=":",
+            ax.plot(*envelope(filt["t_s"], filt["rig"][:, k], f=np.degrees), lw=0.8, ls=":",
                     label="rig estimate (filterpy)")
         for lim in (-135.0, 135.0):
             ax.axhline(lim, color="red", lw=0.6, ls=":")
