@@ -99,8 +99,11 @@ class _Run:
         idx = np.maximum(idx, 0)
         period = float(np.median(np.diff(self.tel_t))) if len(self.tel_t) > 1 else math.inf
         self.valid &= (self.t - self.tel_t[idx]) <= 2.5 * period
-        self.sp_at = self.sp[idx]
-        self.err = self.truth - self.sp_at
+        self.idx = idx  # per truth sample: the telemetry sample held there
+        # truth - setpoint held: the held setpoints' array turned into the errors (the
+        # same subtraction, no second (N, 4) array at the truth rate)
+        self.err = self.sp[idx]
+        np.subtract(self.truth, self.err, out=self.err)
         self.flags_at = self.flags[idx]
         self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
         self.guard_s = guard_s
@@ -291,7 +294,7 @@ def check_steady_error(run: _Run, limit: float) -> list[Verdict]:
         worst = max(worst, (err, k + 1, t))
         if err > limit:
             failures.append(f"wheel {k + 1}: |truth - setpoint| {err:.2f}° > {limit:g}° once "
-                            f"settled, at t={t:.3f} s (setpoint {run.sp_at[j, k]:.1f}°, "
+                            f"settled, at t={t:.3f} s (setpoint {run.sp[run.idx[j], k]:.1f}°, "
                             f"truth {run.truth[j, k]:.1f}°)")
     if failures:
         return [_verdict(name, False, _listed(failures))]
