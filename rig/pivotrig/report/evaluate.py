@@ -104,7 +104,6 @@ class _Run:
         # same subtraction, no second (N, 4) array at the truth rate)
         self.err = self.sp[idx]
         np.subtract(self.truth, self.err, out=self.err)
-        self.flags_at = self.flags[idx]
         self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
         self.guard_s = guard_s
         self.guard = guard_s + (period if math.isfinite(period) else 0.0)
@@ -114,7 +113,7 @@ class _Run:
 
     def usable(self, k: int) -> np.ndarray:
         """Truth samples of wheel k that can be judged against the setpoint."""
-        return self.valid & ((self.flags_at & _wheel_fault_bits(k)) == 0)
+        return self.valid & ((self.flags & _wheel_fault_bits(k)) == 0)[self.idx]
 
     def _steps(self, k: int) -> list[Step]:
         sp, t, bits = self.sp[:, k], self.tel_t, _wheel_fault_bits(k)

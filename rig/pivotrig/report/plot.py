@@ -31,7 +31,7 @@ ENVELOPE_RUNS = 2048
 _BLOCK_RUNS = 256  # runs worked out at a time: an envelope's temporaries stay small
 
 
-def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS,
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int | None = None,
              f: Callable[[np.ndarray], np.ndarray] | None = None,
              runs: int = ENVELOPE_RUNS) -> tuple[np.ndarray, np.ndarray]:
     """(t, f(y)) as they are when short enough (f: an elementwise map, e.g. np.degrees;
@@ -40,9 +40,9 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS,
     plus the first and the last; NaNs count as neither, but a run with a gap (NaN) keeps
     its first NaN too, so that the line still breaks there. The long case reads y a
     block of runs at a time (f applied to that block only), so it needs no copy of the
-    whole line."""
+    whole line. max_points: MAX_LINE_POINTS unless given."""
     n = len(y)
-    if n <= max_points:
+    if n <= (MAX_LINE_POINTS if max_points is None else max_points):
         return t, (y if f is None else f(y))
     size = -(-n // runs)  # samples per run
     keep = [np.array([0, n - 1])]
@@ -133,6 +133,15 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
     ax.grid(True, lw=0.3)
     fig.suptitle(title)
     fig.savefig(path_png)
+    release(fig)
+
+
+def release(fig: Any) -> None:
+    """Drop a saved figure's axes and lines now. A figure is a web of reference cycles
+    that only the cycle collector frees, and a replay pauses that collector until its
+    outputs are written (run/host.gc_paused): its ~30 MB of line data and paths would
+    otherwise stay through the bag, the report and the comparison."""
+    fig.clear()
 
 
 
@@ -211,6 +220,7 @@ def plot_comparison(base: dict[str, Any], new: dict[str, Any], cmp: dict[str, An
         ax.legend(fontsize=7, ncol=2)
     fig.suptitle(f"{cmp['verdict']}: replay (red) vs baseline (grey)")
     fig.savefig(path_png)
+    release(fig)
     return True
 
 

@@ -1,0 +1,89 @@
+"""write_outputs' memory: what a report needs beyond the record it reads."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+from pathlib import Path
+
+import pytest
+
+from pivotrig.io.record import RunRecord, RunResult
+from pivotrig.io.scenario import parse_scenario
+from pivotrig.report import evaluate, plot
+from pivotrig.report.outputs import write_outputs
+
+SCENARIO = parse_scenario({"name": "long", "duration_s": 60.0, "expect": {
+    "max_abs_angle_deg": 135.0, "settle": {"tol_deg": 2.0, "within_s": 0.5},
+    "steady_error_deg": 2.0}}, "long.yaml")
+
+
+def _record(minutes: float) -> RunRecord:
+    """A lockstep run's tables at its rates (truth 200 Hz; telemetry, odometry, joystick
+    and two MAVLink frames 50 Hz): every wheel steps by 30° each 2 s, truth follows."""
+    rec = RunRecord({"firmware_params": {}})
+    truth = [0.0] * 4
+    sp = (0.0,) * 4
+    for n in range(round(minutes * 60 * 200)):
+        t_us = n * 5000
+        if n % 4 == 0:
+            a = math.radians(30.0 * ((n // 400) % 5 - 2))
+            sp = (a, -a, a, -a)
+            rec.add_joy(t_us, 0.1, 0.5, 0.0)
+            rec.add_telemetry(t_us, sp, tuple(truth), (512,) * 4, (0.1,) * 4, (0.5,) * 4, 0,
+                              1, 1, (0,) * 4, 1, 0)
+            rec.add_odom(t_us, 1e-3 * n, 0.0, 0.0, 0.1, 0.0, 0.0)
+            rec.mavlink.append((t_us, bytes(60)))
+            rec.mavlink.append((t_us, bytes(30)))
+        rec.add_truth(t_us, truth, (0.0,) * 4)
+        truth = [g + (x - g) * 0.9 for x, g in zip(truth, sp, strict=True)]
+    return rec
+
+
+def _outputs_peak(minutes: float, out: Path) -> int:
+    """Peak bytes write_outputs allocates (tracemalloc) over a record of that length."""
+    rec = _record(minutes)
+    tracemalloc.start()
+    try:
+        rep = write_outputs(out, RunResult(rec), lambda a: evaluate.evaluate(SCENARIO, a),
+                            "long")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert rep["passed"], rep["expectations"]
+    assert (out / "bag" / "metadata.yaml").exists() and (out / "report.png").exists()
+    return peak
+
+
+def test_report_memory_per_simulated_minute_is_bounded(tmp_path, monkeypatch):
+    """Bag, run.tlog, plot and report of a 2-minute record take at most ~1.5 MB more per
+    simulated minute than those of a half-minute one: the report reads the record's columns
+    in place (no copy), the bag and the tlog stream, the plot's lines are bounded
+    envelopes; what is left is the report's truth-rate arrays (the errors, the truth in
+    degrees: ~0.9 MB a minute). Session 6's code took ~4 MB a minute (a second copy of
+    the record, whole-line plot temporaries), a 2-hour replay ~0.5 GB on top of its record."""
+    monkeypatch.setenv("PIVOTRIG_REPORT_WORKER", "0")  # everything in this process
+    # every line an envelope at both lengths (as in a session longer than ~15 minutes;
+    # shorter lines are drawn from every sample, so their plot grows up to that)
+    monkeypatch.setattr(plot, "MAX_LINE_POINTS", 1000)
+    _outputs_peak(0.1, tmp_path / "warm")  # lazy imports (matplotlib, rosbags) first
+    short, long = (_outputs_peak(m, tmp_path / f"m{m}") for m in (0.5, 2))
+    per_minute = (long - short) / 1.5
+    print(f"{short / 2**20:.2f} MB, {long / 2**20:.2f} MB: {per_minute / 2**20:.2f} MB/min")
+    assert per_minute <= 1.5 * 2**20, f"{per_minute / 2**20:.2f} MB per simulated minute"
+
+
+@pytest.mark.parametrize("minutes", [0.5])
+def test_the_record_keeps_its_tables_compact(minutes):
+    """The record's own growth: 8 bytes a number in its tables, nothing per MAVLink frame
+    (run.tlog's frames are in a temporary file)."""
+    tracemalloc.start()
+    try:
+        rec = _record(minutes)
+        held = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    numbers = sum(len(getattr(rec, t)) * n for t, n in (("telemetry", 31), ("truth", 9),
+                                                         ("odom", 7), ("joy", 4)))
+    assert len(rec.mavlink) == 2 * len(rec.telemetry)
+    assert held <= 8 * numbers * 1.1 + 50_000, (held, 8 * numbers)
