@@ -17,6 +17,7 @@ import socket
 import struct
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -41,11 +42,17 @@ def _crc8_table() -> bytes:
 CRC8_TABLE = _crc8_table()
 
 
-def crc8(data: bytes | bytearray | memoryview) -> int:
+def _crc8_py(data: bytes | bytearray | memoryview) -> int:
     crc = 0
     for b in data:
         crc = CRC8_TABLE[crc ^ b]
     return crc
+
+
+try:  # the same CRC-8 (poly 0x07, init 0: CRC-8/SMBUS) in C, from pymavlink's dependency
+    from fastcrc.crc8 import smbus as crc8
+except ImportError:  # pragma: no cover - fastcrc comes with pymavlink
+    crc8 = _crc8_py
 
 
 def encode_frame(can_id: int, data: bytes) -> bytes:
@@ -56,6 +63,21 @@ def encode_frame(can_id: int, data: bytes) -> bytes:
         raise ValueError(f"CAN data of {len(data)} bytes: at most 8")
     body = _HDR.pack(can_id | (len(data) << 11)) + bytes(data)
     return bytes((SYNC,)) + body + bytes((crc8(body),))
+
+
+def frame_encoder(can_id: int, length: int) -> Callable[[bytes], bytes]:
+    """encode_frame for one id and data length, its header made once (the tick path);
+    data of another length goes through encode_frame."""
+    start = bytes((SYNC,))
+    head = encode_frame(can_id, bytes(length))[1:3]
+
+    def encode(data: bytes) -> bytes:
+        if len(data) != length:
+            return encode_frame(can_id, data)
+        body = head + data
+        return start + body + bytes((crc8(body),))
+
+    return encode
 
 
 class FrameDecoder:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +30,86 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 def _axis(v: float) -> int:
     return max(-1000, min(1000, round(v * 1000.0)))
+
+
+_V2 = 0xFD  # MAVLink 2 start byte
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+
+
+def _v2_frame(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: bytes,
+              payload: bytes, crc16: Callable[[bytes, int], int]) -> bytes:
+    """An unsigned MAVLink 2 frame, byte for byte as pymavlink's MAVLink_message._pack makes
+    it: trailing zero bytes of the payload cut (one kept), CRC-16/MCRF4XX over the header
+    after the start byte, the payload and the message's CRC extra."""
+    body = payload.rstrip(b"\x00") or payload[:1]
+    head = _V2_HEADER.pack(_V2, len(body), 0, 0, seq, sysid, compid, msg_id & 0xFFFF,
+                           msg_id >> 16)
+    crc = crc16(crc_extra, crc16(head[1:] + body, 0xFFFF))
+    return head + body + bytes((crc & 0xFF, crc >> 8))
+
+
+class _FastRx:
+    """pymavlink's decode of unsigned MAVLink 2 frames without its byte-by-byte parser:
+    the same message objects (class, fields, header, msgbuf, payload, crc), each frame's
+    layout read once from the generated dialect's class (struct, field order, arrays).
+    ``parse`` takes whole, valid frames from the front of a buffer and stops at anything
+    else (a part frame, MAVLink 1, a signature, a bad CRC, an unknown id), where pymavlink
+    takes the rest over as before."""
+
+    def __init__(self, module: Any) -> None:
+        self._map = module.mavlink_map
+        self._header = module.MAVLink_header
+        self._crc16 = module.mcrf4xx
+        self._specs: dict[int, Any] = {}
+
+    def _spec(self, msg_id: int) -> Any:
+        spec = self._specs.get(msg_id)
+        if spec is None and msg_id in self._map:
+            cls = self._map[msg_id]
+            lengths = cls.lengths
+            fields = [(sum(lengths[:order]), lengths[order]) for order in cls.orders]
+            strings = any("char" in t for t in cls.fieldtypes)
+            spec = self._specs[msg_id] = (cls, cls.unpacker, cls.unpacker.size, fields,
+                                          bytes((cls.crc_extra,)), strings)
+        return spec
+
+    def parse(self, data: bytes) -> tuple[list[Any], int]:
+        """(messages, bytes used) from the front of data."""
+        out: list[Any] = []
+        crc16, header = self._crc16, self._header
+        i, n = 0, len(data)
+        while n - i >= 12 and data[i] == _V2 and data[i + 2] == 0:
+            mlen = data[i + 1]
+            end = i + 12 + mlen
+            if end > n:
+                break
+            msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            spec = self._spec(msg_id)
+            if spec is None:
+                break
+            cls, unpacker, size, fields, extra, strings = spec
+            crc = data[end - 2] | (data[end - 1] << 8)
+            if crc16(extra, crc16(data[i + 1:end - 2], 0xFFFF)) != crc:
+                break
+            payload = data[i + 10:end - 2]
+            if len(payload) < size:
+                payload += bytes(size - len(payload))
+            t = unpacker.unpack(payload[:size])
+            values = [t[tip] if length == 1 or isinstance(t[tip], bytes)
+                      else list(t[tip:tip + length]) for tip, length in fields]
+            if strings:
+                values = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]
+            m = cls(*values)
+            msgbuf = bytearray(data[i:end])
+            m._signed = False
+            m._msgbuf = msgbuf
+            m._payload = msgbuf[6:-2]
+            m._crc = crc
+            m._header = header(msg_id, 0, data[i + 3], mlen, data[i + 4], data[i + 5],
+                               data[i + 6])
+            out.append(m)
+            i = end
+        return out, i
 
 
 def _host_port(url: str, rest: str, remote_ok: bool) -> tuple[str, int]:
@@ -109,6 +190,14 @@ class MavLink:
                             "or serial:DEVICE:BAUD")
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
+        # without signing, the frames of the tick path are packed and decoded here
+        # (_v2_frame, _FastRx: the same bytes and messages, a fraction of pymavlink's time)
+        fast = mav.mcrf4xx is not None and float(mav.WIRE_PROTOCOL_VERSION) == 2.0
+        self._fast_rx = _FastRx(mav) if fast else None
+        self._crc16 = mav.mcrf4xx
+        manual = self._manual = mav.MAVLink_manual_control_message
+        self._fast_tx = fast and not any(manual.array_lengths)
+        self._manual_extra = bytes((manual.crc_extra,))
         if signing_key is not None:
             self.setup_signing(signing_key)
         self._pending: list[Any] = []  # parsed but not yet handed out (recv_match)
@@ -171,7 +260,10 @@ class MavLink:
         return (self.mav.seq - 1) & 0xFF
 
     def send(self, msg: Any) -> int:
-        buf = msg.pack(self.mav)
+        return self._sent(msg.pack(self.mav))
+
+    def _sent(self, buf: bytes) -> int:
+        """Write a frame packed with the current seq; the next gets the next seq."""
         self.mav.seq = (self.mav.seq + 1) % 256
         self.write(buf)
         if self._frames is not None:
@@ -205,7 +297,15 @@ class MavLink:
                        buttons: int = 0) -> tuple[int, int, int]:
         """Send the note's (x, y, r); returns the axes as sent (MAVLink x, y, r)."""
         mx, my, mr = _axis(y), _axis(x), _axis(r)
-        self.send(mav.MAVLink_manual_control_message(FW_SYSID, mx, my, 0, mr, buttons))
+        link = self.mav
+        if self._fast_tx and not link.signing.sign_outgoing:
+            cls = self._manual
+            kw = {"target": FW_SYSID, "x": mx, "y": my, "z": 0, "r": mr, "buttons": buttons}
+            payload = cls.unpacker.pack(*[kw.get(f, 0) for f in cls.ordered_fieldnames])
+            self._sent(_v2_frame(link.seq, link.srcSystem, link.srcComponent, cls.id,
+                                 self._manual_extra, payload, self._crc16))
+        else:
+            self.send(self._manual(FW_SYSID, mx, my, 0, mr, buttons))
         return mx, my, mr
 
     def command_long(self, command: int, *params: float) -> int:
@@ -270,7 +370,16 @@ class MavLink:
         if not data:
             return []
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            link = self.mav
+            if self._fast_rx is not None and link.signing.secret_key is None \
+                    and link.buf_len() == 0:
+                msgs, used = self._fast_rx.parse(data)
+                link.total_bytes_received += used
+                link.total_packets_received += len(msgs)
+                if used < len(data):
+                    msgs += link.parse_buffer(data[used:]) or []
+            else:
+                msgs = link.parse_buffer(data) or []
         except Exception as e:  # pymavlink raises its own MAVError types
             self.rx_bad += 1
             raise LinkError(f"{self.url}: bad MAVLink data: {e}") from e

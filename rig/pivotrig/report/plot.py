@@ -24,6 +24,7 @@ _WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front
 # memory does not grow with the session. The shipped scenarios and sessions are shorter:
 # their plots are drawn from every sample, as before.
 MAX_LINE_POINTS = 40_000
+REPORT_TICKS = 12  # major ticks made per axis of report_figure() ahead of its data
 
 
 def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS
@@ -49,16 +50,13 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS
     return t[keep], y[keep]
 
 
-def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
-    """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
-    out as on the robot, front up), the path from odometry and the drive commands, written
-    as a PNG. arrays["estimator"] (left by evaluate) is used when present."""
+def report_figure() -> Any:
+    """report.png's figure before its data: the six panels with their titles, labels and
+    grids (the report worker builds it while a run goes on; :func:`plot` fills it)."""
     # matplotlib (~0.9 s to import) loads only to draw
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
-    filt = arrays.get("estimator") or estimator_arrays(None, arrays)
     fig = Figure(figsize=(12, 10), dpi=80)
     FigureCanvasAgg(fig)
     # fixed margins: tight_layout would cost a second full draw
@@ -66,6 +64,39 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
                             wspace=0.16)
     for wheel, (row, col) in _PANEL_OF_WHEEL.items():
         ax = fig.add_subplot(grid[row, col])
+        ax.set_title(f"pivot {wheel} ({_WHEEL_NAME[wheel]})", fontsize=9)
+        ax.set_ylabel("angle (deg)")
+        ax.set_xlabel("t (s)")
+        ax.grid(True, lw=0.3)
+    ax = fig.add_subplot(grid[2, 0])
+    ax.set_title("path (odom)", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.3)
+    ax = fig.add_subplot(grid[2, 1])
+    ax.set_title("drive commands", fontsize=9)
+    ax.set_xlabel("t (s)")
+    ax.grid(True, lw=0.3)
+    for ax in fig.axes:  # tick objects to draw with (copies of the first): none is made at
+        ax.xaxis.get_major_ticks(REPORT_TICKS)  # draw time unless an axis needs more
+        ax.yaxis.get_major_ticks(REPORT_TICKS)
+    return fig
+
+
+def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str,
+         fig: Any = None) -> None:
+    """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
+    out as on the robot, front up), the path from odometry and the drive commands, written
+    as a PNG. arrays["estimator"] (left by evaluate) is used when present. fig: an unused
+    :func:`report_figure` (made beforehand), else one is made here."""
+    tel, truth, odom = arrays["telemetry"], arrays["truth"], arrays["odom"]
+    filt = arrays.get("estimator") or estimator_arrays(None, arrays)
+    if fig is None:
+        fig = report_figure()
+    # the panels' data; each panel's artists are added in the order they are drawn
+    axes = fig.axes
+    for i, wheel in enumerate(_PANEL_OF_WHEEL):
+        ax = axes[i]
         k = wheel - 1
         if len(filt["t_s"]):
             ax.plot(*envelope(filt["t_s"], np.degrees(filt["raw"][:, k])), lw=0.5,
@@ -81,13 +112,9 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
                     label="rig estimate (filterpy)")
         for lim in (-135.0, 135.0):
             ax.axhline(lim, color="red", lw=0.6, ls=":")
-        ax.set_title(f"pivot {wheel} ({_WHEEL_NAME[wheel]})", fontsize=9)
-        ax.set_ylabel("angle (deg)")
-        ax.set_xlabel("t (s)")
-        ax.grid(True, lw=0.3)
         if wheel == 3:
             ax.legend(fontsize=7, loc="upper right")
-    ax = fig.add_subplot(grid[2, 0])
+    ax = axes[4]
     ox, oy = odom["x"], odom["y"]
     if len(ox) > MAX_LINE_POINTS:  # a path: every n-th point (and the last), not an envelope
         step = -(-len(ox) // MAX_LINE_POINTS)
@@ -97,22 +124,13 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str) -> None:
         ax.plot(odom["x"][:1], odom["y"][:1], "go", ms=4)
         ax.plot(odom["x"][-1:], odom["y"][-1:], "rs", ms=4)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("path (odom)", fontsize=9)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.grid(True, lw=0.3)
-    ax = fig.add_subplot(grid[2, 1])
+    ax = axes[5]
     for k in range(4):
         ax.plot(*envelope(tel["t_s"], tel["drive"][:, k]), lw=0.8, label=f"drive {k + 1}")
     ax.set_ylim(-1.1, 1.1)
-    ax.set_title("drive commands", fontsize=9)
-    ax.set_xlabel("t (s)")
     ax.legend(fontsize=7, ncol=4, loc="lower right")
-    ax.grid(True, lw=0.3)
     fig.suptitle(title)
     fig.savefig(path_png)
-
-
 
 
 def plot_comparison(base: dict[str, Any], new: dict[str, Any], cmp: dict[str, Any],

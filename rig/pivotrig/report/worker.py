@@ -101,6 +101,22 @@ def _streamed(sid: int | None, params: dict[str, float], run_filter: bool,
     return st[2].result()
 
 
+# In the worker: report.png's figure built ahead of its data (plot.report_figure: the
+# panels, and their tick objects, ~a quarter of the plot's time) while a run goes on, for
+# the next estimate_and_plot. None: it makes its own.
+_FIGURE: list[Any] = [None]
+
+
+def _report_figure() -> None:
+    # in the worker process only (the point of the worker: not in the run's)
+    from pivotrig.report.plot import report_figure
+
+    try:
+        _FIGURE[0] = report_figure()
+    except Exception:  # the plot makes its own figure (and reports what fails there)
+        _FIGURE[0] = None
+
+
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
                        path: str, title: str, stream: int | None = None) -> dict[str, Any]:
     # in the worker process only (the point of the worker: not in the run's)
@@ -110,13 +126,15 @@ def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_fil
     tel = arrays["telemetry"]
     est = estimator_arrays_for(params, tel, run_filter,
                                rig_estimate=_streamed(stream, params, run_filter, tel))
-    plot({**arrays, "estimator": est}, path, title)
+    fig, _FIGURE[0] = _FIGURE[0], None  # a figure is drawn once
+    plot({**arrays, "estimator": est}, path, title, fig)
     return est
 
 
 _JOBS = {"estimate_and_plot": _estimate_and_plot, "estimate_begin": _estimate_begin,
-         "estimate_feed": _estimate_feed}
-_ONE_WAY = {"estimate_begin", "estimate_feed"}  # no answer: the rig does not wait for them
+         "estimate_feed": _estimate_feed, "report_figure": _report_figure}
+# no answer: the rig does not wait for them
+_ONE_WAY = {"estimate_begin", "estimate_feed", "report_figure"}
 
 
 class _Worker:
@@ -254,6 +272,14 @@ class EstimateStream:
         """Telemetry rows in order: time_us (int64 buffer), pot_counts and steer (int64 and
         float64 buffers, 4 a row)."""
         self._worker.post("estimate_feed", (self.sid, time_us, pot_counts, steer))
+
+
+def prepare_report() -> None:
+    """Have the worker build report.png's figure now (a run has begun), so that the plot
+    after the run only draws its data. Nothing without a worker."""
+    start()
+    if _WORKER is not None and enabled():
+        _WORKER.post("report_figure", ())
 
 
 def estimate_stream(params: dict[str, float], run_filter: bool) -> EstimateStream | None:

@@ -21,7 +21,7 @@ from can import CanError
 from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
-from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.io.can import PivotTcpBus, frame_encoder
 from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
@@ -111,6 +111,8 @@ class LockstepRun:
         # bound each PIVOT_STATUS gives (see realtime.py _restamp); None in lockstep
         self._offset_watch: list[float] | None = None
         self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        self._pot_frame = frame_encoder(POT_ID, self._pot_c.length)
+        self._tick_frame = frame_encoder(TICK_ID, self._tick_c.length)
         self._pin: CpuPin | None = None
         self._stream: worker.EstimateStream | None = None  # the rig estimate, fed as we go
         self._fed = 0  # telemetry rows fed to it
@@ -285,6 +287,7 @@ class LockstepRun:
 
     def run(self) -> RunResult:
         worker.start()  # its imports overlap this run
+        worker.prepare_report()  # and so does building report.png's figure
         wall0 = time.perf_counter()
         meta = self.record.metadata
         self._stream = worker.estimate_stream(meta.get("firmware_params", {}),
@@ -454,14 +457,13 @@ class LockstepRun:
         link = self.link
         assert link is not None
         seq = self.links.wire_seq(link.last_seq) if link.tap is not None else link.last_seq
-        wire = encode_frame(TICK_ID, self._tick_c.encode_raw((n & 0xFFFFFF, seq,
-                                                              t_us & 0xFFFFFFFF)))
+        wire = self._tick_frame(self._tick_c.encode_raw((n & 0xFFFFFF, seq, t_us & 0xFFFFFFFF)))
         if not can_up:
             return wire
         pots = self._pot_c.encode_raw(self.plant.pot_counts())
         if not self.links.faults:
-            return encode_frame(POT_ID, pots) + wire
-        return b"".join(encode_frame(POT_ID, d) for d in self.links.pot_frames(t_us, pots)) + wire
+            return self._pot_frame(pots) + wire
+        return b"".join(self._pot_frame(d) for d in self.links.pot_frames(t_us, pots)) + wire
 
     def _tick(self, n: int, t_us: int, can_up: bool) -> tuple[bytes, bytes]:
         """The CAN exchange of tick n; a firmware lost on the way is handled (abort, or
@@ -496,14 +498,16 @@ class LockstepRun:
             t_us = n * period
             self._t_us = self.links.now_us = t_us
             events, jumped = schedule.due(t_us)
-            try:
-                for ev in events:
-                    self._apply_event(ev)
-            except LinkError:
-                if not self.target.wait_exit(0.5):
-                    raise
-            self._send_due(n, t_us, jumped, joy_every, hb_every)
-            can_up = not self._can_down(t_us)
+            if events:
+                try:
+                    for ev in events:
+                        self._apply_event(ev)
+                except LinkError:
+                    if not self.target.wait_exit(0.5):
+                        raise
+            if jumped or n % joy_every == 0 or n % hb_every == 0:
+                self._send_due(n, t_us, jumped, joy_every, hb_every)
+            can_up = not self._can_dropped or not self._can_down(t_us)
             got_s, got_d = self._tick(n, t_us, can_up)
             if not can_up:
                 got_s = got_d = None  # frames lost on the way: motors time out
