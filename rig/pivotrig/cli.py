@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import socket
 import sys
@@ -790,21 +791,51 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# Commands whose process ends as soon as their outputs are written (see _exit_now).
+_QUICK_EXIT = ("run", "replay")
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
-        return _main(argv)
+        rc = _main(argv)
     finally:
         timing.dump()
+    if argv is None and _COMMAND[0] in _QUICK_EXIT:
+        _exit_now(rc)
+    return rc
+
+
+_COMMAND: list[str | None] = [None]  # the command this process's main() runs
+
+
+def _exit_now(rc: int) -> None:
+    """End the `pivotrig` process now: atexit's handlers (the report worker's close,
+    logging) and the flush of stdout and stderr, but not the interpreter's teardown of
+    every module and object (numpy, rosbags, the run's record: ~0.1-0.3 s after the last
+    output of a run). Only for the command line itself (argv None: the console script,
+    ``python -m pivotrig.cli``), whose outputs are all closed by then; a caller of main()
+    in its own process keeps its interpreter."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(rc)
 
 
 def _main(argv: list[str] | None) -> int:
-    with timing.phase("parse"):
-        args = build_parser().parse_args(argv)
-    if args.command in ("run", "replay", "faults"):
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    if words[:1] in (["run"], ["replay"], ["faults"]):
         # start-up: a subcommand loads only what it runs
         from pivotrig.report import worker
 
-        worker.start()  # its imports run while this process loads and runs
+        # before the parser (whose choices import the bag and session modules, ~0.2 s):
+        # the worker's imports run while this process loads and runs
+        worker.start()
+    with timing.phase("parse"):
+        args = build_parser().parse_args(argv)
+    _COMMAND[0] = args.command
     try:
         check_live_args(args)
         with nullcontext() if getattr(args, "own_live_view", False) else live_view(args):

@@ -24,7 +24,7 @@ _WHEEL_NAME = {1: "right-rear", 2: "left-rear", 3: "left-front", 4: "right-front
 # memory does not grow with the session. The shipped scenarios and sessions are shorter:
 # their plots are drawn from every sample, as before.
 MAX_LINE_POINTS = 40_000
-REPORT_TICKS = 12  # major ticks made per axis of report_figure() ahead of its data
+REPORT_TICKS = 10  # major ticks made per axis of report_figure() ahead of its data (7-9 drawn)
 
 
 def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS
