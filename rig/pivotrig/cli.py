@@ -255,9 +255,11 @@ def add_can_log_arg(p: argparse.ArgumentParser) -> None:
 
 
 def can_log_arg(path: str | None):  # -> a context manager giving a CanLog or None
-    from .io.canlog import CanLog  # as every command's imports here: when it runs
+    if not path:
+        return contextlib.nullcontext()
+    from .io.canlog import CanLog  # as every command's imports here: when it runs (python-can)
 
-    return CanLog(path) if path else contextlib.nullcontext()
+    return CanLog(path)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -815,7 +817,7 @@ def _exit_now(rc: int) -> None:
     output of a run). Only for the command line itself (argv None: the console script,
     ``python -m pivotrig.cli``), whose outputs are all closed by then; a caller of main()
     in its own process keeps its interpreter."""
-    import atexit
+    import atexit  # only here: nothing else of the CLI calls its handlers itself
 
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):

@@ -18,12 +18,22 @@ import struct
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
-
-import can
-from can import BusABC, CanInitializationError, CanOperationError, Message
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
 from pivotrig.errors import RigError
+
+if TYPE_CHECKING:
+    import can
+
+# python-can (~0.1 s to import) loads with the first python-can bus (PivotTcpBus, open_can)
+# or the first error to raise: the lockstep tick path (PivotTcpLink) needs nothing of it.
+
+
+def _can() -> Any:
+    import can  # start-up: see above
+
+    return can
 
 SYNC = 0xA5
 _HDR = struct.Struct("<H")
@@ -121,14 +131,17 @@ class FrameDecoder:
         return out
 
 
-class PivotTcpBus(BusABC):
-    """python-can bus over a TCP byte stream with the compact framing.
+class PivotTcpLink:
+    """The TCP byte stream with the compact framing, as the lockstep runner uses it:
+    frames sent in one write (``send_many``), received in bulk (``recv_raw``), without
+    python-can's Message objects (and without importing python-can). Errors are
+    python-can's (CanInitializationError, CanOperationError).
 
     channel: ``HOST:PORT`` (loopback only), the firmware being the server.
     connect_timeout: seconds to keep retrying while the server starts.
     """
 
-    def __init__(self, channel: Any = None, connect_timeout: float = 5.0, **kwargs: Any) -> None:
+    def __init__(self, channel: Any = None, connect_timeout: float = 5.0) -> None:
         if not isinstance(channel, str) or ":" not in channel:
             raise ValueError(f"pivot_tcp channel must be 'HOST:PORT', got {channel!r}")
         host, _, port_s = channel.rpartition(":")
@@ -149,7 +162,7 @@ class PivotTcpBus(BusABC):
             except OSError as e:
                 sock.close()
                 if time.monotonic() > deadline:
-                    raise CanInitializationError(
+                    raise _can().CanInitializationError(
                         f"pivot_tcp: cannot connect to {channel}: {e.strerror or e}") from e
                 time.sleep(0.01)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -160,7 +173,6 @@ class PivotTcpBus(BusABC):
         self.channel_info = f"pivot_tcp {channel}"
         self.frames_rx = 0
         self.frames_tx = 0
-        super().__init__(channel=channel, **kwargs)
 
     @property
     def bad_frames(self) -> int:
@@ -168,11 +180,6 @@ class PivotTcpBus(BusABC):
 
     def fileno(self) -> int:
         return self._sock.fileno()
-
-    def send(self, msg: Message, timeout: float | None = None) -> None:
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
-            raise ValueError("pivot_tcp carries CAN 2.0A data frames only")
-        self.send_raw(msg.arbitration_id, bytes(msg.data))
 
     def send_raw(self, can_id: int, data: bytes) -> None:
         """Send without building a Message (the lockstep tick path)."""
@@ -183,7 +190,7 @@ class PivotTcpBus(BusABC):
         try:
             self._sock.sendall(wire)
         except OSError as e:
-            raise CanOperationError(f"pivot_tcp: send failed: {e}") from e
+            raise _can().CanOperationError(f"pivot_tcp: send failed: {e}") from e
         self.frames_tx += 1
 
     def recv_raw(self, timeout: float | None, spin_s: float = 0.0) -> tuple[int, bytes] | None:
@@ -203,7 +210,7 @@ class PivotTcpBus(BusABC):
                 except BlockingIOError:
                     continue
                 except OSError as e:
-                    raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
+                    raise _can().CanOperationError(f"pivot_tcp: receive failed: {e}") from e
                 if self._take(data):
                     return self._rx.popleft()
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -223,7 +230,7 @@ class PivotTcpBus(BusABC):
             except BlockingIOError:
                 return None  # SO_RCVTIMEO ran out
             except OSError as e:
-                raise CanOperationError(f"pivot_tcp: receive failed: {e}") from e
+                raise _can().CanOperationError(f"pivot_tcp: receive failed: {e}") from e
             if self._take(data):
                 return self._rx.popleft()
             if deadline is not None:
@@ -243,7 +250,8 @@ class PivotTcpBus(BusABC):
     def _take(self, data: bytes) -> bool:
         """Queue the whole frames in data; False when none is complete yet."""
         if not data:
-            raise CanOperationError(f"pivot_tcp: {self.channel_info}: connection closed by peer")
+            raise _can().CanOperationError(
+                f"pivot_tcp: {self.channel_info}: connection closed by peer")
         frames = self._decoder.feed(data)
         if not frames:
             return False
@@ -251,22 +259,70 @@ class PivotTcpBus(BusABC):
         self._rx.extend(frames)
         return True
 
-    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
-        got = self.recv_raw(timeout)
-        if got is None:
-            return None, False
-        can_id, data = got
-        return Message(arbitration_id=can_id, data=data, dlc=len(data), is_extended_id=False,
-                       timestamp=time.time(), channel=self.channel_info), False
-
     def shutdown(self) -> None:
-        try:
-            self._sock.close()
-        finally:
-            super().shutdown()
+        self._sock.close()
 
 
-__all__ = ["FrameDecoder", "PivotTcpBus", "can", "crc8", "encode_frame"]
+@cache
+def _bus_class() -> type:
+    """PivotTcpBus, made with python-can's BusABC on first use (python-can loads then)."""
+    can = _can()
+
+    class PivotTcpBus(PivotTcpLink, can.BusABC):
+        """python-can bus over a TCP byte stream with the compact framing (PivotTcpLink).
+
+        channel: ``HOST:PORT`` (loopback only), the firmware being the server.
+        connect_timeout: seconds to keep retrying while the server starts.
+        """
+
+        def __init__(self, channel: Any = None, connect_timeout: float = 5.0,
+                     **kwargs: Any) -> None:
+            PivotTcpLink.__init__(self, channel, connect_timeout)
+            can.BusABC.__init__(self, channel=channel, **kwargs)
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+                raise ValueError("pivot_tcp carries CAN 2.0A data frames only")
+            self.send_raw(msg.arbitration_id, bytes(msg.data))
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            got = self.recv_raw(timeout)
+            if got is None:
+                return None, False
+            can_id, data = got
+            return can.Message(arbitration_id=can_id, data=data, dlc=len(data),
+                               is_extended_id=False, timestamp=time.time(),
+                               channel=self.channel_info), False
+
+        def shutdown(self) -> None:
+            try:
+                self._sock.close()
+            finally:
+                can.BusABC.shutdown(self)
+
+    PivotTcpBus.__module__ = __name__
+    PivotTcpBus.__qualname__ = "PivotTcpBus"
+    return PivotTcpBus
+
+
+def can_error() -> type[Exception]:
+    """python-can's CanError (loading python-can): for an except clause, which evaluates it
+    only when an exception is raised."""
+    return _can().CanError
+
+
+def __getattr__(name: str) -> Any:
+    # PivotTcpBus (python-can's entry point `pivot_tcp` names it) and `can`, on first use
+    if name == "PivotTcpBus":
+        return _bus_class()
+    if name == "can":
+        return _can()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+# PivotTcpBus and can: from __getattr__, on first use
+__all__ = ["FrameDecoder", "PivotTcpBus", "PivotTcpLink", "can", "crc8",  # noqa: F822
+           "encode_frame"]
 
 
 def open_can(spec: str) -> can.BusABC:
@@ -282,6 +338,7 @@ def open_can(spec: str) -> can.BusABC:
             kw["bitrate"] = int(bitrate_s)
         except ValueError:
             raise RigError(f"--can {spec!r}: bad bitrate {bitrate_s!r}") from None
+    can = _can()
     try:
         return can.Bus(interface=iface, channel=channel, **kw)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:

@@ -7,15 +7,17 @@ anything moves (:func:`preflight`).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import yaml
 
 from pivotrig.errors import RigError
 from pivotrig.io.can import open_can
 from pivotrig.io.mavlink import MavLink, read_param
 from pivotrig.protocol import mav
+
+if TYPE_CHECKING:
+    import can
 
 
 class BoardTarget:
@@ -36,8 +38,8 @@ class BoardTarget:
     def start(self) -> tuple[str, str]:
         return self.mavlink_url, self.can_spec
 
-    def open_bus(self, channel: str) -> can.BusABC:
-        return open_can(channel)
+    def open_bus(self, channel: str, python_can: bool = True) -> can.BusABC:
+        return open_can(channel)  # any python-can interface
 
     def restart(self) -> tuple[str, str]:
         raise RigError("a board cannot be restarted by the rig (on_firmware_loss: abort)")

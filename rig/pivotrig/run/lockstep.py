@@ -16,12 +16,10 @@ import time
 from collections.abc import Iterable
 from typing import Any
 
-from can import CanError
-
 from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
-from pivotrig.io.can import PivotTcpBus, frame_encoder
+from pivotrig.io.can import PivotTcpLink, can_error, frame_encoder
 from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
@@ -96,7 +94,7 @@ class LockstepRun:
         self.last_statustext = ""
         self._acks: list[Any] = []
         self.link: MavLink | None = None
-        self.bus: PivotTcpBus | None = None
+        self.bus: PivotTcpLink | None = None
         self._t_us = 0
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
@@ -203,6 +201,15 @@ class LockstepRun:
         else:
             raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
 
+    def _apply_events(self, events: Iterable[Event]) -> None:
+        """The events due now, in order; a firmware gone meanwhile is the tick's to find."""
+        try:
+            for ev in events:
+                self._apply_event(ev)
+        except LinkError:
+            if not self.target.wait_exit(0.5):
+                raise
+
     def _current_mode(self) -> int:
         """The firmware's mode: telemetry's, unless the rig commanded one since the last
         telemetry sample (a mode and an orientation event at the same time)."""
@@ -303,7 +310,7 @@ class LockstepRun:
             with timing.phase("drain"):
                 self._drain()
                 self._feed_estimate()
-        except (LinkError, OSError, CanError) as e:
+        except (LinkError, OSError, can_error()) as e:  # (python-can loads on an error only)
             if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
             raise
@@ -334,6 +341,7 @@ class LockstepRun:
     drain_to_last_tick = True  # after the loop: wait for the last tick's telemetry
     neutral_on_exit = False  # before disconnecting: neutral sticks (a real robot)
     link_faults = True  # the catalogue's CAN and MAVLink faults (run/link_faults.py)
+    python_can_bus = False  # the tick path's own link to the target's CAN (Target.open_bus)
 
     def _pin_firmware(self) -> None:
         pid = self.target.firmware_pid()
@@ -349,7 +357,8 @@ class LockstepRun:
         self.link.log_frames(self.record.mavlink, lambda: self._t_us)
         if any(f.kind in MAV_FAULT_KINDS for f in self.links.faults):
             self.link.tap = self.links.outgoing
-        self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
+        # lockstep targets: a PivotTcpLink (send_many, recv_raw); real time: a python-can bus
+        self.bus = self.target.open_bus(can_channel, python_can=self.python_can_bus)
         self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 
     def _safe_stop(self) -> None:
@@ -431,7 +440,7 @@ class LockstepRun:
                 elif fid == SIM_FAULT_ID:  # an INJECT_FAILURE the firmware accepted
                     self.record.add_statustext(self._t_us, 5, stage_request(self.plant, data))
             return got_s, got_d
-        except (CanError, OSError) as e:
+        except (OSError, can_error()) as e:
             raise FirmwareLost(str(e)) from e
 
     def _send_due(self, n: int, t_us: int, jumped: bool, joy_every: int,
@@ -499,12 +508,7 @@ class LockstepRun:
             self._t_us = self.links.now_us = t_us
             events, jumped = schedule.due(t_us)
             if events:
-                try:
-                    for ev in events:
-                        self._apply_event(ev)
-                except LinkError:
-                    if not self.target.wait_exit(0.5):
-                        raise
+                self._apply_events(events)
             if jumped or n % joy_every == 0 or n % hb_every == 0:
                 self._send_due(n, t_us, jumped, joy_every, hb_every)
             can_up = not self._can_dropped or not self._can_down(t_us)

@@ -144,6 +144,7 @@ class RealtimeRun(LockstepRun):
     drain_to_last_tick = False  # the firmware's clock goes on: take what has arrived
     neutral_on_exit = True  # a real robot: neutral sticks on the way out
     link_faults = False  # its tick loop does not pass frames through run/link_faults.py
+    python_can_bus = True  # RealtimePlant uses the bus's send and recv
 
     def __init__(self, *args: Any, lateness_bound_us: float = TIMING_P99_BOUND_US,
                  rt: RtConfig | None = None, **kw: Any) -> None:

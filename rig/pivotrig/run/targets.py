@@ -9,17 +9,18 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Protocol
-
-from can import BusABC
+from typing import TYPE_CHECKING, Any, Protocol
 
 from pivotrig.errors import RigError
-from pivotrig.io.can import PivotTcpBus
+from pivotrig.io.can import PivotTcpLink
 from pivotrig.io.mavlink import MavLink
 from pivotrig.run.board import preflight
 from pivotrig.run.qemu import QemuProcess
 from pivotrig.run.rtsched import RtConfig
 from pivotrig.run.sitl import SitlProcess
+
+if TYPE_CHECKING:
+    from can import BusABC
 
 
 class Target(Protocol):
@@ -49,8 +50,9 @@ class Target(Protocol):
 
     def stop(self) -> None: ...
 
-    def open_bus(self, channel: str) -> BusABC:
-        """The CAN bus on the channel start() named."""
+    def open_bus(self, channel: str, python_can: bool = True) -> BusABC | PivotTcpLink:
+        """The CAN bus on the channel start() named: a python-can bus, or where the target
+        has one and python_can is False, its PivotTcpLink (the lockstep tick path)."""
         ...
 
     def wait_ready(self, link: MavLink) -> list[Any]:
@@ -114,7 +116,11 @@ class ProcessTarget:
     def stop(self) -> None:
         self.proc.stop()
 
-    def open_bus(self, channel: str) -> BusABC:
+    def open_bus(self, channel: str, python_can: bool = True) -> BusABC | PivotTcpLink:
+        if not python_can:
+            return PivotTcpLink(channel=channel)
+        from pivotrig.io.can import PivotTcpBus  # python-can loads here
+
         return PivotTcpBus(channel=channel)
 
     def wait_ready(self, link: MavLink) -> list[Any]:
