@@ -207,6 +207,22 @@ class FastCodec:
             out.append(v)
         return out
 
+    def scaled_decoder(self, k: float) -> Any:
+        """data -> [raw * k per signal], as ``[v * k for v in decode_raw(data)]`` (the tick
+        path's STEER_CMD and DRIVE_CMD: one struct call for a frame of 4 int16)."""
+        unpack, length, decode_raw = (self._struct.unpack if self._struct is not None
+                                      else None), self.length, self.decode_raw
+        if unpack is None or len(self.signals) != 4:
+            return lambda data: [v * k for v in decode_raw(data)]
+
+        def decode(data: bytes) -> list[float]:
+            if len(data) != length:
+                decode_raw(data)  # raises, naming the message
+            a, b, c, d = unpack(data)
+            return [a * k, b * k, c * k, d * k]
+
+        return decode
+
     def decode(self, data: bytes) -> list[float]:
         raws = self.decode_raw(data)
         return [raw * s[4] + s[5] for raw, s in zip(raws, self.signals, strict=True)]

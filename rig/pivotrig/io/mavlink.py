@@ -188,6 +188,11 @@ class MavLink:
         else:
             raise LinkError(f"{url}: expected tcp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT "
                             "or serial:DEVICE:BAUD")
+        self._look: Callable[[int], list[Any]] = lambda _ms: [True]  # see _read_bytes
+        if self._sock is not None and not self._udp and hasattr(select, "poll"):
+            poller = select.poll()
+            poller.register(self._sock, select.POLLIN | select.POLLERR | select.POLLHUP)
+            self._look = poller.poll
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         # without signing, the frames of the tick path are packed and decoded here
@@ -334,13 +339,16 @@ class MavLink:
             data, self._stash = self._stash, b""
             return data
         if self._sock is not None:
-            # a look without waiting (once per lockstep tick) is one system call: recv
-            # that does not block, no select before it
+            # a look without waiting (once per lockstep tick, most of them with nothing to
+            # read) is a poll(0) on a registered poller: one system call and no exception
+            # (a recv that does not block raises BlockingIOError: ~1.5 us more)
             wait = timeout > 0.0 or self._udp
             if wait:
                 r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
                 if not r:
                     return b""
+            elif not self._look(0):
+                return b""
             try:
                 if self._udp:
                     data, peer = self._sock.recvfrom(65536)

@@ -497,8 +497,9 @@ class LockstepRun:
         tel_every = max(1, round(rate / self.fw.telemetry_hz))
         hb_every = rate
         schedule = self.drive.schedule()
-        steer_c, drive_c = codec("STEER_CMD"), codec("DRIVE_CMD")
         inv = 1.0 / 32767.0
+        steer_of, drive_of = (codec("STEER_CMD").scaled_decoder(inv),
+                              codec("DRIVE_CMD").scaled_decoder(inv))
         steer = drive = None
         bar = self._progress(n_ticks)
         timing.count("exchanges", n_ticks)
@@ -517,8 +518,8 @@ class LockstepRun:
                 got_s = got_d = None  # frames lost on the way: motors time out
             elif self.links.faults:
                 got_s, got_d = self.links.commands(t_us, got_s, got_d)
-            steer = None if got_s is None else [v * inv for v in steer_c.decode_raw(got_s)]
-            drive = None if got_d is None else [v * inv for v in drive_c.decode_raw(got_d)]
+            steer = None if got_s is None else steer_of(got_s)
+            drive = None if got_d is None else drive_of(got_d)
             rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
             if n % tel_every == 0:
                 rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
