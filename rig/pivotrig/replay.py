@@ -20,7 +20,7 @@ from pivotrig.io.bag_read import read_run_topics
 from pivotrig.io.scenario import PlantConfig, Scenario
 from pivotrig.io.session import load_session
 from pivotrig.protocol import MODES
-from pivotrig.report import evaluate
+from pivotrig.report import evaluate, worker
 from pivotrig.report.compare import compare, tolerances_with
 from pivotrig.report.html import write_html
 from pivotrig.report.outputs import write_json, write_outputs
@@ -91,6 +91,8 @@ def replay(session_path: str | Path, out_dir: str | Path,
                        firmware=fw, plant=plant, joystick=(), events=tuple(drive.events),
                        expect=expect, joy_hz=drive.joy_hz)
         target = FirmwareTarget(fw.rate_hz, binary=opts.binary)
+        # the baseline's topics: read by the report worker while the run goes on
+        base_job = worker.run_topics(opts.baseline) if opts.baseline is not None else None
         result = LockstepRun(fw, plant, drive, target, progress=opts.progress,
                              label=scn.name, can_log=opts.can_log).run()
         info = {"session": str(session.path), "kind": session.kind, "topic": session.topic,
@@ -108,8 +110,8 @@ def replay(session_path: str | Path, out_dir: str | Path,
             nonlocal cmp
             rep["replay"] = info
             has_png = False
-            if opts.baseline is not None:
-                base_t, new_t = read_run_topics(opts.baseline), read_run_topics(stage)
+            if base_job is not None:
+                base_t, new_t = base_job.result(), read_run_topics(stage)
                 cmp = compare(base_t, new_t, tolerances, opts.baseline, out)
                 write_json(stage / "compare.json", cmp)
                 has_png = plot_comparison(base_t, new_t, cmp, stage / "compare.png")

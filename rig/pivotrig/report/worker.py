@@ -131,8 +131,16 @@ def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_fil
     return est
 
 
+def _read_run_topics(path: str) -> dict[str, Any]:
+    # in the worker process, while a replay runs (or here, without a worker)
+    from pivotrig.io.bag_read import read_run_topics
+
+    return read_run_topics(path)
+
+
 _JOBS = {"estimate_and_plot": _estimate_and_plot, "estimate_begin": _estimate_begin,
-         "estimate_feed": _estimate_feed, "report_figure": _report_figure}
+         "estimate_feed": _estimate_feed, "report_figure": _report_figure,
+         "read_run_topics": _read_run_topics}
 # no answer: the rig does not wait for them
 _ONE_WAY = {"estimate_begin", "estimate_feed", "report_figure"}
 
@@ -254,6 +262,13 @@ def estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filt
     """One job: the estimate (the stream's, if one was fed, see EstimateStream), then
     report.png with it; the future gives the estimate."""
     return _submit("estimate_and_plot", params, arrays, run_filter, str(path), title, stream)
+
+
+def run_topics(path: Any) -> Future:
+    """A run folder's compared topics (io/bag_read.read_run_topics): read by the worker
+    while this process goes on (a replay's baseline, during its run), or here at once;
+    the future gives them, or raises what reading raised (a BagError naming the bag)."""
+    return _submit("read_run_topics", str(path))
 
 
 _SIDS = itertools.count(1)
