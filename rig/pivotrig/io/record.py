@@ -190,7 +190,7 @@ class FrameLog:
     def append(self, frame: tuple[int, bytes]) -> None:
         t_us, data = frame
         if self._file is None:
-            self._file = tempfile.TemporaryFile(prefix="pivotrig-frames-")
+            self._file = tempfile.TemporaryFile(prefix="pivotrig-frames-")  # noqa: SIM115 - held until close()
         self._file.write(self._HEAD.pack(t_us, len(data)) + data)
         self._n += 1
 
