@@ -16,12 +16,10 @@ import time
 from collections.abc import Iterable
 from typing import Any
 
-from can import CanError
-
 from pivotrig import timing
 from pivotrig.errors import FirmwareError, LinkError, RigError
 from pivotrig.io.bag import run_config
-from pivotrig.io.can import PivotTcpBus, encode_frame
+from pivotrig.io.can import PivotTcpLink, can_error, frame_encoder
 from pivotrig.io.fault_catalogue import KINDS
 from pivotrig.io.mavlink import MavLink
 from pivotrig.io.record import RunRecord, RunResult
@@ -96,7 +94,7 @@ class LockstepRun:
         self.last_statustext = ""
         self._acks: list[Any] = []
         self.link: MavLink | None = None
-        self.bus: PivotTcpBus | None = None
+        self.bus: PivotTcpLink | None = None
         self._t_us = 0
         self._mav_muted_until_us = -1
         self._can_dropped: list[tuple[int, int]] = []
@@ -111,6 +109,8 @@ class LockstepRun:
         # bound each PIVOT_STATUS gives (see realtime.py _restamp); None in lockstep
         self._offset_watch: list[float] | None = None
         self._pot_c, self._tick_c = codec("POT_FEEDBACK"), codec("SIM_TICK")
+        self._pot_frame = frame_encoder(POT_ID, self._pot_c.length)
+        self._tick_frame = frame_encoder(TICK_ID, self._tick_c.length)
         self._pin: CpuPin | None = None
         self._stream: worker.EstimateStream | None = None  # the rig estimate, fed as we go
         self._fed = 0  # telemetry rows fed to it
@@ -201,6 +201,15 @@ class LockstepRun:
         else:
             raise RigError(f"event kind {k!r} at t={ev.t_s} s is not supported")
 
+    def _apply_events(self, events: Iterable[Event]) -> None:
+        """The events due now, in order; a firmware gone meanwhile is the tick's to find."""
+        try:
+            for ev in events:
+                self._apply_event(ev)
+        except LinkError:
+            if not self.target.wait_exit(0.5):
+                raise
+
     def _current_mode(self) -> int:
         """The firmware's mode: telemetry's, unless the rig commanded one since the last
         telemetry sample (a mode and an orientation event at the same time)."""
@@ -285,6 +294,7 @@ class LockstepRun:
 
     def run(self) -> RunResult:
         worker.start()  # its imports overlap this run
+        worker.prepare_report()  # and so does building report.png's figure
         wall0 = time.perf_counter()
         meta = self.record.metadata
         self._stream = worker.estimate_stream(meta.get("firmware_params", {}),
@@ -300,7 +310,7 @@ class LockstepRun:
             with timing.phase("drain"):
                 self._drain()
                 self._feed_estimate()
-        except (LinkError, OSError, CanError) as e:
+        except (LinkError, OSError, can_error()) as e:  # (python-can loads on an error only)
             if self.target.wait_exit(1.0):
                 raise self._firmware_failed("died") from e
             raise
@@ -331,6 +341,7 @@ class LockstepRun:
     drain_to_last_tick = True  # after the loop: wait for the last tick's telemetry
     neutral_on_exit = False  # before disconnecting: neutral sticks (a real robot)
     link_faults = True  # the catalogue's CAN and MAVLink faults (run/link_faults.py)
+    python_can_bus = False  # the tick path's own link to the target's CAN (Target.open_bus)
 
     def _pin_firmware(self) -> None:
         pid = self.target.firmware_pid()
@@ -346,7 +357,8 @@ class LockstepRun:
         self.link.log_frames(self.record.mavlink, lambda: self._t_us)
         if any(f.kind in MAV_FAULT_KINDS for f in self.links.faults):
             self.link.tap = self.links.outgoing
-        self.bus = self.target.open_bus(can_channel)  # lockstep targets: a PivotTcpBus
+        # lockstep targets: a PivotTcpLink (send_many, recv_raw); real time: a python-can bus
+        self.bus = self.target.open_bus(can_channel, python_can=self.python_can_bus)
         self._handle(self.target.wait_ready(self.link))  # QEMU boots once both links are up
 
     def _safe_stop(self) -> None:
@@ -428,7 +440,7 @@ class LockstepRun:
                 elif fid == SIM_FAULT_ID:  # an INJECT_FAILURE the firmware accepted
                     self.record.add_statustext(self._t_us, 5, stage_request(self.plant, data))
             return got_s, got_d
-        except (CanError, OSError) as e:
+        except (OSError, can_error()) as e:
             raise FirmwareLost(str(e)) from e
 
     def _send_due(self, n: int, t_us: int, jumped: bool, joy_every: int,
@@ -454,14 +466,13 @@ class LockstepRun:
         link = self.link
         assert link is not None
         seq = self.links.wire_seq(link.last_seq) if link.tap is not None else link.last_seq
-        wire = encode_frame(TICK_ID, self._tick_c.encode_raw((n & 0xFFFFFF, seq,
-                                                              t_us & 0xFFFFFFFF)))
+        wire = self._tick_frame(self._tick_c.encode_raw((n & 0xFFFFFF, seq, t_us & 0xFFFFFFFF)))
         if not can_up:
             return wire
         pots = self._pot_c.encode_raw(self.plant.pot_counts())
         if not self.links.faults:
-            return encode_frame(POT_ID, pots) + wire
-        return b"".join(encode_frame(POT_ID, d) for d in self.links.pot_frames(t_us, pots)) + wire
+            return self._pot_frame(pots) + wire
+        return b"".join(self._pot_frame(d) for d in self.links.pot_frames(t_us, pots)) + wire
 
     def _tick(self, n: int, t_us: int, can_up: bool) -> tuple[bytes, bytes]:
         """The CAN exchange of tick n; a firmware lost on the way is handled (abort, or
@@ -486,8 +497,9 @@ class LockstepRun:
         tel_every = max(1, round(rate / self.fw.telemetry_hz))
         hb_every = rate
         schedule = self.drive.schedule()
-        steer_c, drive_c = codec("STEER_CMD"), codec("DRIVE_CMD")
         inv = 1.0 / 32767.0
+        steer_of, drive_of = (codec("STEER_CMD").scaled_decoder(inv),
+                              codec("DRIVE_CMD").scaled_decoder(inv))
         steer = drive = None
         bar = self._progress(n_ticks)
         timing.count("exchanges", n_ticks)
@@ -496,21 +508,18 @@ class LockstepRun:
             t_us = n * period
             self._t_us = self.links.now_us = t_us
             events, jumped = schedule.due(t_us)
-            try:
-                for ev in events:
-                    self._apply_event(ev)
-            except LinkError:
-                if not self.target.wait_exit(0.5):
-                    raise
-            self._send_due(n, t_us, jumped, joy_every, hb_every)
-            can_up = not self._can_down(t_us)
+            if events:
+                self._apply_events(events)
+            if jumped or n % joy_every == 0 or n % hb_every == 0:
+                self._send_due(n, t_us, jumped, joy_every, hb_every)
+            can_up = not self._can_dropped or not self._can_down(t_us)
             got_s, got_d = self._tick(n, t_us, can_up)
             if not can_up:
                 got_s = got_d = None  # frames lost on the way: motors time out
             elif self.links.faults:
                 got_s, got_d = self.links.commands(t_us, got_s, got_d)
-            steer = None if got_s is None else [v * inv for v in steer_c.decode_raw(got_s)]
-            drive = None if got_d is None else [v * inv for v in drive_c.decode_raw(got_d)]
+            steer = None if got_s is None else steer_of(got_s)
+            drive = None if got_d is None else drive_of(got_d)
             rec.add_truth(t_us, plant.angle_rad, plant.rate_rads)
             if n % tel_every == 0:
                 rec.add_odom(t_us, plant.x_m, plant.y_m, plant.yaw_rad, plant.vx_mps,
