@@ -60,8 +60,9 @@ def test_report_memory_per_simulated_minute_is_bounded(tmp_path, monkeypatch):
     simulated minute than those of a half-minute one: the report reads the record's columns
     in place (no copy), the bag and the tlog stream, the plot's lines are bounded
     envelopes; what is left is the report's truth-rate arrays (the errors, the truth in
-    degrees: ~0.9 MB a minute). Session 6's code took ~4 MB a minute (a second copy of
-    the record, whole-line plot temporaries), a 2-hour replay ~0.5 GB on top of its record."""
+    degrees: ~0.9 MB a minute). At 0d1f455 this measured 6.1 MB a minute (a second copy
+    of the record, whole-line plots and their temporaries): ~0.7 GB for a 2-hour session
+    on top of its record."""
     monkeypatch.setenv("PIVOTRIG_REPORT_WORKER", "0")  # everything in this process
     # every line an envelope at both lengths (as in a session longer than ~15 minutes;
     # shorter lines are drawn from every sample, so their plot grows up to that)
