@@ -106,7 +106,7 @@ def report_figure() -> Any:
 
 
 def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str,
-         fig: Any = None) -> None:
+         fig: Any = None, keep: bool = False) -> None:
     """Setpoint/truth/estimate, raw pot and the rig's filterpy estimate per wheel (laid
     out as on the robot, front up), the path from odometry and the drive commands, written
     as a PNG. arrays["estimator"] (left by evaluate) is used when present. fig: an unused
@@ -153,7 +153,8 @@ def plot(arrays: Arrays, path_png: str | os.PathLike[str], title: str,
     ax.legend(fontsize=7, ncol=4, loc="lower right")
     fig.suptitle(title)
     fig.savefig(path_png)
-    release(fig)
+    if not keep:  # keep: the caller releases it (the report worker, after answering)
+        release(fig)
 
 
 def release(fig: Any) -> None:

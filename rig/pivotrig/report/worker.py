@@ -127,8 +127,27 @@ def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_fil
     est = estimator_arrays_for(params, tel, run_filter,
                                rig_estimate=_streamed(stream, params, run_filter, tel))
     fig, _FIGURE[0] = _FIGURE[0], None  # a figure is drawn once
-    plot({**arrays, "estimator": est}, path, title, fig)
+    if fig is None:
+        from pivotrig.report.plot import report_figure
+
+        fig = report_figure()
+    # released (plot.release, ~0.03 s) when the next request comes, not before the
+    # answer: the rig waits for that, and at its exit the worker leaves without it
+    plot({**arrays, "estimator": est}, path, title, fig, keep=_SERVING[0])
+    if _SERVING[0]:
+        _LATER.append(fig)
     return est
+
+
+_LATER: list[Any] = []  # figures drawn and answered, to release before the next job
+_SERVING = [False]  # in the worker process (_serve); here a figure is released at once
+
+
+def _release_later() -> None:
+    from pivotrig.report.plot import release  # loaded by the plot that left them
+
+    while _LATER:
+        release(_LATER.pop())
 
 
 def _read_run_topics(path: str) -> dict[str, Any]:
@@ -308,6 +327,7 @@ def estimate_stream(params: dict[str, float], run_filter: bool) -> EstimateStrea
 
 def _serve() -> None:
     """The worker: warm up, then answer (job, args) pickles until stdin closes."""
+    _SERVING[0] = True
     _warm()
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     while True:
@@ -318,6 +338,7 @@ def _serve() -> None:
             # interpreter's teardown of matplotlib, scipy and the rest (~0.3 s here),
             # which the rig would otherwise wait for at its exit (_Worker.close).
             os._exit(0)
+        _release_later()
         if job in _ONE_WAY:
             _JOBS[job](*args)  # catches its own errors: there is no one to answer
             continue
