@@ -191,6 +191,13 @@ def _children(pid: int) -> list[int]:
     return [int(c) for c in text.split()]
 
 
+def _comm(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
 def test_ctrl_c_on_the_cli_stops_everything(tmp_path, sitl_binary):
     p = subprocess.Popen(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--realtime",
                                 "--out", str(tmp_path / "o"), "--firmware", str(sitl_binary),
@@ -199,10 +206,11 @@ def test_ctrl_c_on_the_cli_stops_everything(tmp_path, sitl_binary):
     try:
         kids: list[int] = []
         deadline = time.monotonic() + 10
-        while not kids and time.monotonic() < deadline:
+        # the report worker (a child too) starts first: wait for pivot-sitl itself
+        while not any(_comm(k) == "pivot-sitl" for k in kids) and time.monotonic() < deadline:
             time.sleep(0.2)
             kids = _children(p.pid)
-        assert kids, "pivot-sitl did not start"
+        assert any(_comm(k) == "pivot-sitl" for k in kids), "pivot-sitl did not start"
         time.sleep(1.5)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=20)
