@@ -121,15 +121,13 @@ def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_fil
                        path: str, title: str, stream: int | None = None) -> dict[str, Any]:
     # in the worker process only (the point of the worker: not in the run's)
     from pivotrig.report.evaluate import estimator_arrays_for
-    from pivotrig.report.plot import plot
+    from pivotrig.report.plot import plot, report_figure
 
     tel = arrays["telemetry"]
     est = estimator_arrays_for(params, tel, run_filter,
                                rig_estimate=_streamed(stream, params, run_filter, tel))
     fig, _FIGURE[0] = _FIGURE[0], None  # a figure is drawn once
     if fig is None:
-        from pivotrig.report.plot import report_figure
-
         fig = report_figure()
     # released (plot.release, ~0.03 s) when the next request comes, not before the
     # answer: the rig waits for that, and at its exit the worker leaves without it
