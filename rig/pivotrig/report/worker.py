@@ -101,22 +101,65 @@ def _streamed(sid: int | None, params: dict[str, float], run_filter: bool,
     return st[2].result()
 
 
+# In the worker: report.png's figure built ahead of its data (plot.report_figure: the
+# panels, and their tick objects, ~a quarter of the plot's time) while a run goes on, for
+# the next estimate_and_plot. None: it makes its own.
+_FIGURE: list[Any] = [None]
+
+
+def _report_figure() -> None:
+    # in the worker process only (the point of the worker: not in the run's)
+    from pivotrig.report.plot import report_figure
+
+    try:
+        _FIGURE[0] = report_figure()
+    except Exception:  # the plot makes its own figure (and reports what fails there)
+        _FIGURE[0] = None
+
+
 def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filter: bool,
                        path: str, title: str, stream: int | None = None) -> dict[str, Any]:
     # in the worker process only (the point of the worker: not in the run's)
     from pivotrig.report.evaluate import estimator_arrays_for
-    from pivotrig.report.plot import plot
+    from pivotrig.report.plot import plot, report_figure
 
     tel = arrays["telemetry"]
     est = estimator_arrays_for(params, tel, run_filter,
                                rig_estimate=_streamed(stream, params, run_filter, tel))
-    plot({**arrays, "estimator": est}, path, title)
+    fig, _FIGURE[0] = _FIGURE[0], None  # a figure is drawn once
+    if fig is None:
+        fig = report_figure()
+    # released (plot.release, ~0.03 s) when the next request comes, not before the
+    # answer: the rig waits for that, and at its exit the worker leaves without it
+    plot({**arrays, "estimator": est}, path, title, fig, keep=_SERVING[0])
+    if _SERVING[0]:
+        _LATER.append(fig)
     return est
 
 
+_LATER: list[Any] = []  # figures drawn and answered, to release before the next job
+_SERVING = [False]  # in the worker process (_serve); here a figure is released at once
+
+
+def _release_later() -> None:
+    from pivotrig.report.plot import release  # loaded by the plot that left them
+
+    while _LATER:
+        release(_LATER.pop())
+
+
+def _read_run_topics(path: str) -> dict[str, Any]:
+    # in the worker process, while a replay runs (or here, without a worker)
+    from pivotrig.io.bag_read import read_run_topics
+
+    return read_run_topics(path)
+
+
 _JOBS = {"estimate_and_plot": _estimate_and_plot, "estimate_begin": _estimate_begin,
-         "estimate_feed": _estimate_feed}
-_ONE_WAY = {"estimate_begin", "estimate_feed"}  # no answer: the rig does not wait for them
+         "estimate_feed": _estimate_feed, "report_figure": _report_figure,
+         "read_run_topics": _read_run_topics}
+# no answer: the rig does not wait for them
+_ONE_WAY = {"estimate_begin", "estimate_feed", "report_figure"}
 
 
 class _Worker:
@@ -238,6 +281,13 @@ def estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_filt
     return _submit("estimate_and_plot", params, arrays, run_filter, str(path), title, stream)
 
 
+def run_topics(path: Any) -> Future:
+    """A run folder's compared topics (io/bag_read.read_run_topics): read by the worker
+    while this process goes on (a replay's baseline, during its run), or here at once;
+    the future gives them, or raises what reading raised (a BagError naming the bag)."""
+    return _submit("read_run_topics", str(path))
+
+
 _SIDS = itertools.count(1)
 
 
@@ -256,6 +306,14 @@ class EstimateStream:
         self._worker.post("estimate_feed", (self.sid, time_us, pot_counts, steer))
 
 
+def prepare_report() -> None:
+    """Have the worker build report.png's figure now (a run has begun), so that the plot
+    after the run only draws its data. Nothing without a worker."""
+    start()
+    if _WORKER is not None and enabled():
+        _WORKER.post("report_figure", ())
+
+
 def estimate_stream(params: dict[str, float], run_filter: bool) -> EstimateStream | None:
     """A stream for a run's estimate, or None where the work stays in this process (no
     worker, or no filter to run)."""
@@ -267,6 +325,7 @@ def estimate_stream(params: dict[str, float], run_filter: bool) -> EstimateStrea
 
 def _serve() -> None:
     """The worker: warm up, then answer (job, args) pickles until stdin closes."""
+    _SERVING[0] = True
     _warm()
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     while True:
@@ -277,6 +336,7 @@ def _serve() -> None:
             # interpreter's teardown of matplotlib, scipy and the rest (~0.3 s here),
             # which the rig would otherwise wait for at its exit (_Worker.close).
             os._exit(0)
+        _release_later()
         if job in _ONE_WAY:
             _JOBS[job](*args)  # catches its own errors: there is no one to answer
             continue
