@@ -127,8 +127,8 @@ def _estimate_and_plot(params: dict[str, float], arrays: dict[str, Any], run_fil
     est = estimator_arrays_for(params, tel, run_filter,
                                rig_estimate=_streamed(stream, params, run_filter, tel))
     fig, _FIGURE[0] = _FIGURE[0], None  # a figure is drawn once
-    if fig is None:
-        from pivotrig.report.plot import report_figure
+    if fig is None:  # none built ahead (a feed failed, a run without one)
+        from pivotrig.report.plot import report_figure  # loaded with plot, above
 
         fig = report_figure()
     # released (plot.release, ~0.03 s) when the next request comes, not before the
