@@ -2,8 +2,10 @@
 own parser, as tests/test_params_sitl.py reads it, agrees with any change to the table,
 so these values are pinned against their documents here, on the core).
 
-- docs/internals.md, Failsafes: FS_LINK_MS 250, FS_CAN_MS 50, FS_GCS_MS 3000, STALL_MS
-  500, STALL_CMD 0.5; the pot band POT_MIN 4 .. POT_MAX 1019 (tests/firmware/test_pot_band).
+- docs/internals.md, Failsafes: FS_LINK_MS 250 (20..10000), FS_CAN_MS 50 (5..10000),
+  FS_GCS_MS 3000 (100..60000), STALL_MS 500 (50..10000), STALL_CMD 0.5 (0.05..1); the
+  pot band POT_MIN 4 .. POT_MAX 1019 (tests/firmware/test_pot_band).
+- docs/internals.md, Calibration: CAL_NOISE_MAX 10 counts (0.1..50).
 - docs/internals.md, Parameters: DRV_MODE 1..5, DRV_ORIENT 1..4, DRV_LFT ±1,
   STEER_TABLE 0..1, KF_ENABLE 0..1.
 - firmware/core/arc.h: the soft limit must be in [pi/2, 3pi/4]: ARC_LIM_DEG 90..135,
@@ -24,9 +26,13 @@ from _rig import Stepper
 
 DEFAULTS = {"FS_LINK_MS": 250.0, "FS_CAN_MS": 50.0, "FS_GCS_MS": 3000.0, "STALL_MS": 500.0,
             "STALL_CMD": 0.5, "POT_MIN": 4.0, "POT_MAX": 1019.0, "ARC_LIM_DEG": 130.0,
-            "KF_ENABLE": 1.0}
+            "KF_ENABLE": 1.0, "CAL_NOISE_MAX": 10.0}
 RANGES = {"DRV_MODE": (1.0, 5.0), "DRV_ORIENT": (1.0, 4.0), "DRV_LFT": (-1.0, 1.0),
-          "STEER_TABLE": (0.0, 1.0), "KF_ENABLE": (0.0, 1.0), "ARC_LIM_DEG": (90.0, 135.0)}
+          "STEER_TABLE": (0.0, 1.0), "KF_ENABLE": (0.0, 1.0), "ARC_LIM_DEG": (90.0, 135.0),
+          "FS_LINK_MS": (20.0, 10000.0), "FS_CAN_MS": (5.0, 10000.0),
+          "FS_GCS_MS": (100.0, 60000.0), "STALL_MS": (50.0, 10000.0),
+          "STALL_CMD": (0.05, 1.0), "CAL_NOISE_MAX": (0.1, 50.0)}
+REAL = {"ARC_LIM_DEG", "STALL_CMD", "CAL_NOISE_MAX"}  # the others are whole numbers
 PARAMS_ERANGE = -3  # params_set: outside [min, max] (params.h)
 
 
@@ -38,11 +44,11 @@ def test_documented_default(param_default, name):
 @pytest.mark.parametrize("name", list(RANGES))
 def test_documented_range_is_accepted_and_nothing_beyond(core, name):
     lo, hi = RANGES[name]
-    step = 0.01 if name == "ARC_LIM_DEG" else 1.0  # whole-number params: the next value
+    step = 0.01 if name in REAL else 1.0  # whole-number params: the next value
     for value in (lo, hi):
         core.reset()
         assert core.so.host_param_set(name.encode(), value) == 0, f"{name} = {value}"
-        assert core.get(name) == value
+        assert core.get(name) == pytest.approx(value, rel=1e-6)  # float32 of 0.05, 0.1
     for value in (lo - step, hi + step):
         core.reset()
         before = core.get(name)
