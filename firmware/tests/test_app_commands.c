@@ -2,11 +2,17 @@
  * MAVLink bytes in, COMMAND_ACK and telemetry out.
  * - MAV_CMD_PIVOT_STEER_TEST: the check drive after a calibration runs while a
  *   ground station streams MANUAL_CONTROL at neutral (QGroundControl and the
- *   rig's own driver both do), and is refused while the sticks are held.
+ *   rig's own driver both do), and is refused while the sticks are held. Each
+ *   param is checked at its documented bounds (pivot.xml: wheel 1..4, 0 ends;
+ *   param2 0 angle within ARC_LIM_DEG or 1 command within [-1, 1]; hold time
+ *   1..10000 ms); a refused one is DENIED, counted, and starts nothing. A test
+ *   ends when its hold time runs out, on param1 = 0 and when the sticks move;
+ *   it is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through.
  * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it.
  * - Bytes on a channel the app does not have are ignored. */
+#include <math.h>
 #include <string.h>
 
 #include "app.h"
@@ -138,6 +144,107 @@ static void test_refused_while_the_sticks_are_held(void)
     CHECK(steer_test() == MAV_RESULT_ACCEPTED);
 }
 
+static bool steer_testing(void)
+{
+    return (g_app.out.flags & FLAG_STEER_TEST) != 0u;
+}
+
+/* One steer test command against a freshly booted app: its result, and whether a
+ * test then runs; a DENIED one is counted in mav_rejected. */
+static int steer_try(float wheel, float kind, float value, float hold_ms)
+{
+    boot_with_sticks(0);
+    const uint32_t rejected = g_app.counters.mav_rejected;
+    const int rc = command(MAV_CMD_PIVOT_STEER_TEST, wheel, kind, value, hold_ms);
+    step();
+    /* an accepted one runs at the next step (unless it ends the test or is over by then) */
+    const bool runs = rc == MAV_RESULT_ACCEPTED && wheel > 0.5f && hold_ms >= 5.0f;
+    CHECK(steer_testing() == runs);
+    CHECK(g_app.counters.mav_rejected == rejected + (rc == MAV_RESULT_DENIED ? 1u : 0u));
+    return rc;
+}
+
+static void test_steer_test_params_at_their_bounds(void)
+{
+    const float nan = NAN;
+    CHECK(steer_try(2.0f, 0.0f, nan, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(nan, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(1.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(4.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(5.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(-1.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 2.0f, 0.5f, 500.0f) == MAV_RESULT_DENIED); /* kind 0 or 1 */
+    CHECK(steer_try(2.0f, -1.0f, 0.5f, 500.0f) == MAV_RESULT_DENIED);
+    /* angle within ARC_LIM_DEG (130), both signs */
+    CHECK(steer_try(2.0f, 0.0f, 130.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, -130.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 130.5f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 0.0f, -130.5f, 500.0f) == MAV_RESULT_DENIED);
+    /* an open-loop command within [-1, 1], both signs */
+    CHECK(steer_try(2.0f, 1.0f, 1.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 1.0f, -1.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 1.0f, 1.01f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 1.0f, -1.01f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 1.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED); /* an angle as a command */
+    /* hold time 1..10000 ms */
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 1.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 10000.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 0.5f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 10001.0f) == MAV_RESULT_DENIED);
+    /* param1 0 with no test running: accepted, nothing starts */
+    CHECK(steer_try(0.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+}
+
+static void test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks(void)
+{
+    /* 500 ms: still running after 495 ms, over at 500 ms */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    for (int i = 0; i < 99; i++) {
+        sticks(0, 0);
+        step();
+    }
+    CHECK(steer_testing());
+    sticks(0, 0);
+    step();
+    CHECK(!steer_testing());
+
+    /* the wheel is driven: wheel 2's setpoint goes to 20 deg, the others' stay */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(g_app.out.setpoint_rad[1] > 0.34f && g_app.out.setpoint_rad[1] < 0.36f);
+    CHECK(fabsf(g_app.out.drive_cmd[0]) < 1e-9f && fabsf(g_app.out.drive_cmd[3]) < 1e-9f);
+
+    /* param1 = 0 ends it */
+    CHECK(command(MAV_CMD_PIVOT_STEER_TEST, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(!steer_testing());
+
+    /* the sticks moved: over */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(steer_testing());
+    sticks(500, 0);
+    step();
+    CHECK(!steer_testing());
+}
+
+static void test_steer_test_refused_under_a_pot_fault(void)
+{
+    boot_with_sticks(0);
+    struct pivot_can_pot_feedback_t pf = {512u, 0u, 512u, 512u}; /* wheel 2 below POT_MIN */
+    uint8_t data[PIVOT_CAN_POT_FEEDBACK_LENGTH];
+    (void)pivot_can_pot_feedback_pack(data, &pf, sizeof data);
+    app_on_can_frame(&g_app, PIVOT_CAN_POT_FEEDBACK_FRAME_ID, data, sizeof data);
+    g_now_us += 5u * MS;
+    app_step(&g_app, g_now_us);
+    CHECK(steer_test() == MAV_RESULT_TEMPORARILY_REJECTED);
+    step(); /* pots valid again: accepted */
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+}
+
 static void test_a_refused_save_is_failed_and_raises_the_param_fault(void)
 {
     boot_with_sticks(0);
@@ -206,6 +313,9 @@ int main(void)
 {
     test_accepted_while_a_gcs_streams_neutral_sticks();
     test_refused_while_the_sticks_are_held();
+    test_steer_test_params_at_their_bounds();
+    test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks();
+    test_steer_test_refused_under_a_pot_fault();
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
     test_bytes_on_a_channel_beyond_the_last_are_ignored();
