@@ -10,7 +10,12 @@
  *   it is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through.
- * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it.
+ * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it;
+ *   any other message or a non-finite interval is DENIED and counted.
+ * - REQUEST_MESSAGE answers PIVOT_STATUS, PIVOT_COUNTERS, HEARTBEAT and
+ *   AUTOPILOT_VERSION (the version a bench profile checks: MAVLink 2, float params,
+ *   flight_sw_version major.minor.patch.type a byte each, custom "pivotfw");
+ *   anything else, or an id half-way between two, is UNSUPPORTED.
  * - Bytes on a channel the app does not have are ignored. */
 #include <math.h>
 #include <string.h>
@@ -288,6 +293,63 @@ static void test_message_interval_zero_is_the_default_rate_and_minus_one_stops(v
     CHECK(status_per_second() == 0);
 }
 
+/* The first message with msgid among the app's output since g_stub_mav_len was
+ * cleared, into out; false when none. */
+static bool find_output(uint32_t msgid, mavlink_message_t *out)
+{
+    mavlink_status_t st, r;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], out, &r) == MAVLINK_FRAMING_OK &&
+            out->msgid == msgid) {
+            return true;
+        }
+    }
+    return false;
+}
+
+static void test_request_message_answers_four_and_refuses_the_rest(void)
+{
+    boot_with_sticks(0);
+    mavlink_message_t m;
+    const uint32_t ids[4] = {MAVLINK_MSG_ID_PIVOT_STATUS, MAVLINK_MSG_ID_PIVOT_COUNTERS,
+                             MAVLINK_MSG_ID_HEARTBEAT, MAVLINK_MSG_ID_AUTOPILOT_VERSION};
+    for (int i = 0; i < 4; i++) {
+        CHECK(command(MAV_CMD_REQUEST_MESSAGE, (float)ids[i], 0.0f, 0.0f, 0.0f) ==
+              MAV_RESULT_ACCEPTED);
+        CHECK(find_output(ids[i], &m));
+    }
+    mavlink_autopilot_version_t v;
+    mavlink_msg_autopilot_version_decode(&m, &v);
+    CHECK(v.capabilities ==
+          (MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT));
+    CHECK(v.flight_sw_version ==
+          ((FIRMWARE_VERSION_MAJOR << 24) | (FIRMWARE_VERSION_MINOR << 16) |
+           (FIRMWARE_VERSION_PATCH << 8) | (uint32_t)FIRMWARE_VERSION_TYPE_OFFICIAL));
+    CHECK(memcmp(v.flight_custom_version, "pivotfw", 8) == 0);
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, 12345.0f, 0.0f, 0.0f, 0.0f) ==
+          MAV_RESULT_UNSUPPORTED);
+    /* half-way between PIVOT_STATUS and PIVOT_COUNTERS: neither */
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, 0.5f + (float)MAVLINK_MSG_ID_PIVOT_STATUS, 0.0f, 0.0f,
+                  0.0f) == MAV_RESULT_UNSUPPORTED);
+    CHECK(!find_output(MAVLINK_MSG_ID_PIVOT_COUNTERS, &m));
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, NAN, 0.0f, 0.0f, 0.0f) == MAV_RESULT_UNSUPPORTED);
+}
+
+static void test_message_interval_of_another_message_is_denied(void)
+{
+    boot_with_sticks(0);
+    const uint32_t before = g_app.counters.mav_rejected;
+    CHECK(command(MAV_CMD_SET_MESSAGE_INTERVAL, (float)MAVLINK_MSG_ID_HEARTBEAT, 100000.0f, 0.0f,
+                  0.0f) == MAV_RESULT_DENIED);
+    CHECK(command(MAV_CMD_SET_MESSAGE_INTERVAL, (float)MAVLINK_MSG_ID_PIVOT_STATUS, NAN, 0.0f,
+                  0.0f) == MAV_RESULT_DENIED);
+    CHECK(g_app.counters.mav_rejected == before + 2u);
+    CHECK(status_per_second() == 50); /* the default rate is left as it was */
+}
+
 static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
 {
     boot_with_sticks(0);
@@ -319,5 +381,7 @@ int main(void)
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
     test_bytes_on_a_channel_beyond_the_last_are_ignored();
+    test_request_message_answers_four_and_refuses_the_rest();
+    test_message_interval_of_another_message_is_denied();
     return unit_report("test_app_commands");
 }
