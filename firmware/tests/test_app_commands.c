@@ -9,7 +9,9 @@
  *   ends when its hold time runs out, on param1 = 0 and when the sticks move;
  *   it is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
- *   fault raised until a save goes through.
+ *   fault raised until a save goes through. Each refusal says why in a
+ *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
+ *   0 or 1 (DENIED, counted), any storage command while calibrating.
  * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it;
  *   any other message or a non-finite interval is DENIED and counted.
  * - REQUEST_MESSAGE answers PIVOT_STATUS, PIVOT_COUNTERS, HEARTBEAT and
@@ -350,6 +352,78 @@ static void test_message_interval_of_another_message_is_denied(void)
     CHECK(status_per_second() == 50); /* the default rate is left as it was */
 }
 
+/* A STATUSTEXT among the app's output since g_stub_mav_len was cleared that is
+ * text (whole: true) or starts with it. */
+static bool said_as(const char *text, bool whole)
+{
+    mavlink_status_t st, r;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx, out;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &out, &r) == MAVLINK_FRAMING_OK &&
+            out.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
+            char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+            memset(got, 0, sizeof got);
+            (void)mavlink_msg_statustext_get_text(&out, got);
+            if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
+                return true;
+            }
+        }
+    }
+    return false;
+}
+
+static bool said(const char *text)
+{
+    return said_as(text, true);
+}
+
+static void test_storage_commands_say_why_they_fail(void)
+{
+    for (uint32_t slot = 0; slot < HAL_STORAGE_SLOTS; slot++) {
+        CHECK(hal_storage_erase(slot) == HAL_OK); /* as a new board's flash */
+    }
+    boot_with_sticks(0);
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_FAILED);
+    step();
+    CHECK(said("params: reload failed: no valid set (empty or corr")); /* 50 characters */
+    g_stub_storage_fail = 1;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 1.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_FAILED);
+    step();
+    CHECK(said("params: save failed: storage device error"));
+    g_stub_storage_fail = 0;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 1.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(!said_as("params:", false));
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    const uint32_t before = g_app.counters.mav_rejected;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 2.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_DENIED);
+    step();
+    CHECK(said("PREFLIGHT_STORAGE: param1 0 reloads, 1 saves"));
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, NAN, 0.0f, 0.0f, 0.0f) == MAV_RESULT_DENIED);
+    CHECK(g_app.counters.mav_rejected == before + 2u);
+    /* while calibrating: neither */
+    mavlink_command_long_t c;
+    memset(&c, 0, sizeof c);
+    c.target_system = APP_SYSID;
+    c.target_component = APP_COMPID;
+    c.command = MAV_CMD_PREFLIGHT_CALIBRATION;
+    c.param5 = 4.0f;
+    mavlink_message_t msg;
+    mavlink_msg_command_long_encode(GCS_SYSID, GCS_COMPID, &msg, &c);
+    g_stub_mav_len = 0;
+    send(&msg);
+    CHECK(scan_output(MAV_CMD_PREFLIGHT_CALIBRATION, NULL) == MAV_RESULT_ACCEPTED);
+    step();
+    for (int k = 0; k < 2; k++) {
+        CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, (float)k, 0.0f, 0.0f, 0.0f) ==
+              MAV_RESULT_TEMPORARILY_REJECTED);
+        step();
+        CHECK(said("PREFLIGHT_STORAGE rejected: calibrating"));
+    }
+}
+
 static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
 {
     boot_with_sticks(0);
@@ -383,5 +457,6 @@ int main(void)
     test_bytes_on_a_channel_beyond_the_last_are_ignored();
     test_request_message_answers_four_and_refuses_the_rest();
     test_message_interval_of_another_message_is_denied();
+    test_storage_commands_say_why_they_fail();
     return unit_report("test_app_commands");
 }
