@@ -10,13 +10,15 @@ counts of a correct pot), so each verdict and what is stored can be set up exact
   offsets the plant has, drive is 0 (with the stick pushed forward) and
   PIVOT_FLAG_CALIBRATING is raised throughout, the
   polarity move commands +CAL_MOVE_CMD and then -CAL_MOVE_CMD on every wheel;
-- one reversed, one noisy, one mis-mounted pot: that wheel's verdict, nothing stored;
+- a reversed, noisy, mis-mounted, stuck or faulty pot: that wheel's verdict and its
+  STATUSTEXT, nothing stored;
 - cancel (all params 0), CAN loss: aborted, nothing stored; a wrong param5: unsupported.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 
 import pytest
@@ -31,17 +33,20 @@ RATE_RADS = 12.0  # KF_U_RATE default: rad/s at full command
 DT_S = 0.005  # 200 Hz
 CAL_MOVE_CMD = 0.15
 CALIBRATING = FLAG_BITS["calibrating"]
-OK, NOISY, OFFSET_RANGE, REVERSED = 0, 1, 2, 3
+OK, NOISY, OFFSET_RANGE, REVERSED, POT_FAULT, NO_MOVE = 0, 1, 2, 3, 4, 5
 WHEELS = range(4)
 
 
 class Bench:
     """pivot-sitl stepped by hand with the four pivots and pots as this module's plant."""
 
-    def __init__(self, st: Stepper, offsets: list[int], reversed_: set[int] = frozenset(),
-                 noise: dict[int, int] | None = None) -> None:
-        self.st, self.offsets, self.reversed = st, offsets, reversed_
+    def __init__(self, st: Stepper, offsets: list[int], sign: dict[int, float] | None = None,
+                 noise: dict[int, int] | None = None, fixed: dict[int, int] | None = None
+                 ) -> None:
+        self.st, self.offsets = st, offsets
+        self.sign = sign or {}  # counts per rad / K_C: -1 a correct pot, +1 reversed, 0 stuck
         self.noise = noise or {}
+        self.fixed = fixed or {}  # a pot that reads this whatever the pivot does
         self.angle = [0.0] * 4
         self.steer_seen: list[list[float]] = []
         self.drive_seen: list[list[float]] = []
@@ -51,9 +56,10 @@ class Bench:
         n = self.st.n
         out = []
         for k in WHEELS:
-            sign = 1.0 if k in self.reversed else -1.0
+            sign = self.sign.get(k, -1.0)
             wiggle = (0, 1, 0, -1)[n % 4] * self.noise.get(k, 1)  # sigma ~0.7 by default
-            out.append(round(512 + self.offsets[k] + sign * self.angle[k] * K_C + wiggle))
+            counts = round(512 + self.offsets[k] + sign * self.angle[k] * K_C + wiggle)
+            out.append(self.fixed.get(k, counts))
         return out
 
     def tick(self, count: int = 1, send_pots: bool = True) -> None:
@@ -135,22 +141,33 @@ def test_good_pots_are_measured_and_stored(sitl_binary):
     bench(sitl_binary, body)
 
 
-@pytest.mark.parametrize("case", ["reversed", "noisy", "offset"])
+BAD = {  # wheel 3's pot: the bench, the verdict, the STATUSTEXT that says it (regex)
+    "reversed": ({"sign": {2: 1.0}}, REVERSED, r"cal wheel 3 reversed pot: counts rose 4\d\.\d$"),
+    "noisy": ({"noise": {2: 15}}, NOISY, r"cal wheel 3 too noisy: 10\.\d\d > CAL_NOISE_MAX 10\.0$"),
+    "offset": ({"offsets": [12, -8, 75, -15]}, OFFSET_RANGE,  # POT_OFS_MAX 60
+               r"cal wheel 3 offset beyond POT_OFS_MAX: 75\.0$"),
+    "stuck": ({"sign": {2: 0.0}}, NO_MOVE, r"cal wheel 3 did not move: change -?0\.\d$"),
+    "fault": ({"fixed": {2: 1023}}, POT_FAULT,
+              r"cal wheel 3 pot fault: reads outside POT_MIN\.\.MAX$"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
 def test_a_bad_pot_fails_its_wheel_and_nothing_is_stored(sitl_binary, case):
     bad = 2  # wheel 3
-    kw: dict = {"reversed": {"reversed_": {bad}}, "noisy": {"noise": {bad: 15}},
-                "offset": {"offsets": [12, -8, 75, -15]}}[case]  # POT_OFS_MAX 60
-    want = {"reversed": REVERSED, "noisy": NOISY, "offset": OFFSET_RANGE}[case]
+    kw, want, text = BAD[case]
 
     def body(b: Bench) -> None:
         assert b.calibrate(0, 0, 0, 0, 4) == mav.MAV_RESULT_ACCEPTED
         res = b.run_to_end()
         assert [m.verdict for m in res] == [want if k == bad else OK for k in WHEELS], res
         assert all(m.stored == 0 for m in res), res
-        assert "calibration failed: nothing stored" in b.st.texts()
+        texts = b.st.texts()
+        assert "calibration failed: nothing stored" in texts
+        assert any(re.match(text, t) for t in texts), (text, [t for t in texts if "wheel 3" in t])
         assert offsets_stored(b) == [0.0] * 4
 
-    bench(sitl_binary, body, **kw)
+    bench(sitl_binary, body, **dict(kw))
 
 
 @pytest.mark.parametrize("how", ["cancel", "can_loss"])
