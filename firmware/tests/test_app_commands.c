@@ -2,11 +2,24 @@
  * MAVLink bytes in, COMMAND_ACK and telemetry out.
  * - MAV_CMD_PIVOT_STEER_TEST: the check drive after a calibration runs while a
  *   ground station streams MANUAL_CONTROL at neutral (QGroundControl and the
- *   rig's own driver both do), and is refused while the sticks are held.
+ *   rig's own driver both do), and is refused while the sticks are held. Each
+ *   param is checked at its documented bounds (pivot.xml: wheel 1..4, 0 ends;
+ *   param2 0 angle within ARC_LIM_DEG or 1 command within [-1, 1]; hold time
+ *   1..10000 ms); a refused one is DENIED, counted, and starts nothing. A test
+ *   ends when its hold time runs out, on param1 = 0 and when the sticks move;
+ *   it is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
- *   fault raised until a save goes through.
- * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it.
+ *   fault raised until a save goes through. Each refusal says why in a
+ *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
+ *   0 or 1 (DENIED, counted), any storage command while calibrating.
+ * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it;
+ *   any other message or a non-finite interval is DENIED and counted.
+ * - REQUEST_MESSAGE answers PIVOT_STATUS, PIVOT_COUNTERS, HEARTBEAT and
+ *   AUTOPILOT_VERSION (the version a bench profile checks: MAVLink 2, float params,
+ *   flight_sw_version major.minor.patch.type a byte each, custom "pivotfw");
+ *   anything else, or an id half-way between two, is UNSUPPORTED.
  * - Bytes on a channel the app does not have are ignored. */
+#include <math.h>
 #include <string.h>
 
 #include "app.h"
@@ -138,6 +151,107 @@ static void test_refused_while_the_sticks_are_held(void)
     CHECK(steer_test() == MAV_RESULT_ACCEPTED);
 }
 
+static bool steer_testing(void)
+{
+    return (g_app.out.flags & FLAG_STEER_TEST) != 0u;
+}
+
+/* One steer test command against a freshly booted app: its result, and whether a
+ * test then runs; a DENIED one is counted in mav_rejected. */
+static int steer_try(float wheel, float kind, float value, float hold_ms)
+{
+    boot_with_sticks(0);
+    const uint32_t rejected = g_app.counters.mav_rejected;
+    const int rc = command(MAV_CMD_PIVOT_STEER_TEST, wheel, kind, value, hold_ms);
+    step();
+    /* an accepted one runs at the next step (unless it ends the test or is over by then) */
+    const bool runs = rc == MAV_RESULT_ACCEPTED && wheel > 0.5f && hold_ms >= 5.0f;
+    CHECK(steer_testing() == runs);
+    CHECK(g_app.counters.mav_rejected == rejected + (rc == MAV_RESULT_DENIED ? 1u : 0u));
+    return rc;
+}
+
+static void test_steer_test_params_at_their_bounds(void)
+{
+    const float nan = NAN;
+    CHECK(steer_try(2.0f, 0.0f, nan, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(nan, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(1.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(4.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(5.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(-1.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 2.0f, 0.5f, 500.0f) == MAV_RESULT_DENIED); /* kind 0 or 1 */
+    CHECK(steer_try(2.0f, -1.0f, 0.5f, 500.0f) == MAV_RESULT_DENIED);
+    /* angle within ARC_LIM_DEG (130), both signs */
+    CHECK(steer_try(2.0f, 0.0f, 130.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, -130.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 130.5f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 0.0f, -130.5f, 500.0f) == MAV_RESULT_DENIED);
+    /* an open-loop command within [-1, 1], both signs */
+    CHECK(steer_try(2.0f, 1.0f, 1.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 1.0f, -1.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 1.0f, 1.01f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 1.0f, -1.01f, 500.0f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 1.0f, 20.0f, 500.0f) == MAV_RESULT_DENIED); /* an angle as a command */
+    /* hold time 1..10000 ms */
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 1.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 10000.0f) == MAV_RESULT_ACCEPTED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 0.5f) == MAV_RESULT_DENIED);
+    CHECK(steer_try(2.0f, 0.0f, 20.0f, 10001.0f) == MAV_RESULT_DENIED);
+    /* param1 0 with no test running: accepted, nothing starts */
+    CHECK(steer_try(0.0f, 0.0f, 20.0f, 500.0f) == MAV_RESULT_ACCEPTED);
+}
+
+static void test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks(void)
+{
+    /* 500 ms: still running after 495 ms, over at 500 ms */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    for (int i = 0; i < 99; i++) {
+        sticks(0, 0);
+        step();
+    }
+    CHECK(steer_testing());
+    sticks(0, 0);
+    step();
+    CHECK(!steer_testing());
+
+    /* the wheel is driven: wheel 2's setpoint goes to 20 deg, the others' stay */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(g_app.out.setpoint_rad[1] > 0.34f && g_app.out.setpoint_rad[1] < 0.36f);
+    CHECK(fabsf(g_app.out.drive_cmd[0]) < 1e-9f && fabsf(g_app.out.drive_cmd[3]) < 1e-9f);
+
+    /* param1 = 0 ends it */
+    CHECK(command(MAV_CMD_PIVOT_STEER_TEST, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(!steer_testing());
+
+    /* the sticks moved: over */
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(steer_testing());
+    sticks(500, 0);
+    step();
+    CHECK(!steer_testing());
+}
+
+static void test_steer_test_refused_under_a_pot_fault(void)
+{
+    boot_with_sticks(0);
+    struct pivot_can_pot_feedback_t pf = {512u, 0u, 512u, 512u}; /* wheel 2 below POT_MIN */
+    uint8_t data[PIVOT_CAN_POT_FEEDBACK_LENGTH];
+    (void)pivot_can_pot_feedback_pack(data, &pf, sizeof data);
+    app_on_can_frame(&g_app, PIVOT_CAN_POT_FEEDBACK_FRAME_ID, data, sizeof data);
+    g_now_us += 5u * MS;
+    app_step(&g_app, g_now_us);
+    CHECK(steer_test() == MAV_RESULT_TEMPORARILY_REJECTED);
+    step(); /* pots valid again: accepted */
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED);
+}
+
 static void test_a_refused_save_is_failed_and_raises_the_param_fault(void)
 {
     boot_with_sticks(0);
@@ -181,6 +295,135 @@ static void test_message_interval_zero_is_the_default_rate_and_minus_one_stops(v
     CHECK(status_per_second() == 0);
 }
 
+/* The first message with msgid among the app's output since g_stub_mav_len was
+ * cleared, into out; false when none. */
+static bool find_output(uint32_t msgid, mavlink_message_t *out)
+{
+    mavlink_status_t st, r;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], out, &r) == MAVLINK_FRAMING_OK &&
+            out->msgid == msgid) {
+            return true;
+        }
+    }
+    return false;
+}
+
+static void test_request_message_answers_four_and_refuses_the_rest(void)
+{
+    boot_with_sticks(0);
+    mavlink_message_t m;
+    const uint32_t ids[4] = {MAVLINK_MSG_ID_PIVOT_STATUS, MAVLINK_MSG_ID_PIVOT_COUNTERS,
+                             MAVLINK_MSG_ID_HEARTBEAT, MAVLINK_MSG_ID_AUTOPILOT_VERSION};
+    for (int i = 0; i < 4; i++) {
+        CHECK(command(MAV_CMD_REQUEST_MESSAGE, (float)ids[i], 0.0f, 0.0f, 0.0f) ==
+              MAV_RESULT_ACCEPTED);
+        CHECK(find_output(ids[i], &m));
+    }
+    mavlink_autopilot_version_t v;
+    mavlink_msg_autopilot_version_decode(&m, &v);
+    CHECK(v.capabilities ==
+          (MAV_PROTOCOL_CAPABILITY_MAVLINK2 | MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT));
+    CHECK(v.flight_sw_version ==
+          ((FIRMWARE_VERSION_MAJOR << 24) | (FIRMWARE_VERSION_MINOR << 16) |
+           (FIRMWARE_VERSION_PATCH << 8) | (uint32_t)FIRMWARE_VERSION_TYPE_OFFICIAL));
+    CHECK(memcmp(v.flight_custom_version, "pivotfw", 8) == 0);
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, 12345.0f, 0.0f, 0.0f, 0.0f) ==
+          MAV_RESULT_UNSUPPORTED);
+    /* half-way between PIVOT_STATUS and PIVOT_COUNTERS: neither */
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, 0.5f + (float)MAVLINK_MSG_ID_PIVOT_STATUS, 0.0f, 0.0f,
+                  0.0f) == MAV_RESULT_UNSUPPORTED);
+    CHECK(!find_output(MAVLINK_MSG_ID_PIVOT_COUNTERS, &m));
+    CHECK(command(MAV_CMD_REQUEST_MESSAGE, NAN, 0.0f, 0.0f, 0.0f) == MAV_RESULT_UNSUPPORTED);
+}
+
+static void test_message_interval_of_another_message_is_denied(void)
+{
+    boot_with_sticks(0);
+    const uint32_t before = g_app.counters.mav_rejected;
+    CHECK(command(MAV_CMD_SET_MESSAGE_INTERVAL, (float)MAVLINK_MSG_ID_HEARTBEAT, 100000.0f, 0.0f,
+                  0.0f) == MAV_RESULT_DENIED);
+    CHECK(command(MAV_CMD_SET_MESSAGE_INTERVAL, (float)MAVLINK_MSG_ID_PIVOT_STATUS, NAN, 0.0f,
+                  0.0f) == MAV_RESULT_DENIED);
+    CHECK(g_app.counters.mav_rejected == before + 2u);
+    CHECK(status_per_second() == 50); /* the default rate is left as it was */
+}
+
+/* A STATUSTEXT among the app's output since g_stub_mav_len was cleared that is
+ * text (whole: true) or starts with it. */
+static bool said_as(const char *text, bool whole)
+{
+    mavlink_status_t st, r;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx, out;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &out, &r) == MAVLINK_FRAMING_OK &&
+            out.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
+            char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+            memset(got, 0, sizeof got);
+            (void)mavlink_msg_statustext_get_text(&out, got);
+            if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
+                return true;
+            }
+        }
+    }
+    return false;
+}
+
+static bool said(const char *text)
+{
+    return said_as(text, true);
+}
+
+static void test_storage_commands_say_why_they_fail(void)
+{
+    for (uint32_t slot = 0; slot < HAL_STORAGE_SLOTS; slot++) {
+        CHECK(hal_storage_erase(slot) == HAL_OK); /* as a new board's flash */
+    }
+    boot_with_sticks(0);
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_FAILED);
+    step();
+    CHECK(said("params: reload failed: no valid set (empty or corr")); /* 50 characters */
+    g_stub_storage_fail = 1;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 1.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_FAILED);
+    step();
+    CHECK(said("params: save failed: storage device error"));
+    g_stub_storage_fail = 0;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 1.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    step();
+    CHECK(!said_as("params:", false));
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 0.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_ACCEPTED);
+    const uint32_t before = g_app.counters.mav_rejected;
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, 2.0f, 0.0f, 0.0f, 0.0f) == MAV_RESULT_DENIED);
+    step();
+    CHECK(said("PREFLIGHT_STORAGE: param1 0 reloads, 1 saves"));
+    CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, NAN, 0.0f, 0.0f, 0.0f) == MAV_RESULT_DENIED);
+    CHECK(g_app.counters.mav_rejected == before + 2u);
+    /* while calibrating: neither */
+    mavlink_command_long_t c;
+    memset(&c, 0, sizeof c);
+    c.target_system = APP_SYSID;
+    c.target_component = APP_COMPID;
+    c.command = MAV_CMD_PREFLIGHT_CALIBRATION;
+    c.param5 = 4.0f;
+    mavlink_message_t msg;
+    mavlink_msg_command_long_encode(GCS_SYSID, GCS_COMPID, &msg, &c);
+    g_stub_mav_len = 0;
+    send(&msg);
+    CHECK(scan_output(MAV_CMD_PREFLIGHT_CALIBRATION, NULL) == MAV_RESULT_ACCEPTED);
+    step();
+    for (int k = 0; k < 2; k++) {
+        CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, (float)k, 0.0f, 0.0f, 0.0f) ==
+              MAV_RESULT_TEMPORARILY_REJECTED);
+        step();
+        CHECK(said("PREFLIGHT_STORAGE rejected: calibrating"));
+    }
+}
+
 static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
 {
     boot_with_sticks(0);
@@ -206,8 +449,14 @@ int main(void)
 {
     test_accepted_while_a_gcs_streams_neutral_sticks();
     test_refused_while_the_sticks_are_held();
+    test_steer_test_params_at_their_bounds();
+    test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks();
+    test_steer_test_refused_under_a_pot_fault();
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
     test_bytes_on_a_channel_beyond_the_last_are_ignored();
+    test_request_message_answers_four_and_refuses_the_rest();
+    test_message_interval_of_another_message_is_denied();
+    test_storage_commands_say_why_they_fail();
     return unit_report("test_app_commands");
 }
