@@ -210,23 +210,6 @@ def test_board_over_udp_through_a_radio(kind, tmp_path, sitl_binary):
     assert re.search(r"max \|true angle\| (8\d|9\d)\.\d", r.stdout), r.stdout
 
 
-@pytest.mark.parametrize("url,what", [
-    ("tcp:127.0.0.1:99999", "bad port 99999"),
-    ("udpin:127.0.0.1:abc", "bad port 'abc'"),
-    ("udpout::5760", "expected HOST:PORT"),
-    ("tcp:127.0.0.1:1", "cannot connect"),
-    ("bogus:thing", "expected tcp:HOST:PORT"),
-])
-def test_bad_board_url_is_one_line_naming_it(url, what, tmp_path):
-    r = subprocess.run([*CLI, "run", str(REPO / "scenarios" / "crab_steps.yaml"), "--target",
-                        "board", "--mavlink", url, "--can", "pivot_tcp:127.0.0.1:1", "--yes",
-                        "--out", str(tmp_path / "o")], capture_output=True, text=True,
-                       timeout=60, check=False)
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert url in lines[0] and what in lines[0], lines[0]
-
-
 def test_sitl_and_qemu_links_stay_on_loopback():
     """Only a board the user names may be off loopback: the link refuses before it
     sends anything (no connection is tried)."""

@@ -97,6 +97,25 @@ def test_pivot_sitl_rejects_bad_arguments(sitl_binary):
     assert r.returncode == 2 and "--rate-hz" in r.stderr
 
 
+@pytest.mark.parametrize("url,what", [
+    ("tcp:127.0.0.1:99999", "bad port 99999"),
+    ("udpin:127.0.0.1:abc", "bad port 'abc'"),
+    ("udpout::5760", "expected HOST:PORT"),
+    ("tcp:127.0.0.1:1", "cannot connect"),
+    ("bogus:thing", "expected tcp:HOST:PORT"),
+])
+def test_bad_board_url_is_one_line_naming_it(url, what, tmp_path):
+    """`pivotrig run --target board` with a board URL that is malformed or does not answer:
+    one line naming the URL and what is wrong (no real time needed: it waits on a refused
+    connection for the connect timeout)."""
+    r = _cli("run", str(REPO / "scenarios" / "crab_steps.yaml"), "--target", "board",
+             "--mavlink", url, "--can", "pivot_tcp:127.0.0.1:1", "--yes",
+             "--out", str(tmp_path / "o"))
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert url in lines[0] and what in lines[0], lines[0]
+
+
 @pytest.mark.parametrize("flags,says", [
     ([], "--target board needs --mavlink URL and --can INTERFACE:CHANNEL"),
     (["--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1", "--params", "p.bin"],

@@ -9,7 +9,7 @@ real-time group lands on one shard (real-time items must not share a host with o
 real-time items; there they run alone, one at a time, after the xdist part). That unit
 must stay below the 1.25 x total/N bound for N up to 4 (31 % of the suite): what needs
 no wall clock is proven in lockstep (the calibration: tests/run/test_calibrate_lockstep.py),
-keeping the real-time group near 28 % of the suite. Every other item, the C unit
+keeping the real-time group near 26 % of the suite. Every other item, the C unit
 tests and the fuzzers included (``tests/firmware``), is a unit of its own. Items without
 a stored duration count the mean of the stored ones, as in pytest-split. The plan is made
 over every collected item before ``-m`` filters them, so the xdist run (``-m "not

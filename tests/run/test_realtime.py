@@ -225,16 +225,6 @@ def test_ctrl_c_on_the_cli_stops_everything(tmp_path, sitl_binary):
             Path(f"/proc/{k}/status").read_text().find("State:\tZ") >= 0, f"process {k} left"
 
 
-def test_unreachable_mavlink_is_one_line_naming_the_url(tmp_path):
-    r = subprocess.run(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--target", "board",
-                              "--mavlink", "tcp:127.0.0.1:1", "--can", "pivot_tcp:127.0.0.1:1",
-                              "--yes", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60, check=False)
-    assert r.returncode == 2
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "tcp:127.0.0.1:1" in lines[0], r.stderr
-
-
 def test_missing_can_adapter_is_one_line_naming_it(tmp_path, sitl_binary):
     with SitlProcess(binary=sitl_binary, lockstep=False) as s:
         r = subprocess.run(CLI + ["run", str(SCENARIOS / "crab_steps.yaml"), "--target",
