@@ -68,9 +68,16 @@ def finish(proc: subprocess.Popen, timeout: float = 120) -> tuple[str, str]:
 
 
 @pytest.mark.sitl
-def test_live_messages_equal_the_bag_and_time_follows_the_run(tmp_path):
+@pytest.mark.parametrize("target", ["sitl", pytest.param("qemu", marks=pytest.mark.qemu)])
+def test_live_messages_equal_the_bag_and_time_follows_the_run(tmp_path, target, request):
+    """The same feed whatever runs the firmware: pivot-sitl, or the STM32F405 image under
+    QEMU (the feed reads the run record, which every target fills)."""
+    where = []
+    if target == "qemu":
+        where = ["--target", "qemu", "--firmware", str(request.getfixturevalue("qemu_target")
+                                                          .binary)]
     port = free_port()
-    proc = start_run(tmp_path / "out", "--live", str(port), "--live-pace", "4")
+    proc = start_run(tmp_path / "out", "--live", str(port), "--live-pace", "4", *where)
     try:
         client = LiveClient(port)
         client.wait_closed(120)
