@@ -59,3 +59,33 @@ def test_no_wind_up_while_saturated(core):
     assert s.steer == pytest.approx([want] * 4, abs=2e-4), (
         f"after saturation: steer {s.steer[0]:.4f}, kp e + 2 ki e dt = {want:.4f} "
         f"(a wound integral adds up to {IMAX})")
+
+
+def test_the_limit_rule_keeps_an_integral_that_pulls_away_from_the_limit(core):
+    """At the soft limit the limit rule cuts a command that would push further out and
+    clears an integral pushing out, but keeps one pulling back in: a pivot at -130.5°
+    (ARC_LIM_DEG 130) whose derivative kick points outward for one step keeps the
+    positive integral it built, so the next step is kp e + I again, not kp e alone."""
+    kd = 0.5
+    core.reset(KF_ENABLE=0, STEER_KD=kd)
+    target = -128.0 * DEG
+    stick = (-0.8 * math.sin(target), 0.8 * math.cos(target))
+    integral = 0.0
+    prev = None
+    # 2 s held at -131.5° (3.5° short): the integral grows inward (positive)
+    readings = [counts_at(-131.5 * DEG)] * 400 + [counts_at(-130.5 * DEG)] * 2
+    for n, c in enumerate(readings):
+        s = core.step(*stick, counts=[c] * 4)
+        e = s.setpoint[0] - s.estimate[0]
+        assert s.setpoint[0] == pytest.approx(target, abs=1e-6)
+        integral = min(integral + KI * e * DT, IMAX)
+        kick = 0.0 if prev is None else -kd / DT * (s.estimate[0] - prev)
+        prev = s.estimate[0]
+        if n == 400:  # moving 1° inward: the kick makes u < 0 beyond -lim: cut to 0
+            assert KP * e + integral + kick < -1.0
+            assert s.steer == [0.0] * 4, s.steer
+    assert integral > 0.1
+    want = KP * e + integral  # the step after: no kick, the integral kept
+    assert s.steer == pytest.approx([want] * 4, abs=2e-4), (
+        f"after the limit cut: steer {s.steer[0]:.4f}, kp e + I = {want:.4f} "
+        f"(kp e alone {KP * e:.4f}: the inward integral was cleared)")
