@@ -172,11 +172,52 @@ static void test_idle_and_abort(void)
     CHECK(!cal_running(&c));
 }
 
+/* The timeline calibrate.h states, to the step: limp CAL_SETTLE_US, sample CAL_TIME_MS,
+ * out at +CAL_MOVE_CMD for CAL_MOVE_US, rest CAL_MOVE_PAUSE_US + CAL_MOVE_SAMPLE_US, back
+ * at -CAL_MOVE_CMD for CAL_MOVE_US, rest CAL_RETURN_US, then done (the ground station's
+ * progress and the rig's timeouts are built on it). */
+static void test_phase_timeline(void)
+{
+    params_t p;
+    params_defaults(&p);
+    p.cal_time_ms = 1000.0f;
+    model_t m;
+    model_init(&m, 0.0f, 7u);
+    cal_t c;
+    const uint64_t t0 = 1000000u;
+    cal_start(&c, &p, t0);
+    const int out_at = (int)((CAL_SETTLE_US + 1000000u) / STEP_US);
+    const int move = (int)(CAL_MOVE_US / STEP_US);
+    const int back_at = out_at + move + (int)((CAL_MOVE_PAUSE_US + CAL_MOVE_SAMPLE_US) / STEP_US);
+    const int done_at = back_at + move + (int)(CAL_RETURN_US / STEP_US);
+    int bad_u = 0, done_step = -1;
+    for (int n = 0; n <= done_at + 10 && done_step < 0; n++) {
+        uint16_t counts[PIVOT_WHEELS];
+        model_counts(&m, counts);
+        float u[PIVOT_WHEELS] = {0};
+        const bool done = cal_step(&c, &p, counts, true, t0 + (uint64_t)n * STEP_US, u);
+        const float want = (n >= out_at && n < out_at + move)     ? CAL_MOVE_CMD
+                           : (n >= back_at && n < back_at + move) ? -CAL_MOVE_CMD
+                                                                  : 0.0f;
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            bad_u += fabsf(u[k] - want) > 1e-9f;
+            m.angle[k] += u[k] * m.rate_rads * (float)STEP_US * 1e-6f;
+        }
+        if (done) {
+            done_step = n;
+        }
+    }
+    CHECK(bad_u == 0);
+    CHECK(done_step == done_at);
+    CHECK(cal_all_ok(&c));
+}
+
 int main(void)
 {
     test_offsets_and_uncertainty();
     test_noise_free_is_exact();
     test_verdicts();
     test_idle_and_abort();
+    test_phase_timeline();
     return unit_report("test_calibrate");
 }
