@@ -291,6 +291,25 @@ static void test_fastmath(void)
     CHECK_NEAR(0.0, worst_cos, 2e-6);
 }
 
+/* After a re-initialisation (control_init: boot, the end of a calibration) the filters
+ * take the last valid reading at the first step, also on a step without a new pot
+ * frame: the estimate is where the pivot is, not the reset's 0. */
+static void test_estimate_after_init_needs_no_fresh_frame(void)
+{
+    params_t p;
+    params_defaults(&p);
+    control_t c;
+    control_init(&c, &p);
+    const uint16_t at30 = (uint16_t)lroundf(POT_CENTER_COUNTS - POT_COUNTS_PER_RAD * 30.0f * DEG);
+    control_in_t in = {{0.0f, 0.0f, 0.0f}, {at30, at30, at30, at30}, false, 0u,
+                       {STEER_TEST_OFF, 0u, 0.0f, 0.0f}};
+    control_out_t out;
+    control_step(&c, &p, &in, 5000, &out);
+    for (int k = 0; k < 4; k++) {
+        CHECK_NEAR(30.0, out.estimate_rad[k] / DEG, 0.3);
+    }
+}
+
 int main(void)
 {
     test_fastmath();
@@ -302,5 +321,6 @@ int main(void)
     test_crab();
     test_frozen_setpoint_respects_a_lowered_limit();
     test_steer_test();
+    test_estimate_after_init_needs_no_fresh_frame();
     return unit_report("test_core");
 }
