@@ -326,7 +326,7 @@ def _run_messages(record: RunRecord, truth_stride: int | None
 
 def time_stride(tel_t: Sequence[int], truth_t: Sequence[int]) -> int:
     """Truth rows per telemetry row (truth decimated to the telemetry rate), from the two
-    tables' time columns (the live feed asks at every truth row: reading two times costs
+    tables' time columns (the live feed asks at each of its sends: reading two times costs
     nothing, building rows did)."""
     if len(tel_t) < 2 or len(truth_t) < 2:
         return 1

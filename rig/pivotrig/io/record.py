@@ -3,7 +3,7 @@
 The numeric tables are kept as typed columns (:class:`Table`: one ``array.array`` per
 column, 8 bytes a number, where a list of row tuples held ~40 with a tuple per row and
 per vector and an object per float), so a record's memory is a few tens of bytes a row
-and a two-hour session fits; ``arrays()`` copies the columns into numpy at the end.
+and a two-hour session fits; ``arrays()`` lends the columns to numpy as read-only views.
 Reading a row (``record.telemetry[-1]``, iterating) builds its tuple again, with the same
 values. Row layouts (4-vectors are sequences in wheel order 1..4):
 
@@ -317,14 +317,12 @@ class RunRecord:
         """{table: {column: array}}; 4-vectors are (N, 4); every table also has t_s."""
         out: Arrays = {}
         for table, columns in _COLUMNS.items():
-            rows = getattr(self, table)
-            if isinstance(rows, Table):
-                arrays = {name: rows.column(k) for k, (name, _, _) in enumerate(columns)}
-            else:
-                t = Table(columns)
+            t = getattr(self, table)
+            if not isinstance(t, Table):  # statustext, acks: lists of row tuples
+                rows, t = t, Table(columns)
                 for row in rows:
                     t.append(row)
-                arrays = {name: t.column(k) for k, (name, _, _) in enumerate(columns)}
+            arrays = {name: t.column(k) for k, (name, _, _) in enumerate(columns)}
             arrays["t_s"] = arrays["time_us"] * 1e-6
             out[table] = arrays
         return out
