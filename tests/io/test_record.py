@@ -67,6 +67,11 @@ def test_a_value_that_does_not_fit_is_refused() -> None:
     assert len(t) == 1 and list(t) == [(7, 0.5, 0.0, 0.0)]
     with pytest.raises(ValueError, match="expected 4 angles and 4 rates, got 3 and 4"):
         RunRecord().add_truth(0, (1.0, 2.0, 3.0), (0.0,) * 4)
+    rec = RunRecord()
+    with pytest.raises(TypeError):
+        rec.add_truth(0, (1.0,) * 4, (0.0, 0.0, "0", 0.0))  # a bad rate, after the angles
+    rec.add_truth(5, (2.0,) * 4, (1.0,) * 4)  # the refused row left nothing behind
+    assert len(rec.truth) == 1 and list(rec.truth) == [(5, (2.0,) * 4, (1.0,) * 4)]
     with pytest.raises(ValueError, match="expected 4 values, got 2"):
         Table(_COLUMNS["truth"]).append((0, (1.0, 2.0), (0.0,) * 4))
 

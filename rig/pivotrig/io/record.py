@@ -281,17 +281,21 @@ class RunRecord:
                              f"and {len(rate_rads)}")
         add_t, add_angle, add_rate = self._truth_add
         try:
-            add_t(time_us)
-            add_angle(angle_rad)
-            add_rate(rate_rads)
-        except BufferError:  # the columns are lent to numpy (arrays()): go on in a copy
-            self.truth._unlend()
-            cols = self.truth._cols
-            self._truth_add = add_t, add_angle, add_rate = (cols[0].append, cols[1].extend,
-                                                            cols[2].extend)
-            add_t(time_us)
-            add_angle(angle_rad)
-            add_rate(rate_rads)
+            try:
+                add_t(time_us)
+                add_angle(angle_rad)
+                add_rate(rate_rads)
+            except BufferError:  # the columns are lent to numpy (arrays()): go on in a copy
+                self.truth._unlend()
+                cols = self.truth._cols
+                self._truth_add = add_t, add_angle, add_rate = (cols[0].append, cols[1].extend,
+                                                                cols[2].extend)
+                add_t(time_us)
+                add_angle(angle_rad)
+                add_rate(rate_rads)
+        except (TypeError, OverflowError):
+            self.truth._truncate()  # the row goes in whole or not at all, as Table.append
+            raise
         self.truth._n += 1
         if time_us >= self.tap_due_us:
             self.tap_due_us = self.tap(self, time_us)  # type: ignore[misc]
