@@ -76,14 +76,12 @@ def test_a_value_that_does_not_fit_is_refused() -> None:
         Table(_COLUMNS["truth"]).append((0, (1.0, 2.0), (0.0,) * 4))
 
 
-def test_arrays_lend_the_columns_and_later_rows_go_to_a_copy() -> None:
-    """arrays() hands out the stored columns themselves (read-only, no second copy of a
-    long run); a row appended afterwards lands in a copy, and the arrays keep what they
-    saw."""
+def test_arrays_are_copies_and_later_rows_do_not_change_them() -> None:
+    """arrays() reads the columns into read-only arrays of their own: rows appended
+    afterwards show in the next arrays(), not in those already handed out."""
     rec = _filled()
     a = rec.arrays()
     sp, angle = a["telemetry"]["setpoint"], a["truth"]["angle"]
-    assert not sp.flags.writeable and not sp.flags.owndata
     with pytest.raises(ValueError):
         sp[0, 0] = 1.0
     rec.add_telemetry(100_000, (9.0,) * 4, (0.0,) * 4, (1,) * 4, (0.0,) * 4, (0.0,) * 4, 0, 1,
@@ -96,6 +94,78 @@ def test_arrays_lend_the_columns_and_later_rows_go_to_a_copy() -> None:
     assert [r[1][0] for r in rec.truth] == [0.0, 0.01, 0.02, 0.03, 0.04, 7.0, 8.0]
     b = rec.arrays()
     assert b["truth"]["angle"][:5].tolist() == angle.tolist() and len(b["truth"]["t_s"]) == 7
+
+
+@pytest.fixture
+def small_blocks(monkeypatch: pytest.MonkeyPatch) -> int:
+    from pivotrig.io import record as record_mod
+
+    monkeypatch.setattr(record_mod, "BLOCK_ROWS", 2)
+    return 2
+
+
+def test_tables_spill_to_disk_and_read_back_the_same(small_blocks: int) -> None:
+    """A record's tables keep at most BLOCK_ROWS rows in memory; the rest are in their
+    files, and every way of reading gives what an unspilled table gives."""
+    import os
+
+    rec = _filled()  # 5 rows a table: 4 on disk, 1 in memory
+    plain = Table(_COLUMNS["telemetry"])
+    for row in rec.telemetry:
+        plain.append(row)
+    for t in (rec.telemetry, rec.truth, rec.odom, rec.joy):
+        assert t._n0 == 4 and all(len(c) <= small_blocks * max(w, 1)
+                                  for c, w in zip(t._cols, t._widths, strict=True))
+    assert list(rec.telemetry) == list(plain) and rec.telemetry[1:4] == plain[1:4]
+    assert rec.telemetry[2] == plain[2] and rec.telemetry[-1] == plain[-1]
+    assert rec.telemetry[::2] == plain[::2]
+    assert list(rec.telemetry.raw(1, 1, 5)) == list(plain.raw(1, 1, 5))
+    assert list(rec.telemetry.times()) == list(plain.times())
+    assert rec.truth[1] == (5000, (0.01, 2.0, -3.0, 4.5), (0.0, float("inf"), -1.0, 2.0))
+    assert type(rec.telemetry[0][6]) is int and type(rec.telemetry[0][1][0]) is float
+    a = rec.arrays()
+    assert a["telemetry"]["pot_counts"][4].tolist() == [516, 0, 1023, 7]
+    assert a["truth"]["rate"][:, 1].tolist() == [float("inf")] * 5
+    folder = rec.truth._dir
+    assert folder is not None and os.path.isdir(folder)
+    rec.close()
+    assert not os.path.exists(folder) and len(rec.truth) == 0
+
+
+def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
+    """arrays(lazy=True): every numeric column is a Column; indexing one gives what the
+    array gives, reading just those rows; numpy operations read it whole; pickled (to
+    the report worker) it is the table's file."""
+    import pickle
+
+    rec = _filled()
+    whole, lazy = rec.arrays(), rec.arrays(lazy=True)
+    col, arr = lazy["truth"]["angle"], whole["truth"]["angle"]
+    assert not isinstance(col, np.ndarray) and col.shape == (5, 4) and len(col) == 5
+    reads: list[tuple[int, int]] = []
+    table_read = rec.truth.read
+
+    def counted(k: int, lo: int, hi: int) -> np.ndarray:
+        reads.append((lo, hi))
+        return table_read(k, lo, hi)
+
+    rec.truth.read = counted  # type: ignore[method-assign]
+    idx = np.array([4, 0, 2, 2])
+    for key in (slice(1, 4), (slice(1, 4), 2), (slice(None), 1), idx, (idx, 3), (3, 1),
+                -1, arr[:, 0] > 0.015, slice(0, 5, 2)):
+        assert np.array_equal(col[key], arr[key]), key
+    assert reads[:2] == [(1, 4), (1, 4)] and (3, 4) in reads and (4, 5) in reads
+    assert np.array_equal(np.degrees(col), np.degrees(arr))
+    assert np.array_equal(col - col, np.zeros((5, 4))) and col.max() == arr.max()
+    assert np.array_equal(lazy["truth"]["t_s"], whole["truth"]["t_s"])
+    assert [list(r) for r in col] == arr.tolist()
+    with pytest.raises(IndexError):
+        col[5]
+    rec.add_truth(25_000, [7.0] * 4, [0.0] * 4)  # a column keeps the rows it was made with
+    assert col.shape == (5, 4) and np.array_equal(col[:], arr)
+    back = pickle.loads(pickle.dumps(col))
+    assert np.array_equal(back, arr)
+    rec.close()
 
 
 def test_frames_are_kept_in_a_file_and_read_back_in_order() -> None:

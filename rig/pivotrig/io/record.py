@@ -1,11 +1,13 @@
-"""In-memory record of one run: append-only row lists, numpy arrays on demand.
+"""The record of one run: append-only tables on disk, numpy arrays on demand.
 
-The numeric tables are kept as typed columns (:class:`Table`: one ``array.array`` per
-column, 8 bytes a number, where a list of row tuples held ~40 with a tuple per row and
-per vector and an object per float), so a record's memory is a few tens of bytes a row
-and a two-hour session fits; ``arrays()`` lends the columns to numpy as read-only views.
-Reading a row (``record.telemetry[-1]``, iterating) builds its tuple again, with the same
-values. Row layouts (4-vectors are sequences in wheel order 1..4):
+The numeric tables are typed columns (:class:`Table`: one ``array.array`` per column, 8
+bytes a number) that spill to one file per column every BLOCK_ROWS rows, so a record holds
+at most a few thousand rows in memory however long the session (~31 kB a simulated second
+went to RAM before: 28 MB for 900 s). ``arrays()`` reads the columns back as read-only
+numpy arrays; ``arrays(lazy=True)`` leaves the truth table's angles and rates on disk as
+:class:`Column` s, read by the rows a consumer indexes. Reading a row
+(``record.telemetry[-1]``, iterating) builds its tuple again, with the same values. Row
+layouts (4-vectors are sequences in wheel order 1..4):
 
 - telemetry: (time_us, setpoint_rad[4], estimate_rad[4], pot_counts[4], steer[4],
   drive[4], flags, mode, orientation, reject_count[4], lft, steering)
@@ -24,8 +26,10 @@ bytes of Python objects each were a third of a long session's record.
 from __future__ import annotations
 
 import os
+import shutil
 import struct
 import tempfile
+import weakref
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -33,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.lib.mixins import NDArrayOperatorsMixin
 
 Arrays = dict[str, dict[str, np.ndarray]]
 
@@ -56,6 +61,11 @@ _COLUMNS: dict[str, tuple[tuple[str, int, Any], ...]] = {
 
 
 _TYPECODE = {np.int64: "q", np.float64: "d"}
+BLOCK_ROWS = 4096  # a spilled table keeps at most this many rows in memory
+
+
+def _spill_dir_gone(path: str) -> None:
+    shutil.rmtree(path, ignore_errors=True)
 
 
 class Table:
@@ -63,33 +73,42 @@ class Table:
     scalar, w > 0 a w-vector; int64 and float64 columns are ``array.array`` ('q', 'd'),
     object columns lists. A sequence of row tuples to read (index, slice, iterate, len),
     ``append(row)`` and ``clear()`` to write. A value that does not fit its column's
-    type raises TypeError (an int column refuses a float)."""
+    type raises TypeError (an int column refuses a float).
 
-    def __init__(self, columns: tuple[tuple[str, int, Any], ...]) -> None:
+    ``spill=True`` (a RunRecord's tables; numeric columns only): every BLOCK_ROWS rows the
+    columns in memory are appended to one file per column in a private temporary folder
+    (removed with the table), so a table holds at most BLOCK_ROWS rows in memory however
+    long the run. Reads (rows, ``raw``, ``column``, :class:`Column`) take the rows on disk
+    with pread and the rest from memory; the values are the same either way."""
+
+    def __init__(self, columns: tuple[tuple[str, int, Any], ...], spill: bool = False) -> None:
         self.columns = columns
         self._widths = tuple(w for _, w, _ in columns)
+        self._steps = tuple(max(w, 1) for w in self._widths)
+        self._codes = tuple(None if dt is object else _TYPECODE[dt] for _, _, dt in columns)
+        if spill and None in self._codes:
+            raise ValueError("only a table of numeric columns can spill to disk")
+        self._spill = spill
+        self._dir: str | None = None  # the spill folder, made at the first spill (no file
+        # is held open: a suite keeps many records alive at once)
+        self._gone: Any = None  # removes the folder: at close(), else when collected
         self._cols: list[Any] = []
+        self._n = 0  # rows in the table
+        self._n0 = 0  # rows of them on disk (the first ones)
         self.clear()
 
     def clear(self) -> None:
-        self._cols = [[] if dt is object else array(_TYPECODE[dt]) for _, _, dt in self.columns]
-        self._n = 0
+        if self._cols:  # in place: RunRecord.add_truth holds the columns' bound appends
+            for col in self._cols:
+                del col[:]
+        else:
+            self._cols = [[] if c is None else array(c) for c in self._codes]
+        if self._dir is not None:
+            for k in range(len(self.columns)):
+                os.truncate(self._file(k), 0)
+        self._n = self._n0 = 0
 
     def append(self, row: Sequence[Any]) -> None:
-        try:
-            self._append(row)
-        except BufferError:  # a column is lent to numpy (column()): go on in a copy
-            self._unlend()
-            self._append(row)
-
-    def _unlend(self) -> None:
-        """Every column replaced by a copy of itself, cut back to the rows counted: the
-        arrays column() lent out keep the old ones (an array.array lent as a buffer
-        cannot grow)."""
-        self._cols = [col[:] for col in self._cols]
-        self._truncate()
-
-    def _append(self, row: Sequence[Any]) -> None:
         try:
             for col, w, v in zip(self._cols, self._widths, row, strict=True):
                 if w:
@@ -98,15 +117,40 @@ class Table:
                     col.extend(v)
                 else:
                     col.append(v)
-        except (TypeError, ValueError, OverflowError, BufferError):
+        except (TypeError, ValueError, OverflowError):
             self._truncate()  # the row goes in whole or not at all
             raise
         self._n += 1
+        if self._spill and self._n - self._n0 >= BLOCK_ROWS:
+            self.sync()
 
     def _truncate(self) -> None:
         """Every column cut back to the rows counted (what a failed append left)."""
-        for col, w in zip(self._cols, self._widths, strict=True):
-            del col[self._n * max(w, 1):]
+        n = self._n - self._n0
+        for col, s in zip(self._cols, self._steps, strict=True):
+            del col[n * s:]
+
+    def sync(self) -> None:
+        """The rows in memory appended to the column files (a spilled table: the rows
+        then read from disk; others: nothing)."""
+        if not self._spill or self._n == self._n0:
+            return
+        if self._dir is None:
+            self._dir = tempfile.mkdtemp(prefix="pivotrig-record-")
+            self._gone = weakref.finalize(self, _spill_dir_gone, self._dir)
+        for k, col in enumerate(self._cols):
+            with open(self._file(k), "ab") as f:
+                f.write(col)
+            del col[:]
+        self._n0 = self._n
+
+    def close(self) -> None:
+        """The spill folder removed now; the table is empty and keeps what follows in
+        memory."""
+        if self._gone is not None:
+            self._gone()
+        self._dir, self._gone, self._spill = None, None, False
+        self.clear()
 
     def __len__(self) -> int:
         return self._n
@@ -114,22 +158,93 @@ class Table:
     def __bool__(self) -> bool:
         return self._n > 0
 
-    def times(self) -> Sequence[int]:
-        """The first column (every layout's ``time_us``), as stored: no rows built."""
-        return self._cols[0]
-
-    def _row(self, i: int) -> tuple[Any, ...]:
-        return tuple(col[i] if not w else tuple(col[i * w:(i + 1) * w])
-                     for col, w in zip(self._cols, self._widths, strict=True))
-
-    def __getitem__(self, i: int | slice) -> Any:
-        if isinstance(i, slice):
-            return [self._row(j) for j in range(*i.indices(self._n))]
+    def _index(self, i: int) -> int:
         if i < 0:
             i += self._n
         if not 0 <= i < self._n:
             raise IndexError("table row out of range")
-        return self._row(i)
+        return i
+
+    def raw(self, k: int, lo: int, hi: int) -> Any:
+        """Rows lo..hi of column k as its own typed values (an array.array, flat; object
+        columns a list)."""
+        s, n0, col = self._steps[k], self._n0, self._cols[k]
+        lo, hi = max(lo, 0), min(hi, self._n)
+        if lo >= n0 or hi <= lo:
+            return col[(lo - n0) * s:(hi - n0) * s] if hi > lo else col[:0]
+        out = array(self._codes[k])
+        out.frombytes(self._pread(k, lo, min(hi, n0)))
+        if hi > n0:
+            out.extend(col[:(hi - n0) * s])
+        return out
+
+    def _file(self, k: int) -> str:
+        assert self._dir is not None
+        return os.path.join(self._dir, f"{k}.bin")
+
+    def _pread(self, k: int, lo: int, hi: int) -> bytes:
+        """Rows lo..hi (all on disk) of column k, as bytes."""
+        size = self._steps[k] * 8
+        want, at = (hi - lo) * size, lo * size
+        with open(self._file(k), "rb", buffering=0) as f:
+            f.seek(at)
+            got = f.read(want)
+        if len(got) != want:
+            raise OSError(f"{self._file(k)}: {len(got)} of {want} bytes at {at}")
+        return got
+
+    def read(self, k: int, lo: int, hi: int) -> np.ndarray:
+        """Rows lo..hi of numeric column k as a fresh read-only ndarray, (m,) or (m, w)."""
+        lo, hi = max(lo, 0), min(hi, self._n)
+        hi = max(hi, lo)
+        _, w, dtype = self.columns[k]
+        s, n0 = self._steps[k], self._n0
+        out = np.empty((hi - lo) * s, dtype=dtype)
+        if lo < n0:
+            m = (min(hi, n0) - lo) * s
+            out[:m] = np.frombuffer(self._pread(k, lo, min(hi, n0)), dtype=dtype)
+        else:
+            m = 0
+        if hi > n0:
+            a = max(lo, n0) - n0
+            out[m:] = np.frombuffer(self._cols[k], dtype=dtype)[a * s:(hi - n0) * s]
+        out.flags.writeable = False
+        return out.reshape(hi - lo, w) if w else out
+
+    def rows(self, lo: int = 0, hi: int | None = None) -> Iterator[tuple[Any, ...]]:
+        """Rows lo..hi as tuples, read a block at a time."""
+        hi = self._n if hi is None else min(hi, self._n)
+        for a in range(lo, hi, BLOCK_ROWS):
+            b = min(a + BLOCK_ROWS, hi)
+            cols = []
+            for k, w in enumerate(self._widths):
+                vals = self.raw(k, a, b)
+                if w:
+                    it = iter(vals)
+                    cols.append(zip(*([it] * w), strict=True))  # w values at a time
+                else:
+                    cols.append(iter(vals))
+            yield from zip(*cols, strict=True)
+
+    def times(self) -> Sequence[int]:
+        """The first column (every layout's ``time_us``): no rows built."""
+        return self._cols[0] if not self._n0 else Column(self, 0)
+
+    def _row(self, i: int) -> tuple[Any, ...]:
+        n0 = self._n0
+        if i >= n0:
+            j = i - n0
+            return tuple(col[j] if not w else tuple(col[j * w:(j + 1) * w])
+                         for col, w in zip(self._cols, self._widths, strict=True))
+        return next(self.rows(i, i + 1))
+
+    def __getitem__(self, i: int | slice) -> Any:
+        if isinstance(i, slice):
+            lo, hi, step = i.indices(self._n)
+            if step == 1:
+                return list(self.rows(lo, hi))
+            return [self._row(j) for j in range(lo, hi, step)]
+        return self._row(self._index(i))
 
     def __setitem__(self, i: slice, rows: Any) -> None:
         """``table[:] = rows``: every row replaced (a real-time run restamps its telemetry)."""
@@ -141,36 +256,121 @@ class Table:
             self.append(row)
 
     def __iter__(self) -> Iterator[tuple[Any, ...]]:
-        cols = []
-        for col, w in zip(self._cols, self._widths, strict=True):
-            if w:
-                it = iter(col)
-                cols.append(zip(*([it] * w), strict=True))  # w values at a time, as a tuple
-            else:
-                cols.append(iter(col))
-        return zip(*cols, strict=True)
-
-    def raw(self, k: int, lo: int, hi: int) -> Any:
-        """Rows lo..hi of column k as its own typed values (an array.array, flat)."""
-        w = max(self._widths[k], 1)
-        return self._cols[k][lo * w:hi * w]
+        return self.rows()
 
     def column(self, k: int) -> np.ndarray:
-        """Column k as a numpy array, (N,) or (N, width): numeric columns are read-only
-        views of the stored values (no copy: a long session's report would otherwise hold
-        its record twice), object columns a fresh array. Rows appended later go to a copy
-        of the columns (see append); the view keeps the rows it saw."""
+        """Column k as a numpy array, (N,) or (N, width): numeric columns a read-only
+        copy of the stored values (from disk and memory), object columns a fresh array."""
         _, w, dtype = self.columns[k]
-        col = self._cols[k]
         if dtype is object:
-            arr = np.empty(len(col), dtype=object)
-            arr[:] = col
-        elif len(col):
-            arr = np.frombuffer(col, dtype=dtype)
-            arr.flags.writeable = False
+            arr = np.empty(self._n, dtype=object)
+            arr[:] = self._cols[k]
+            return arr
+        return self.read(k, 0, self._n)
+
+
+class Column(NDArrayOperatorsMixin):
+    """One numeric column of a :class:`Table`, read when indexed, never held: what
+    ``RunRecord.arrays(lazy=True)`` hands out for the truth table's angles and rates (the
+    largest columns: 200 rows a simulated second). Indexing reads only the rows asked for
+    and gives an ndarray: ``col[lo:hi]``, ``col[lo:hi, k]``, ``col[:, k]`` (one wheel),
+    ``col[idx]`` / ``col[idx, k]`` with an int or bool array, ``col[i, k]``. Anything else
+    (a ufunc, an operator, ``np.asarray``, an ndarray method) reads the whole column first.
+    It has the rows the table had when it was made. Pickled (to the report worker) it
+    refers to the table's file, written out first."""
+
+    _GATHER_ROWS = 1 << 16  # rows read at a time by a fancy index
+
+    def __init__(self, table: Table, k: int) -> None:
+        _, w, dtype = table.columns[k]
+        self._table, self._k, self._w = table, k, w
+        self.dtype = np.dtype(dtype)
+        n = len(table)
+        self.shape: tuple[int, ...] = (n, w) if w else (n,)
+        self.ndim = len(self.shape)
+        self.size = int(np.prod(self.shape))
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _rows(self, lo: int, hi: int) -> np.ndarray:
+        return self._table.read(self._k, lo, hi)
+
+    def __getitem__(self, key: Any) -> Any:
+        rows, rest = (key[0], key[1:]) if isinstance(key, tuple) else (key, ())
+        n = len(self)
+        if isinstance(rows, slice):
+            lo, hi, step = rows.indices(n)
+            got = self._rows(lo, hi) if step == 1 else self._rows(0, n)[rows]
+        elif isinstance(rows, (int, np.integer)):
+            i = int(rows) + n if rows < 0 else int(rows)
+            if not 0 <= i < n:
+                raise IndexError(f"index {int(rows)} is out of bounds for a column of {n} rows")
+            got = self._rows(i, i + 1)[0]
         else:
-            arr = np.zeros(0, dtype)
-        return arr.reshape(self._n, w) if w else arr
+            idx = np.asarray(rows)
+            if idx.dtype == bool:
+                if idx.shape != (n,):
+                    raise IndexError(f"boolean index of shape {idx.shape} for {n} rows")
+                idx = np.flatnonzero(idx)
+            got = self._gather(idx.astype(np.int64, copy=False).ravel()).reshape(
+                idx.shape + self.shape[1:])
+        if not rest:
+            return got
+        if isinstance(rows, (int, np.integer)):
+            return got[rest]  # one row: its values
+        return got[(slice(None), *rest)]
+
+    def _gather(self, idx: np.ndarray) -> np.ndarray:
+        """Rows idx (any order) read a stretch of _GATHER_ROWS at a time."""
+        n = len(self)
+        if len(idx) and (idx.min() < -n or idx.max() >= n):
+            raise IndexError(f"index out of bounds for a column of {n} rows")
+        idx = np.where(idx < 0, idx + n, idx)
+        out = np.empty((len(idx),) + self.shape[1:], dtype=self.dtype)
+        if not len(idx):
+            return out
+        order = np.argsort(idx, kind="stable")
+        srt = idx[order]
+        a = 0
+        while a < len(srt):
+            lo = int(srt[a])
+            b = int(np.searchsorted(srt, lo + self._GATHER_ROWS, side="left"))
+            block = self._rows(lo, int(srt[b - 1]) + 1)
+            out[order[a:b]] = block[srt[a:b] - lo]
+            a = b
+        return out
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(np.asarray(self))
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        a = self._rows(0, len(self))
+        return a if dtype is None else a.astype(dtype)
+
+    def __array_ufunc__(self, ufunc: Any, method: str, *inputs: Any, **kwargs: Any) -> Any:
+        inputs = tuple(np.asarray(x) if isinstance(x, Column) else x for x in inputs)
+        return getattr(ufunc, method)(*inputs, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(np.asarray(self), name)  # an ndarray method: the whole column
+
+    def __reduce__(self) -> Any:
+        t = self._table
+        t.sync()
+        if t._dir is None:  # nothing on disk (not a spilled table): the values
+            return (np.asarray, (np.asarray(self),))
+        return (_file_column, (t._file(self._k), self.dtype.str, self._w, len(self)))
+
+
+def _file_column(path: str, dtype: str, w: int, n: int) -> np.ndarray:
+    """A pickled Column, where it is unpickled: the column's file mapped read-only."""
+    shape = (n, w) if w else (n,)
+    if n == 0:
+        return np.zeros(shape, dtype)
+    return np.memmap(path, dtype=np.dtype(dtype), mode="r", shape=shape)
 
 
 _READ_BYTES = 1 << 20
@@ -252,14 +452,15 @@ class RunRecord:
     def __init__(self, metadata: dict[str, Any] | None = None) -> None:
         self.tap = _tap
         self.tap_due_us = 0 if _tap is not None else NEVER_US
-        self.telemetry = Table(_COLUMNS["telemetry"])
-        self.truth = Table(_COLUMNS["truth"])
-        self.odom = Table(_COLUMNS["odom"])
-        self.joy = Table(_COLUMNS["joy"])
+        self.telemetry = Table(_COLUMNS["telemetry"], spill=True)
+        self.truth = Table(_COLUMNS["truth"], spill=True)
+        self.odom = Table(_COLUMNS["odom"], spill=True)
+        self.joy = Table(_COLUMNS["joy"], spill=True)
         self.statustext: list[tuple[Any, ...]] = []
         self.acks: list[tuple[Any, ...]] = []
         self.mavlink = FrameLog()  # MAVLink frames both ways -> run.tlog
-        # add_truth, 200 times a simulated second: the columns' appends bound once
+        # add_truth, 200 times a simulated second: the columns' appends bound once (the
+        # table spills and clears them in place, so they stay its columns)
         cols = self.truth._cols
         self._truth_add = (cols[0].append, cols[1].extend, cols[2].extend)
         self.metadata: dict[str, Any] = dict(metadata or {})
@@ -280,23 +481,17 @@ class RunRecord:
             raise ValueError(f"truth: expected 4 angles and 4 rates, got {len(angle_rad)} "
                              f"and {len(rate_rads)}")
         add_t, add_angle, add_rate = self._truth_add
+        truth = self.truth
         try:
-            try:
-                add_t(time_us)
-                add_angle(angle_rad)
-                add_rate(rate_rads)
-            except BufferError:  # the columns are lent to numpy (arrays()): go on in a copy
-                self.truth._unlend()
-                cols = self.truth._cols
-                self._truth_add = add_t, add_angle, add_rate = (cols[0].append, cols[1].extend,
-                                                                cols[2].extend)
-                add_t(time_us)
-                add_angle(angle_rad)
-                add_rate(rate_rads)
+            add_t(time_us)
+            add_angle(angle_rad)
+            add_rate(rate_rads)
         except (TypeError, OverflowError):
-            self.truth._truncate()  # the row goes in whole or not at all, as Table.append
+            truth._truncate()  # the row goes in whole or not at all, as Table.append
             raise
-        self.truth._n += 1
+        truth._n += 1
+        if truth._n - truth._n0 >= BLOCK_ROWS:
+            truth.sync()
         if time_us >= self.tap_due_us:
             self.tap_due_us = self.tap(self, time_us)  # type: ignore[misc]
 
@@ -317,8 +512,12 @@ class RunRecord:
         row = (time_us, command, result)
         self.acks.append(row)
 
-    def arrays(self) -> Arrays:
-        """{table: {column: array}}; 4-vectors are (N, 4); every table also has t_s."""
+    def arrays(self, lazy: bool = False) -> Arrays:
+        """{table: {column: array}}; 4-vectors are (N, 4); every table also has t_s. Each
+        column is read into a fresh read-only array (the tables themselves are on disk).
+        lazy: every numeric column of the tables on disk (telemetry, truth, odom, joy) is
+        a :class:`Column`, read by the rows a consumer indexes and held by nobody, so a
+        report holds only what it works out (t_s is an array)."""
         out: Arrays = {}
         for table, columns in _COLUMNS.items():
             t = getattr(self, table)
@@ -326,10 +525,17 @@ class RunRecord:
                 rows, t = t, Table(columns)
                 for row in rows:
                     t.append(row)
-            arrays = {name: t.column(k) for k, (name, _, _) in enumerate(columns)}
+            arrays = {name: (Column(t, k) if lazy and t._spill else t.column(k))
+                      for k, (name, _, _) in enumerate(columns)}
             arrays["t_s"] = arrays["time_us"] * 1e-6
-            out[table] = arrays
+            out[table] = arrays  # type: ignore[assignment]
         return out
+
+    def close(self) -> None:
+        """The record's files removed now (else when it is collected)."""
+        self.mavlink.close()
+        for t in (self.telemetry, self.truth, self.odom, self.joy):
+            t.close()
 
 
 @dataclass

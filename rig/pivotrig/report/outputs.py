@@ -49,7 +49,7 @@ def write_outputs(out_dir: str | os.PathLike[str], result: RunResult,
     report) adds to the folder and the report before report.json is written (once)."""
     with atomic_dir(out_dir) as tmp:
         with timing.phase("report"):
-            arrays = result.record.arrays()
+            arrays = result.record.arrays(lazy=True)
         # the rig estimate and the plot run in the report worker, the bag is written here
         meta = result.record.metadata
         with timing.phase("plot"):  # without a worker: the whole estimate and plot
