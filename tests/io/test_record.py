@@ -105,8 +105,8 @@ def small_blocks(monkeypatch: pytest.MonkeyPatch) -> int:
 
 
 def test_tables_spill_to_disk_and_read_back_the_same(small_blocks: int) -> None:
-    """A record's tables keep at most BLOCK_ROWS rows in memory; the rest are in their
-    files, and every way of reading gives what an unspilled table gives."""
+    """A record's tables keep at most BLOCK_ROWS rows in memory; the rest are in the
+    record's spill file, and every way of reading gives what an unspilled table gives."""
     import os
 
     rec = _filled()  # 5 rows a table: 4 on disk, 1 in memory
@@ -126,10 +126,12 @@ def test_tables_spill_to_disk_and_read_back_the_same(small_blocks: int) -> None:
     a = rec.arrays()
     assert a["telemetry"]["pot_counts"][4].tolist() == [516, 0, 1023, 7]
     assert a["truth"]["rate"][:, 1].tolist() == [float("inf")] * 5
-    folder = rec.truth._dir
-    assert folder is not None and os.path.isdir(folder)
+    fd = rec.spill.fileno()
+    assert os.fstat(fd).st_size == rec.spill.end > 0 and os.fstat(fd).st_nlink == 0  # unnamed
     rec.close()
-    assert not os.path.exists(folder) and len(rec.truth) == 0
+    assert len(rec.truth) == 0 and rec.spill._f is None
+    with pytest.raises(OSError):
+        os.fstat(fd)
 
 
 def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
@@ -165,6 +167,13 @@ def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
     assert col.shape == (5, 4) and np.array_equal(col[:], arr)
     back = pickle.loads(pickle.dumps(col))
     assert np.array_equal(back, arr)
+    import subprocess
+    import sys
+
+    other = subprocess.run([sys.executable, "-c", "import pickle, sys; "
+                            "print(pickle.load(sys.stdin.buffer).tolist())"],
+                           input=pickle.dumps(col), capture_output=True, check=True)
+    assert other.stdout.decode().strip() == str(arr.tolist())  # another process reads it
     rec.close()
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from pivotrig.io.record import RunRecord, RunResult
+from pivotrig.io.record import BLOCK_ROWS, RunRecord, RunResult
 from pivotrig.io.scenario import parse_scenario
 from pivotrig.report import evaluate, plot
 from pivotrig.report.outputs import write_outputs
@@ -74,17 +74,23 @@ def test_report_memory_per_simulated_minute_is_bounded(tmp_path, monkeypatch):
     assert per_minute <= 1.5 * 2**20, f"{per_minute / 2**20:.2f} MB per simulated minute"
 
 
-@pytest.mark.parametrize("minutes", [0.5])
-def test_the_record_keeps_its_tables_compact(minutes):
-    """The record's own growth: 8 bytes a number in its tables, nothing per MAVLink frame
-    (run.tlog's frames are in a temporary file)."""
+@pytest.mark.parametrize("minutes", [0.5, 3])
+def test_the_record_holds_one_block_a_table_however_long(minutes):
+    """The record's own memory does not grow with the run: each table keeps at most
+    BLOCK_ROWS rows in memory (8 bytes a number), the rest in its spill file, and nothing
+    per MAVLink frame (run.tlog's frames are in a temporary file). At 76361f5 the whole
+    record stayed in memory: 3 minutes took 5.5 MB, over this bound."""
     tracemalloc.start()
     try:
         rec = _record(minutes)
         held = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
-    numbers = sum(len(getattr(rec, t)) * n for t, n in (("telemetry", 31), ("truth", 9),
-                                                         ("odom", 7), ("joy", 4)))
+    widths = {"telemetry": 31, "truth": 9, "odom": 7, "joy": 4}
+    in_memory = sum(min(len(getattr(rec, t)), BLOCK_ROWS) * n for t, n in widths.items())
     assert len(rec.mavlink) == 2 * len(rec.telemetry)
-    assert held <= 8 * numbers * 1.1 + 50_000, (held, 8 * numbers)
+    assert held <= 8 * in_memory * 1.15 + 50_000, (held, 8 * in_memory)
+    a = rec.arrays()  # and every row is still there
+    assert {t: len(a[t]["t_s"]) for t in widths} == {t: len(getattr(rec, t)) for t in widths}
+    assert len(rec.truth) == round(minutes * 60 * 200)
+    rec.close()

@@ -26,11 +26,10 @@ bytes of Python objects each were a third of a long session's record.
 from __future__ import annotations
 
 import os
-import shutil
 import struct
 import tempfile
-import weakref
 from array import array
+from bisect import bisect_right
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -64,8 +63,54 @@ _TYPECODE = {np.int64: "q", np.float64: "d"}
 BLOCK_ROWS = 4096  # a spilled table keeps at most this many rows in memory
 
 
-def _spill_dir_gone(path: str) -> None:
-    shutil.rmtree(path, ignore_errors=True)
+class SpillFile:
+    """Blocks of a record's tables in one anonymous temporary file (made at the first
+    block, gone when closed or collected, also when the process is killed): ``append``
+    puts bytes at the end and says where, ``read`` takes them back."""
+
+    def __init__(self) -> None:
+        self._f: Any = None
+        self.end = 0
+
+    def fileno(self) -> int:
+        if self._f is None:
+            self._f = tempfile.TemporaryFile(prefix="pivotrig-record-")  # noqa: SIM115 - held until close()
+        return int(self._f.fileno())
+
+    def append(self, data: Any) -> int:
+        fd, at = self.fileno(), self.end
+        view = memoryview(data).cast("B")
+        try:
+            done = 0
+            while done < len(view):
+                done += os.pwrite(fd, view[done:], at + done)
+        finally:
+            view.release()
+        self.end += done
+        return at
+
+    def read(self, size: int, at: int) -> bytes:
+        return _pread_all(self.fileno(), size, at, "a record's spill file")
+
+    def path(self) -> str:
+        """A name another process on this machine opens the file by (the report worker)."""
+        return f"/proc/{os.getpid()}/fd/{self.fileno()}"
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self.end = 0
+
+
+def _pread_all(fd: int, size: int, at: int, what: str) -> bytes:
+    got = os.pread(fd, size, at)
+    while len(got) < size:  # a short read of a regular file: go on
+        more = os.pread(fd, size - len(got), at + len(got))
+        if not more:
+            raise OSError(f"{what}: {len(got)} of {size} bytes at {at}")
+        got += more
+    return got
 
 
 class Table:
@@ -75,23 +120,24 @@ class Table:
     ``append(row)`` and ``clear()`` to write. A value that does not fit its column's
     type raises TypeError (an int column refuses a float).
 
-    ``spill=True`` (a RunRecord's tables; numeric columns only): every BLOCK_ROWS rows the
-    columns in memory are appended to one file per column in a private temporary folder
-    (removed with the table), so a table holds at most BLOCK_ROWS rows in memory however
-    long the run. Reads (rows, ``raw``, ``column``, :class:`Column`) take the rows on disk
-    with pread and the rest from memory; the values are the same either way."""
+    ``spill`` (a :class:`SpillFile`: a RunRecord's tables share one; numeric columns
+    only): every BLOCK_ROWS rows the columns in memory are appended to it as one block
+    each, so a table holds at most BLOCK_ROWS rows in memory however long the run.
+    Reads (rows, ``raw``, ``column``, :class:`Column`) take the rows on disk with pread
+    and the rest from memory; the values are the same either way."""
 
-    def __init__(self, columns: tuple[tuple[str, int, Any], ...], spill: bool = False) -> None:
+    def __init__(self, columns: tuple[tuple[str, int, Any], ...],
+                 spill: SpillFile | None = None) -> None:
         self.columns = columns
         self._widths = tuple(w for _, w, _ in columns)
         self._steps = tuple(max(w, 1) for w in self._widths)
         self._codes = tuple(None if dt is object else _TYPECODE[dt] for _, _, dt in columns)
-        if spill and None in self._codes:
+        if spill is not None and None in self._codes:
             raise ValueError("only a table of numeric columns can spill to disk")
         self._spill = spill
-        self._dir: str | None = None  # the spill folder, made at the first spill (no file
-        # is held open: a suite keeps many records alive at once)
-        self._gone: Any = None  # removes the folder: at close(), else when collected
+        # per column, its blocks in the spill file: first rows and their offsets
+        self._blocks: list[list[int]] = [[] for _ in columns]
+        self._offsets: list[list[int]] = [[] for _ in columns]
         self._cols: list[Any] = []
         self._n = 0  # rows in the table
         self._n0 = 0  # rows of them on disk (the first ones)
@@ -103,9 +149,8 @@ class Table:
                 del col[:]
         else:
             self._cols = [[] if c is None else array(c) for c in self._codes]
-        if self._dir is not None:
-            for k in range(len(self.columns)):
-                os.truncate(self._file(k), 0)
+        for lst in (*self._blocks, *self._offsets):
+            del lst[:]  # the blocks stay in the spill file, unread (a real-time restamp)
         self._n = self._n0 = 0
 
     def append(self, row: Sequence[Any]) -> None:
@@ -133,23 +178,17 @@ class Table:
     def sync(self) -> None:
         """The rows in memory appended to the column files (a spilled table: the rows
         then read from disk; others: nothing)."""
-        if not self._spill or self._n == self._n0:
+        if self._spill is None or self._n == self._n0:
             return
-        if self._dir is None:
-            self._dir = tempfile.mkdtemp(prefix="pivotrig-record-")
-            self._gone = weakref.finalize(self, _spill_dir_gone, self._dir)
         for k, col in enumerate(self._cols):
-            with open(self._file(k), "ab") as f:
-                f.write(col)
+            self._offsets[k].append(self._spill.append(col))
+            self._blocks[k].append(self._n0)
             del col[:]
         self._n0 = self._n
 
     def close(self) -> None:
-        """The spill folder removed now; the table is empty and keeps what follows in
-        memory."""
-        if self._gone is not None:
-            self._gone()
-        self._dir, self._gone, self._spill = None, None, False
+        """Empty, and what follows kept in memory (the spill file is its owner's to close)."""
+        self._spill = None
         self.clear()
 
     def __len__(self) -> int:
@@ -178,20 +217,20 @@ class Table:
             out.extend(col[:(hi - n0) * s])
         return out
 
-    def _file(self, k: int) -> str:
-        assert self._dir is not None
-        return os.path.join(self._dir, f"{k}.bin")
+    def _segments(self, k: int, lo: int, hi: int) -> Iterator[tuple[int, int]]:
+        """(bytes, offset) in the spill file of rows lo..hi (all on disk) of column k."""
+        size, starts, offsets = self._steps[k] * 8, self._blocks[k], self._offsets[k]
+        ends = [*starts[1:], self._n0]
+        for b in range(max(bisect_right(starts, lo) - 1, 0), len(starts)):
+            a, z = max(lo, starts[b]), min(hi, ends[b])
+            if a >= hi:
+                break
+            yield (z - a) * size, offsets[b] + (a - starts[b]) * size
 
     def _pread(self, k: int, lo: int, hi: int) -> bytes:
         """Rows lo..hi (all on disk) of column k, as bytes."""
-        size = self._steps[k] * 8
-        want, at = (hi - lo) * size, lo * size
-        with open(self._file(k), "rb", buffering=0) as f:
-            f.seek(at)
-            got = f.read(want)
-        if len(got) != want:
-            raise OSError(f"{self._file(k)}: {len(got)} of {want} bytes at {at}")
-        return got
+        assert self._spill is not None
+        return b"".join(self._spill.read(size, at) for size, at in self._segments(k, lo, hi))
 
     def read(self, k: int, lo: int, hi: int) -> np.ndarray:
         """Rows lo..hi of numeric column k as a fresh read-only ndarray, (m,) or (m, w)."""
@@ -360,17 +399,23 @@ class Column(NDArrayOperatorsMixin):
     def __reduce__(self) -> Any:
         t = self._table
         t.sync()
-        if t._dir is None:  # nothing on disk (not a spilled table): the values
+        if t._spill is None:  # not a spilled table: the values
             return (np.asarray, (np.asarray(self),))
-        return (_file_column, (t._file(self._k), self.dtype.str, self._w, len(self)))
+        return (_file_column, (t._spill.path(), list(t._segments(self._k, 0, len(self))),
+                               self.dtype.str, self.shape))
 
 
-def _file_column(path: str, dtype: str, w: int, n: int) -> np.ndarray:
-    """A pickled Column, where it is unpickled: the column's file mapped read-only."""
-    shape = (n, w) if w else (n,)
-    if n == 0:
-        return np.zeros(shape, dtype)
-    return np.memmap(path, dtype=np.dtype(dtype), mode="r", shape=shape)
+def _file_column(path: str, segments: list[tuple[int, int]], dtype: str,
+                 shape: tuple[int, ...]) -> np.ndarray:
+    """A pickled Column, where it is unpickled (the report worker): its rows read from
+    the spill file of the process that pickled it."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        data = b"".join(_pread_all(fd, size, at, path) for size, at in segments)
+    finally:
+        os.close(fd)
+    out = np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
+    return out
 
 
 _READ_BYTES = 1 << 20
@@ -452,10 +497,11 @@ class RunRecord:
     def __init__(self, metadata: dict[str, Any] | None = None) -> None:
         self.tap = _tap
         self.tap_due_us = 0 if _tap is not None else NEVER_US
-        self.telemetry = Table(_COLUMNS["telemetry"], spill=True)
-        self.truth = Table(_COLUMNS["truth"], spill=True)
-        self.odom = Table(_COLUMNS["odom"], spill=True)
-        self.joy = Table(_COLUMNS["joy"], spill=True)
+        self.spill = SpillFile()  # the tables' rows beyond their last BLOCK_ROWS
+        self.telemetry = Table(_COLUMNS["telemetry"], self.spill)
+        self.truth = Table(_COLUMNS["truth"], self.spill)
+        self.odom = Table(_COLUMNS["odom"], self.spill)
+        self.joy = Table(_COLUMNS["joy"], self.spill)
         self.statustext: list[tuple[Any, ...]] = []
         self.acks: list[tuple[Any, ...]] = []
         self.mavlink = FrameLog()  # MAVLink frames both ways -> run.tlog
@@ -525,17 +571,18 @@ class RunRecord:
                 rows, t = t, Table(columns)
                 for row in rows:
                     t.append(row)
-            arrays = {name: (Column(t, k) if lazy and t._spill else t.column(k))
+            arrays = {name: (Column(t, k) if lazy and t._spill is not None else t.column(k))
                       for k, (name, _, _) in enumerate(columns)}
             arrays["t_s"] = arrays["time_us"] * 1e-6
             out[table] = arrays  # type: ignore[assignment]
         return out
 
     def close(self) -> None:
-        """The record's files removed now (else when it is collected)."""
+        """The record's files closed now (else when it is collected); it is empty then."""
         self.mavlink.close()
         for t in (self.telemetry, self.truth, self.odom, self.joy):
             t.close()
+        self.spill.close()
 
 
 @dataclass
