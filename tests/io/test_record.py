@@ -171,9 +171,11 @@ def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
     import sys
 
     other = subprocess.run([sys.executable, "-c", "import pickle, sys; "
-                            "print(pickle.load(sys.stdin.buffer).tolist())"],
+                            "c = pickle.load(sys.stdin.buffer); "
+                            "print(type(c).__name__, c[3:5, 0].tolist(), c.tolist())"],
                            input=pickle.dumps(col), capture_output=True, check=True)
-    assert other.stdout.decode().strip() == str(arr.tolist())  # another process reads it
+    # another process (the report worker) reads the rows it indexes from this one's file
+    assert other.stdout.decode().strip() == f"FileColumn {arr[3:5, 0].tolist()} {arr.tolist()}"
     rec.close()
 
 

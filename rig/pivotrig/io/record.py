@@ -103,6 +103,19 @@ class SpillFile:
         self.end = 0
 
 
+def _spans(starts: list[int], offsets: list[int], end: int, lo: int, hi: int,
+           row_bytes: int) -> Iterator[tuple[int, int]]:
+    """(bytes, offset) of rows lo..hi of a column stored as blocks: block b holds rows
+    starts[b].. (to the next block's first, the last to end) at offsets[b]."""
+    for b in range(max(bisect_right(starts, lo) - 1, 0), len(starts)):
+        z = starts[b + 1] if b + 1 < len(starts) else end
+        a, z = max(lo, starts[b]), min(hi, z)
+        if a >= hi:
+            break
+        if z > a:
+            yield (z - a) * row_bytes, offsets[b] + (a - starts[b]) * row_bytes
+
+
 def _pread_all(fd: int, size: int, at: int, what: str) -> bytes:
     got = os.pread(fd, size, at)
     while len(got) < size:  # a short read of a regular file: go on
@@ -219,13 +232,7 @@ class Table:
 
     def _segments(self, k: int, lo: int, hi: int) -> Iterator[tuple[int, int]]:
         """(bytes, offset) in the spill file of rows lo..hi (all on disk) of column k."""
-        size, starts, offsets = self._steps[k] * 8, self._blocks[k], self._offsets[k]
-        ends = [*starts[1:], self._n0]
-        for b in range(max(bisect_right(starts, lo) - 1, 0), len(starts)):
-            a, z = max(lo, starts[b]), min(hi, ends[b])
-            if a >= hi:
-                break
-            yield (z - a) * size, offsets[b] + (a - starts[b]) * size
+        return _spans(self._blocks[k], self._offsets[k], self._n0, lo, hi, self._steps[k] * 8)
 
     def _pread(self, k: int, lo: int, hi: int) -> bytes:
         """Rows lo..hi (all on disk) of column k, as bytes."""
@@ -315,19 +322,22 @@ class Column(NDArrayOperatorsMixin):
     and gives an ndarray: ``col[lo:hi]``, ``col[lo:hi, k]``, ``col[:, k]`` (one wheel),
     ``col[idx]`` / ``col[idx, k]`` with an int or bool array, ``col[i, k]``. Anything else
     (a ufunc, an operator, ``np.asarray``, an ndarray method) reads the whole column first.
-    It has the rows the table had when it was made. Pickled (to the report worker) it
-    refers to the table's file, written out first."""
+    It has the rows the table had when it was made. Pickled (to the report worker) it is
+    a :class:`FileColumn` on the table's blocks in the spill file (written out first)."""
 
     _GATHER_ROWS = 1 << 16  # rows read at a time by a fancy index
 
     def __init__(self, table: Table, k: int) -> None:
         _, w, dtype = table.columns[k]
-        self._table, self._k, self._w = table, k, w
-        self.dtype = np.dtype(dtype)
         n = len(table)
-        self.shape: tuple[int, ...] = (n, w) if w else (n,)
-        self.ndim = len(self.shape)
-        self.size = int(np.prod(self.shape))
+        self._init((n, w) if w else (n,), np.dtype(dtype))
+        self._table, self._k = table, k
+
+    def _init(self, shape: tuple[int, ...], dtype: np.dtype) -> None:
+        self.dtype = dtype
+        self.shape = shape
+        self.ndim = len(shape)
+        self.size = int(np.prod(shape))
 
     def __len__(self) -> int:
         return self.shape[0]
@@ -401,21 +411,34 @@ class Column(NDArrayOperatorsMixin):
         t.sync()
         if t._spill is None:  # not a spilled table: the values
             return (np.asarray, (np.asarray(self),))
-        return (_file_column, (t._spill.path(), list(t._segments(self._k, 0, len(self))),
-                               self.dtype.str, self.shape))
+        return (FileColumn, (t._spill.path(), t._blocks[self._k][:], t._offsets[self._k][:],
+                             self.dtype.str, self.shape))
 
 
-def _file_column(path: str, segments: list[tuple[int, int]], dtype: str,
-                 shape: tuple[int, ...]) -> np.ndarray:
-    """A pickled Column, where it is unpickled (the report worker): its rows read from
-    the spill file of the process that pickled it."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        data = b"".join(_pread_all(fd, size, at, path) for size, at in segments)
-    finally:
-        os.close(fd)
-    out = np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
-    return out
+class FileColumn(Column):
+    """A pickled :class:`Column` where it is unpickled (the report worker): the same
+    reads, from the spill file of the process that pickled it (by its /proc name)."""
+
+    def __init__(self, path: str, starts: list[int], offsets: list[int], dtype: str,
+                 shape: tuple[int, ...]) -> None:
+        self._init(tuple(shape), np.dtype(dtype))
+        self._path, self._starts, self._offsets = path, starts, offsets
+
+    def _rows(self, lo: int, hi: int) -> np.ndarray:
+        n, row = len(self), self.dtype.itemsize * int(np.prod(self.shape[1:]))
+        lo, hi = max(lo, 0), min(hi, n)
+        hi = max(hi, lo)
+        fd = os.open(self._path, os.O_RDONLY)
+        try:
+            data = b"".join(_pread_all(fd, size, at, self._path) for size, at in
+                            _spans(self._starts, self._offsets, n, lo, hi, row))
+        finally:
+            os.close(fd)
+        return np.frombuffer(data, dtype=self.dtype).reshape((hi - lo, *self.shape[1:]))
+
+    def __reduce__(self) -> Any:
+        return (FileColumn, (self._path, self._starts, self._offsets, self.dtype.str,
+                             self.shape))
 
 
 _READ_BYTES = 1 << 20
