@@ -63,8 +63,26 @@ class Step:
     t_max_err: float
 
 
+@dataclass
+class _Steady:
+    """The steady samples of one wheel (settled: steady_mask; usable): how many, their
+    RMS and largest |truth - setpoint| (deg), and where that largest one is."""
+
+    n: int
+    rms_err_deg: float
+    max_err_deg: float  # nan if n == 0
+    j: int  # truth sample of max_err_deg (0 if n == 0)
+
+
 class _Run:
-    """Arrays of one run, prepared once for all checkers."""
+    """Arrays of one run, prepared once for all checkers.
+
+    The truth angles (``truth["angle"]``: an ndarray or io/record's lazy column of a
+    spilled record) are read one wheel at a time, and each wheel's truth-rate quantities
+    (its angles in degrees, its errors) are reduced while that wheel is worked through:
+    what the checkers and metrics need is kept per wheel (the largest angle and error and
+    where, the steps, the steady samples' statistics), never a truth-rate (N, 4) array.
+    Only the truth times and what derives from them stay whole (t, idx, valid)."""
 
     def __init__(self, scenario: Scenario, arrays: Arrays, guard_s: float = 0.0) -> None:
         """guard_s: time before each setpoint change not judged as steady, beyond one
@@ -85,37 +103,86 @@ class _Run:
         self.tel_lft = tel["lft"]
         self.tel_steering = tel.get("steering")
         self.t = truth["t_s"]
-        self.truth = np.degrees(truth["angle"])
+        self.angle = truth["angle"]  # rad: read by wheel (angle[:, k]) or by rows only
         self.odom = arrays["odom"]
         self.joy = arrays["joy"]
         self.has_tel = len(self.tel_t) > 0
         self.has_truth = len(self.t) > 0
-        if not (self.has_tel and self.has_truth):
-            self.steps: list[list[Step]] = [[] for _ in range(4)]
-            self.steady: list[list[tuple[float, float]]] = [[] for _ in range(4)]
-            return
-        idx = np.searchsorted(self.tel_t, self.t, side="right") - 1
-        self.valid = idx >= 0
-        idx = np.maximum(idx, 0)
-        period = float(np.median(np.diff(self.tel_t))) if len(self.tel_t) > 1 else math.inf
-        self.valid &= (self.t - self.tel_t[idx]) <= 2.5 * period
-        self.idx = idx  # per truth sample: the telemetry sample held there
-        # truth - setpoint held: the held setpoints' array turned into the errors (the
-        # same subtraction, no second (N, 4) array at the truth rate)
-        self.err = self.sp[idx]
-        np.subtract(self.truth, self.err, out=self.err)
-        self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
-        self.guard_s = guard_s
-        self.guard = guard_s + (period if math.isfinite(period) else 0.0)
-        self.steps = [self._steps(k) for k in range(4)]
-        self.steady = [[(s.t_change + self.within, s.t_end - self.guard) for s in steps]
-                       for steps in self.steps]
+        self.steps: list[list[Step]] = [[] for _ in range(4)]
+        self.steady: list[list[tuple[float, float]]] = [[] for _ in range(4)]
+        # per wheel: (truth sample, |true angle| deg) of the largest |true angle|
+        self.max_angle: list[tuple[int, float]] = []
+        # per wheel: (truth sample, |error| deg) of the largest |truth - setpoint| where
+        # telemetry is fresh (None: nowhere fresh); the steady samples' statistics
+        self.max_err: list[tuple[int, float] | None] = []
+        self.steady_err: list[_Steady] = []
+        if self.has_tel and self.has_truth:
+            # in place: one truth-rate array at a time besides idx
+            idx = np.searchsorted(self.tel_t, self.t, side="right")
+            idx -= 1
+            self.valid = idx >= 0
+            np.maximum(idx, 0, out=idx)
+            period = float(np.median(np.diff(self.tel_t))) if len(self.tel_t) > 1 else math.inf
+            age = np.subtract(self.t, self.tel_t[idx])
+            self.valid &= age <= 2.5 * period
+            del age
+            self.idx = idx  # per truth sample: the telemetry sample held there
+            self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
+            self.guard_s = guard_s
+            self.guard = guard_s + (period if math.isfinite(period) else 0.0)
+        for k in range(4 if self.has_truth else 0):  # the next wheel once this one is freed
+            deg = self.truth_deg(k)
+            i = int(np.argmax(np.abs(deg)))
+            self.max_angle.append((i, float(abs(deg[i]))))
+            if self.has_tel:
+                self._reduce_errors(k, deg)
+            del deg
+
+    def truth_deg(self, k: int) -> np.ndarray:
+        """Wheel k's true angle (deg) at every truth sample: one wheel read at a time."""
+        return np.degrees(self.angle[:, k])
+
+    def err_at(self, k: int, rows: np.ndarray) -> np.ndarray:
+        """truth - setpoint held (deg) of wheel k at the truth samples rows (int array)."""
+        return np.degrees(self.angle[rows, k]) - self.sp[self.idx[rows], k]
+
+    def _reduce_errors(self, k: int, deg: np.ndarray) -> None:
+        """Wheel k's steps, largest error and steady statistics from its true angles
+        (deg; turned into its errors in place). Its truth-rate arrays: the errors, their
+        magnitudes (cut to the samples judged, the others -1, as each result is read
+        off), the steady errors."""
+        err = np.subtract(deg, self.sp[self.idx, k], out=deg)  # truth - setpoint held
+        mag = np.abs(err)
+        usable = self.usable(k)  # within valid
+        self.steps[k] = self._steps(k, mag, usable)
+        self.steady[k] = [(s.t_change + self.within, s.t_end - self.guard)
+                          for s in self.steps[k]]
+        mag[~self.valid] = -1.0  # the largest error where telemetry is fresh
+        i = int(np.argmax(mag))
+        self.max_err.append((i, float(mag[i])) if self.valid.any() else None)
+        steady = usable & self.steady_mask(k, self.t)
+        e = err[steady]
+        if len(e):
+            mag[~steady] = -1.0  # the largest steady error
+            j = int(np.argmax(mag))
+            rms = float(np.sqrt(np.mean(np.multiply(e, e, out=e))))
+            self.steady_err.append(_Steady(len(e), rms, float(mag[j]), j))
+        else:
+            self.steady_err.append(_Steady(0, math.nan, math.nan, 0))
+
+    def steady_err_max(self, k: int, lo: float, hi: float) -> float | None:
+        """Largest |truth - setpoint| (deg) of wheel k over its steady samples with
+        lo <= t < hi (None: there are none); reads only those samples."""
+        rows = np.flatnonzero((self.t >= lo) & (self.t < hi) & self.usable(k)
+                              & self.steady_mask(k, self.t))
+        return float(np.abs(self.err_at(k, rows)).max()) if len(rows) else None
 
     def usable(self, k: int) -> np.ndarray:
         """Truth samples of wheel k that can be judged against the setpoint."""
         return self.valid & ((self.flags & _wheel_fault_bits(k)) == 0)[self.idx]
 
-    def _steps(self, k: int) -> list[Step]:
+    def _steps(self, k: int, mag: np.ndarray, usable: np.ndarray) -> list[Step]:
+        """mag: wheel k's |truth - setpoint held| (deg) at every truth sample."""
         sp, t, bits = self.sp[:, k], self.tel_t, _wheel_fault_bits(k)
         faulted = (self.flags & bits) != 0
         changes: list[tuple[float, float]] = []  # (t, setpoint)
@@ -132,20 +199,19 @@ class _Run:
                 groups[-1].append(change)
             else:
                 groups.append([change])
-        usable = self.usable(k)
         steps = []
         for j, group in enumerate(groups):
             t_change, to_deg = group[-1]
             t_end = groups[j + 1][0][0] if j + 1 < len(groups) else self.t_end
-            steps.append(self._judge(k, t_change, t_end, to_deg, usable))
+            steps.append(self._judge(k, t_change, t_end, to_deg, mag, usable))
         return steps
 
     def _judge(self, k: int, t_change: float, t_end: float, to_deg: float,
-               usable: np.ndarray) -> Step:
+               mag: np.ndarray, usable: np.ndarray) -> Step:
         # The truth starts for the next step before its telemetry shows the change: the
         # guard before t_end is not judged (as for the steady part).
         sel = usable & (self.t >= t_change) & (self.t < t_end - self.guard)
-        t, err = self.t[sel], np.abs(self.err[sel, k])
+        t, err = self.t[sel], mag[sel]
         settle_s: float | None = None
         if len(t):
             bad = np.flatnonzero(err > self.tol)
@@ -181,20 +247,17 @@ def _metrics(run: _Run) -> dict[str, Any]:
     for k in range(4):
         m: dict[str, Any] = {"wheel": k + 1}
         if run.has_truth:
-            i = int(np.argmax(np.abs(run.truth[:, k])))
-            m["max_abs_angle_deg"] = _f(abs(run.truth[i, k]))
+            i, a = run.max_angle[k]
+            m["max_abs_angle_deg"] = _f(a)
             m["t_max_abs_angle_s"] = _f(run.t[i])
         if run.has_truth and run.has_tel:
-            usable = run.valid
-            err = np.where(usable, np.abs(run.err[:, k]), -1.0)
-            i = int(np.argmax(err))
-            m["max_abs_error_deg"] = _f(err[i]) if usable.any() else None
-            m["t_max_abs_error_s"] = _f(run.t[i]) if usable.any() else None
-            steady = run.usable(k) & run.steady_mask(k, run.t)
-            e = run.err[steady, k]
-            m["steady_max_error_deg"] = _f(np.max(np.abs(e))) if len(e) else None
-            m["steady_rms_error_deg"] = _f(np.sqrt(np.mean(e * e))) if len(e) else None
-            m["steady_samples"] = len(e)
+            worst = run.max_err[k]
+            m["max_abs_error_deg"] = _f(worst[1]) if worst else None
+            m["t_max_abs_error_s"] = _f(run.t[worst[0]]) if worst else None
+            st = run.steady_err[k]
+            m["steady_max_error_deg"] = _f(st.max_err_deg) if st.n else None
+            m["steady_rms_error_deg"] = _f(st.rms_err_deg) if st.n else None
+            m["steady_samples"] = st.n
             m["steps"] = [{"t_s": _f(s.t_change), "to_deg": _f(s.to_deg),
                            "settle_s": _f(s.settle_s) if s.settle_s is not None else None}
                           for s in run.steps[k]]
@@ -233,12 +296,13 @@ def check_max_abs_angle(run: _Run, limit: float) -> list[Verdict]:
         return [_verdict(name, False, "no plant truth recorded")]
     failures, worst = [], (-1.0, 0, 0.0)
     for k in range(4):
-        i = int(np.argmax(np.abs(run.truth[:, k])))
-        a, t = float(abs(run.truth[i, k])), float(run.t[i])
+        i, a = run.max_angle[k]
+        t = float(run.t[i])
         worst = max(worst, (a, k + 1, t))
-        if a > limit:
-            first = int(np.argmax(np.abs(run.truth[:, k]) > limit))
-            failures.append(f"wheel {k + 1}: true angle {run.truth[first, k]:.1f}° beyond "
+        if a > limit:  # where it first went beyond: the wheel read again (a failure only)
+            deg = run.truth_deg(k)
+            first = int(np.argmax(np.abs(deg) > limit))
+            failures.append(f"wheel {k + 1}: true angle {deg[first]:.1f}° beyond "
                             f"±{limit:g}° at t={run.t[first]:.3f} s (max {a:.1f}° at "
                             f"t={t:.3f} s)")
     if failures:
@@ -283,18 +347,17 @@ def check_steady_error(run: _Run, limit: float) -> list[Verdict]:
         return [_verdict(name, False, "no telemetry or no plant truth recorded")]
     failures, worst, samples = [], (-1.0, 0, 0.0), 0
     for k in range(4):
-        sel = np.flatnonzero(run.usable(k) & run.steady_mask(k, run.t))
-        samples += len(sel)
-        if not len(sel):
+        st = run.steady_err[k]
+        samples += st.n
+        if not st.n:
             continue
-        e = np.abs(run.err[sel, k])
-        j = sel[int(np.argmax(e))]
-        err, t = float(abs(run.err[j, k])), float(run.t[j])
+        j, err = st.j, st.max_err_deg
+        t = float(run.t[j])
         worst = max(worst, (err, k + 1, t))
         if err > limit:
             failures.append(f"wheel {k + 1}: |truth - setpoint| {err:.2f}° > {limit:g}° once "
                             f"settled, at t={t:.3f} s (setpoint {run.sp[run.idx[j], k]:.1f}°, "
-                            f"truth {run.truth[j, k]:.1f}°)")
+                            f"truth {np.degrees(run.angle[j, k]):.1f}°)")
     if failures:
         return [_verdict(name, False, _listed(failures))]
     if not samples:

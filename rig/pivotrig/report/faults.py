@@ -41,6 +41,12 @@ def _f(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else round(float(v), 6)
 
 
+def max_abs_deg(angle: Any) -> float:
+    """Largest |angle| (deg) of a truth angle column (rad, (N, 4), N > 0), read one wheel
+    at a time (an ndarray or io/record's lazy column)."""
+    return float(np.degrees(np.max([np.abs(angle[:, k]).max() for k in range(angle.shape[1])])))
+
+
 def _commanded_path(scn: Scenario, tel: dict[str, np.ndarray], lft: np.ndarray,
                     sel: np.ndarray, pose0: tuple[float, float, float]) -> np.ndarray:
     """(n, 3) x, y, yaw of the path the firmware commanded over the telemetry samples sel."""
@@ -78,8 +84,7 @@ def fault_metrics(scn: Scenario, arrays: dict[str, Any], run: Any = None) -> dic
     driving = (np.abs(tel["drive"]) > 0.0).any(axis=1)
     bad = wrong & driving
     out: dict[str, Any] = {
-        "max_abs_angle_deg": _f(float(np.degrees(np.abs(truth["angle"]).max())))
-        if len(truth["t_s"]) else None,
+        "max_abs_angle_deg": _f(max_abs_deg(truth["angle"])) if len(truth["t_s"]) else None,
         "drive_while_wrong": int(bad.sum()),
         "t_drive_while_wrong_s": _f(float(t[bad][0])) if bad.any() else None,
         "events": [],
@@ -108,10 +113,8 @@ def fault_metrics(scn: Scenario, arrays: dict[str, Any], run: Any = None) -> dic
                       "within_s": kind.within_s})
         ks = [wheel - 1] if wheel else list(range(4))
         if run is not None and run.has_truth:
-            win = (run.t >= t0) & (run.t < t1 + SETTLE_S)
-            steady = [np.abs(run.err[win & run.usable(k) & run.steady_mask(k, run.t), k])
-                      for k in ks]
-            worst = max((float(e.max()) for e in steady if len(e)), default=None)
+            steady = (run.steady_err_max(k, t0, t1 + SETTLE_S) for k in ks)
+            worst = max((e for e in steady if e is not None), default=None)
             m["steady_error_max_deg"] = _f(worst)
         if sel.any():
             err = np.abs(tr_deg[sel][:, ks] - sp_deg[sel][:, ks])
