@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 
@@ -286,3 +287,107 @@ def test_arrays_shapes() -> None:
     assert data["telemetry"]["flags"].dtype == np.int64
     assert data["joy"]["t_s"][-1] == pytest.approx(1.0)
 
+
+
+class _Lent(np.ndarray):
+    """An array a LazyTruth lent out (an ndarray subclass: it can be weakly referenced, so
+    the column knows when it is freed)."""
+
+
+class LazyTruth:
+    """A stand-in for io/record's lazy truth column (a spilled record's): it lends only
+    what that column promises (len, shape, dtype; rows by slice or 1-D int array, all
+    wheels or one; one wheel whole; one element), each as a fresh array as if read from
+    disk, refuses anything else (numpy on the whole column, arithmetic, iteration) and
+    records the shapes lent and the most numbers out at once."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self._a, self.shape, self.dtype = a, a.shape, a.dtype
+        self.out = self.peak = 0
+        self.lent: list[tuple[int, ...]] = []
+
+    def __len__(self) -> int:
+        return len(self._a)
+
+    def __array__(self, *args: object, **kwargs: object) -> np.ndarray:
+        raise AssertionError("the whole truth column read at once")
+
+    def __iter__(self) -> None:
+        raise AssertionError("the truth column iterated row by row")
+
+    def __getitem__(self, key: object) -> object:
+        rows, k = key if isinstance(key, tuple) and len(key) == 2 else (key, None)
+        whole_rows = isinstance(rows, slice) and rows.step is None
+        index = isinstance(rows, np.ndarray) and rows.ndim == 1 and rows.dtype.kind in "iu"
+        element = isinstance(rows, int | np.integer) and k is not None
+        wheel = k is None or isinstance(k, int | np.integer)
+        if not ((whole_rows or index or element) and wheel):
+            raise AssertionError(f"the truth column indexed with {key!r}")
+        got = np.array(self._a[key])
+        if got.ndim == 0:
+            return got[()]
+        lent = got.view(_Lent)
+        self.out += got.size
+        self.peak = max(self.peak, self.out)
+        self.lent.append(got.shape)
+        weakref.finalize(lent, self._returned, got.size)
+        return lent
+
+    def _returned(self, n: int) -> None:
+        self.out -= n
+
+
+def _with_lazy_truth(data: dict) -> tuple[dict, dict, LazyTruth]:
+    """Two copies of a run's arrays: plain, and with the truth angles and rates lazy."""
+    plain = {name: dict(table) for name, table in data.items()}
+    lazy = {name: dict(table) for name, table in data.items()}
+    col = LazyTruth(data["truth"]["angle"])
+    lazy["truth"]["angle"], lazy["truth"]["rate"] = col, LazyTruth(data["truth"]["rate"])
+    return plain, lazy, col
+
+
+@pytest.mark.parametrize("max_points", [None, 300])
+def test_the_report_reads_the_truth_one_wheel_at_a_time(tmp_path: Path, monkeypatch,
+                                                        max_points: int | None) -> None:
+    """evaluate (metrics, every truth checker failing and passing, a fault's metrics) and
+    plot give the same from a lazy truth column as from the plain array, and never have
+    more of it out at once than one wheel at the truth rate or every wheel at the
+    telemetry rate; max_points=300: the plot's lines are envelopes."""
+    import pivotrig.report.plot as plot_mod
+
+    if max_points is not None:
+        monkeypatch.setattr(plot_mod, "MAX_LINE_POINTS", max_points)
+    # wheel 3 beyond 135 deg, wheel 4 off its setpoint for good, wheel 2's pot stuck
+    data = synth(lambda t: (0.0, 30.0 if t >= 1.5 else 0.0, 137.0 if t >= 1 else 0.0, 20.0),
+                 offset_deg=(0.0, 0.0, 0.0, 3.0), frozen=lambda t, k: k == 1 and t >= 1.2,
+                 flags=lambda t: FLAGS["stall_2"] if t >= 1.6 else 0)
+    scn = scenario({"settle": {}, "steady_error_deg": 1.0, "max_abs_angle_deg": 135.0},
+                   events=[{"t_s": 1.2, "fault": "pot_stuck", "wheel": 2, "duration_s": 2.0}])
+    plain, lazy, col = _with_lazy_truth(data)
+    want, got = evaluate(scn, plain), evaluate(scn, lazy)
+    assert got == want
+    assert {e["name"]: e["passed"] for e in got["expectations"]} == {
+        "max_abs_angle_deg": False, "settle": False, "steady_error_deg": False,
+        "faults.drive_while_wrong": True}
+    assert got["metrics"]["faults"]["events"][0]["steady_error_max_deg"] is not None
+    plot(plain, tmp_path / "plain.png", "a run")
+    plot(lazy, tmp_path / "lazy.png", "a run")
+    assert (tmp_path / "lazy.png").read_bytes() == (tmp_path / "plain.png").read_bytes()
+    n, n_tel = len(col), len(data["telemetry"]["t_s"])
+    assert (n, 4) not in col.lent and col.lent, col.lent
+    assert all(s == (n,) or s[0] <= n_tel for s in col.lent), col.lent
+    assert col.peak <= max(n, 4 * n_tel), (col.peak, n, n_tel)
+    assert col.out == 0  # every array lent is freed
+
+
+def test_lazy_truth_refuses_a_whole_column_read() -> None:
+    """The stand-in above catches what would read a lazy column whole."""
+    col = LazyTruth(np.zeros((10, 4)))
+    for whole in (np.abs, np.degrees, np.max):
+        with pytest.raises(AssertionError, match="whole truth column"):
+            whole(col)
+    with pytest.raises(AssertionError, match="indexed with"):
+        col[::2]
+    assert col[2:5].shape == (3, 4) and col[:, 1].shape == (10,)
+    assert col[np.array([1, 2]), 0].shape == (2,) and col[3, 1] == 0.0
+    assert col.out == 0
