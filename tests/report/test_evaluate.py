@@ -14,7 +14,8 @@ import pytest
 from pivotrig.io.record import RunRecord
 from pivotrig.io.scenario import FLAGS, Scenario, parse_scenario
 from pivotrig.protocol import WIRING
-from pivotrig.report.evaluate import CHECKS, evaluate
+from pivotrig.report.evaluate import CHECKS, estimator_arrays_for, evaluate
+from pivotrig.report.faults import fault_metrics
 from pivotrig.report.plot import plot
 
 TICK_US, TEL_US = 5000, 20000  # 200 Hz truth, 50 Hz telemetry
@@ -373,11 +374,60 @@ def test_the_report_reads_the_truth_one_wheel_at_a_time(tmp_path: Path, monkeypa
     plot(plain, tmp_path / "plain.png", "a run")
     plot(lazy, tmp_path / "lazy.png", "a run")
     assert (tmp_path / "lazy.png").read_bytes() == (tmp_path / "plain.png").read_bytes()
+    assert fault_metrics(scn, lazy) == fault_metrics(scn, plain)  # without a _Run
     n, n_tel = len(col), len(data["telemetry"]["t_s"])
     assert (n, 4) not in col.lent and col.lent, col.lent
     assert all(s == (n,) or s[0] <= n_tel for s in col.lent), col.lent
     assert col.peak <= max(n, 4 * n_tel), (col.peak, n, n_tel)
     assert col.out == 0  # every array lent is freed
+
+
+def _long_run(minutes: int) -> dict:
+    """A run's arrays at 200 Hz truth, 50 Hz telemetry, built whole in numpy: every wheel
+    steps between +-30 deg every 2 s, the truth follows one telemetry period late."""
+    n, m = minutes * 60 * 200, minutes * 60 * 50
+    t = np.arange(n) * 0.005
+    tt = t[::4]
+    sp = np.radians(np.where((tt // 2) % 2 == 0, 30.0, -30.0))[:, None] * np.ones(4)
+    zeros, ones = np.zeros((m, 4)), np.ones(m, dtype=np.int64)
+    tel = {"t_s": tt, "setpoint": sp, "estimate": sp, "pot_counts": np.full((m, 4), 512),
+           "steer": zeros, "drive": zeros, "flags": 0 * ones, "mode": ones,
+           "orientation": ones, "reject_count": zeros.astype(np.int64), "lft": ones,
+           "steering": 0 * ones}
+    angle = np.repeat(np.roll(sp, 1, axis=0), 4, axis=0)
+    odom = {k: np.zeros(m) for k in ("t_s", "x", "y", "yaw", "vx", "vy", "wz")}
+    joy = {k: np.zeros(m) for k in ("t_s", "x", "y", "r")}
+    return {"telemetry": tel, "truth": {"t_s": t, "angle": angle, "rate": 0 * angle},
+            "odom": odom, "joy": joy}
+
+
+def test_the_reports_memory_per_simulated_minute_is_bounded() -> None:
+    """evaluate's own allocations (tracemalloc peak) grow by at most 0.75 MB per simulated
+    minute (0.56 measured). At 200 Hz a minute of one wheel's float64 is 0.09 MB, of all
+    four 0.37 MB; what grows is the telemetry-rate arrays (setpoints and estimates in
+    degrees, the truth at the telemetry times), the held-sample index and one wheel's
+    errors and their magnitudes at a time. At 76361f5 (the truth in degrees and the
+    errors as whole (N, 4) arrays, and their temporaries) this measured 1.39 MB."""
+    import tracemalloc
+
+    scn = scenario({"settle": {}, "steady_error_deg": 1.0})
+    peaks = []
+    for minutes in (4, 16):
+        data = _long_run(minutes)
+        # the pot filter's estimate is the report worker's (no truth in it): not measured
+        data["estimator"] = estimator_arrays_for({}, data["telemetry"], run_filter=False)
+        tracemalloc.start()
+        try:
+            rep = evaluate(scn, data)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+        assert rep["passed"], rep["expectations"]
+        assert rep["metrics"]["wheels"][0]["steady_samples"] > 0
+    per_minute = (peaks[1] - peaks[0]) / 12
+    print(f"{peaks[0] / 2**20:.2f} MB, {peaks[1] / 2**20:.2f} MB: "
+          f"{per_minute / 2**20:.2f} MB/min")
+    assert per_minute <= 0.75 * 2**20, f"{per_minute / 2**20:.2f} MB per simulated minute"
 
 
 def test_lazy_truth_refuses_a_whole_column_read() -> None:
