@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,7 +14,8 @@ import pytest
 from pivotrig.io.record import RunRecord
 from pivotrig.io.scenario import FLAGS, Scenario, parse_scenario
 from pivotrig.protocol import WIRING
-from pivotrig.report.evaluate import CHECKS, evaluate
+from pivotrig.report.evaluate import CHECKS, estimator_arrays_for, evaluate
+from pivotrig.report.faults import fault_metrics
 from pivotrig.report.plot import plot
 
 TICK_US, TEL_US = 5000, 20000  # 200 Hz truth, 50 Hz telemetry
@@ -286,3 +288,156 @@ def test_arrays_shapes() -> None:
     assert data["telemetry"]["flags"].dtype == np.int64
     assert data["joy"]["t_s"][-1] == pytest.approx(1.0)
 
+
+
+class _Lent(np.ndarray):
+    """An array a LazyTruth lent out (an ndarray subclass: it can be weakly referenced, so
+    the column knows when it is freed)."""
+
+
+class LazyTruth:
+    """A stand-in for io/record's lazy truth column (a spilled record's): it lends only
+    what that column promises (len, shape, dtype; rows by slice or 1-D int array, all
+    wheels or one; one wheel whole; one element), each as a fresh array as if read from
+    disk, refuses anything else (numpy on the whole column, arithmetic, iteration) and
+    records the shapes lent and the most numbers out at once."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self._a, self.shape, self.dtype = a, a.shape, a.dtype
+        self.out = self.peak = 0
+        self.lent: list[tuple[int, ...]] = []
+
+    def __len__(self) -> int:
+        return len(self._a)
+
+    def __array__(self, *args: object, **kwargs: object) -> np.ndarray:
+        raise AssertionError("the whole truth column read at once")
+
+    def __iter__(self) -> None:
+        raise AssertionError("the truth column iterated row by row")
+
+    def __getitem__(self, key: object) -> object:
+        rows, k = key if isinstance(key, tuple) and len(key) == 2 else (key, None)
+        whole_rows = isinstance(rows, slice) and rows.step is None
+        index = isinstance(rows, np.ndarray) and rows.ndim == 1 and rows.dtype.kind in "iu"
+        element = isinstance(rows, int | np.integer) and k is not None
+        wheel = k is None or isinstance(k, int | np.integer)
+        if not ((whole_rows or index or element) and wheel):
+            raise AssertionError(f"the truth column indexed with {key!r}")
+        got = np.array(self._a[key])
+        if got.ndim == 0:
+            return got[()]
+        lent = got.view(_Lent)
+        self.out += got.size
+        self.peak = max(self.peak, self.out)
+        self.lent.append(got.shape)
+        weakref.finalize(lent, self._returned, got.size)
+        return lent
+
+    def _returned(self, n: int) -> None:
+        self.out -= n
+
+
+def _with_lazy_truth(data: dict) -> tuple[dict, dict, LazyTruth]:
+    """Two copies of a run's arrays: plain, and with the truth angles and rates lazy."""
+    plain = {name: dict(table) for name, table in data.items()}
+    lazy = {name: dict(table) for name, table in data.items()}
+    col = LazyTruth(data["truth"]["angle"])
+    lazy["truth"]["angle"], lazy["truth"]["rate"] = col, LazyTruth(data["truth"]["rate"])
+    return plain, lazy, col
+
+
+@pytest.mark.parametrize("max_points", [None, 300])
+def test_the_report_reads_the_truth_one_wheel_at_a_time(tmp_path: Path, monkeypatch,
+                                                        max_points: int | None) -> None:
+    """evaluate (metrics, every truth checker failing and passing, a fault's metrics) and
+    plot give the same from a lazy truth column as from the plain array, and never have
+    more of it out at once than one wheel at the truth rate or every wheel at the
+    telemetry rate; max_points=300: the plot's lines are envelopes."""
+    import pivotrig.report.plot as plot_mod
+
+    if max_points is not None:
+        monkeypatch.setattr(plot_mod, "MAX_LINE_POINTS", max_points)
+    # wheel 3 beyond 135 deg, wheel 4 off its setpoint for good, wheel 2's pot stuck
+    data = synth(lambda t: (0.0, 30.0 if t >= 1.5 else 0.0, 137.0 if t >= 1 else 0.0, 20.0),
+                 offset_deg=(0.0, 0.0, 0.0, 3.0), frozen=lambda t, k: k == 1 and t >= 1.2,
+                 flags=lambda t: FLAGS["stall_2"] if t >= 1.6 else 0)
+    scn = scenario({"settle": {}, "steady_error_deg": 1.0, "max_abs_angle_deg": 135.0},
+                   events=[{"t_s": 1.2, "fault": "pot_stuck", "wheel": 2, "duration_s": 2.0}])
+    plain, lazy, col = _with_lazy_truth(data)
+    want, got = evaluate(scn, plain), evaluate(scn, lazy)
+    assert got == want
+    assert {e["name"]: e["passed"] for e in got["expectations"]} == {
+        "max_abs_angle_deg": False, "settle": False, "steady_error_deg": False,
+        "faults.drive_while_wrong": True}
+    assert got["metrics"]["faults"]["events"][0]["steady_error_max_deg"] is not None
+    plot(plain, tmp_path / "plain.png", "a run")
+    plot(lazy, tmp_path / "lazy.png", "a run")
+    assert (tmp_path / "lazy.png").read_bytes() == (tmp_path / "plain.png").read_bytes()
+    assert fault_metrics(scn, lazy) == fault_metrics(scn, plain)  # without a _Run
+    n, n_tel = len(col), len(data["telemetry"]["t_s"])
+    assert (n, 4) not in col.lent and col.lent, col.lent
+    assert all(s == (n,) or s[0] <= n_tel for s in col.lent), col.lent
+    assert col.peak <= max(n, 4 * n_tel), (col.peak, n, n_tel)
+    assert col.out == 0  # every array lent is freed
+
+
+def _long_run(minutes: int) -> dict:
+    """A run's arrays at 200 Hz truth, 50 Hz telemetry, built whole in numpy: every wheel
+    steps between +-30 deg every 2 s, the truth follows one telemetry period late."""
+    n, m = minutes * 60 * 200, minutes * 60 * 50
+    t = np.arange(n) * 0.005
+    tt = t[::4]
+    sp = np.radians(np.where((tt // 2) % 2 == 0, 30.0, -30.0))[:, None] * np.ones(4)
+    zeros, ones = np.zeros((m, 4)), np.ones(m, dtype=np.int64)
+    tel = {"t_s": tt, "setpoint": sp, "estimate": sp, "pot_counts": np.full((m, 4), 512),
+           "steer": zeros, "drive": zeros, "flags": 0 * ones, "mode": ones,
+           "orientation": ones, "reject_count": zeros.astype(np.int64), "lft": ones,
+           "steering": 0 * ones}
+    angle = np.repeat(np.roll(sp, 1, axis=0), 4, axis=0)
+    odom = {k: np.zeros(m) for k in ("t_s", "x", "y", "yaw", "vx", "vy", "wz")}
+    joy = {k: np.zeros(m) for k in ("t_s", "x", "y", "r")}
+    return {"telemetry": tel, "truth": {"t_s": t, "angle": angle, "rate": 0 * angle},
+            "odom": odom, "joy": joy}
+
+
+def test_the_reports_memory_per_simulated_minute_is_bounded() -> None:
+    """evaluate's own allocations (tracemalloc peak) grow by at most 0.75 MB per simulated
+    minute (0.56 measured). At 200 Hz a minute of one wheel's float64 is 0.09 MB, of all
+    four 0.37 MB; what grows is the telemetry-rate arrays (setpoints and estimates in
+    degrees, the truth at the telemetry times), the held-sample index and one wheel's
+    errors and their magnitudes at a time. At 76361f5 (the truth in degrees and the
+    errors as whole (N, 4) arrays, and their temporaries) this measured 1.39 MB."""
+    import tracemalloc
+
+    scn = scenario({"settle": {}, "steady_error_deg": 1.0})
+    peaks = []
+    for minutes in (4, 16):
+        data = _long_run(minutes)
+        # the pot filter's estimate is the report worker's (no truth in it): not measured
+        data["estimator"] = estimator_arrays_for({}, data["telemetry"], run_filter=False)
+        tracemalloc.start()
+        try:
+            rep = evaluate(scn, data)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+        assert rep["passed"], rep["expectations"]
+        assert rep["metrics"]["wheels"][0]["steady_samples"] > 0
+    per_minute = (peaks[1] - peaks[0]) / 12
+    print(f"{peaks[0] / 2**20:.2f} MB, {peaks[1] / 2**20:.2f} MB: "
+          f"{per_minute / 2**20:.2f} MB/min")
+    assert per_minute <= 0.75 * 2**20, f"{per_minute / 2**20:.2f} MB per simulated minute"
+
+
+def test_lazy_truth_refuses_a_whole_column_read() -> None:
+    """The stand-in above catches what would read a lazy column whole."""
+    col = LazyTruth(np.zeros((10, 4)))
+    for whole in (np.abs, np.degrees, np.max):
+        with pytest.raises(AssertionError, match="whole truth column"):
+            whole(col)
+    with pytest.raises(AssertionError, match="indexed with"):
+        col[::2]
+    assert col[2:5].shape == (3, 4) and col[:, 1].shape == (10,)
+    assert col[np.array([1, 2]), 0].shape == (2,) and col[3, 1] == 0.0
+    assert col.out == 0
