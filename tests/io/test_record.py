@@ -101,6 +101,7 @@ def small_blocks(monkeypatch: pytest.MonkeyPatch) -> int:
     from pivotrig.io import record as record_mod
 
     monkeypatch.setattr(record_mod, "BLOCK_ROWS", 2)
+    monkeypatch.setattr(record_mod.Column, "_GATHER_ROWS", 2)  # reads cut across blocks
     return 2
 
 
@@ -156,7 +157,9 @@ def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
     for key in (slice(1, 4), (slice(1, 4), 2), (slice(None), 1), idx, (idx, 3), (3, 1),
                 -1, arr[:, 0] > 0.015, slice(0, 5, 2)):
         assert np.array_equal(col[key], arr[key]), key
-    assert reads[:2] == [(1, 4), (1, 4)] and (3, 4) in reads and (4, 5) in reads
+    # rows 1..4; then one wheel of them, and of all rows, a stretch of rows at a time
+    assert reads[:6] == [(1, 4), (1, 3), (3, 4), (0, 2), (2, 4), (4, 5)]
+    assert (3, 4) in reads[6:] and (4, 5) in reads[6:]
     assert np.array_equal(np.degrees(col), np.degrees(arr))
     assert np.array_equal(col - col, np.zeros((5, 4))) and col.max() == arr.max()
     assert np.array_equal(lazy["truth"]["t_s"], whole["truth"]["t_s"])

@@ -92,6 +92,9 @@ class SpillFile:
     def read(self, size: int, at: int) -> bytes:
         return _pread_all(self.fileno(), size, at, "a record's spill file")
 
+    def readinto(self, buf: memoryview, at: int) -> None:
+        _preadinto(self.fileno(), buf, at, "a record's spill file")
+
     def path(self) -> str:
         """A name another process on this machine opens the file by (the report worker)."""
         return f"/proc/{os.getpid()}/fd/{self.fileno()}"
@@ -114,6 +117,25 @@ def _spans(starts: list[int], offsets: list[int], end: int, lo: int, hi: int,
             break
         if z > a:
             yield (z - a) * row_bytes, offsets[b] + (a - starts[b]) * row_bytes
+
+
+def _preadinto(fd: int, buf: memoryview, at: int, what: str) -> None:
+    """buf filled from the file at offset at (no bytes object in between)."""
+    done = 0
+    while done < len(buf):
+        got = os.preadv(fd, [buf[done:]], at + done)
+        if not got:
+            raise OSError(f"{what}: {done} of {len(buf)} bytes at {at}")
+        done += got
+
+
+def _read_spans(fd: int, out: np.ndarray, spans: Iterator[tuple[int, int]], what: str) -> None:
+    """out (a flat, contiguous array) filled from the file's spans, one after another."""
+    with memoryview(out).cast("B") as view:
+        pos = 0
+        for size, at in spans:
+            _preadinto(fd, view[pos:pos + size], at, what)
+            pos += size
 
 
 def _pread_all(fd: int, size: int, at: int, what: str) -> bytes:
@@ -246,11 +268,11 @@ class Table:
         _, w, dtype = self.columns[k]
         s, n0 = self._steps[k], self._n0
         out = np.empty((hi - lo) * s, dtype=dtype)
-        if lo < n0:
-            m = (min(hi, n0) - lo) * s
-            out[:m] = np.frombuffer(self._pread(k, lo, min(hi, n0)), dtype=dtype)
-        else:
-            m = 0
+        m = max(min(hi, n0) - lo, 0) * s
+        if m:
+            assert self._spill is not None
+            _read_spans(self._spill.fileno(), out[:m], self._segments(k, lo, min(hi, n0)),
+                        "a record's spill file")
         if hi > n0:
             a = max(lo, n0) - n0
             out[m:] = np.frombuffer(self._cols[k], dtype=dtype)[a * s:(hi - n0) * s]
@@ -350,6 +372,8 @@ class Column(NDArrayOperatorsMixin):
         n = len(self)
         if isinstance(rows, slice):
             lo, hi, step = rows.indices(n)
+            if rest and step == 1 and hi - lo > self._GATHER_ROWS:  # one wheel: a stretch
+                return self._stretches(lo, hi, rest)  # of rows at a time, not all wheels
             got = self._rows(lo, hi) if step == 1 else self._rows(0, n)[rows]
         elif isinstance(rows, (int, np.integer)):
             i = int(rows) + n if rows < 0 else int(rows)
@@ -369,6 +393,17 @@ class Column(NDArrayOperatorsMixin):
         if isinstance(rows, (int, np.integer)):
             return got[rest]  # one row: its values
         return got[(slice(None), *rest)]
+
+    def _stretches(self, lo: int, hi: int, rest: tuple[Any, ...]) -> np.ndarray:
+        """Rows lo..hi indexed by rest (e.g. one wheel), read _GATHER_ROWS rows at a time."""
+        out = None
+        for a in range(lo, hi, self._GATHER_ROWS):
+            part = self._rows(a, min(a + self._GATHER_ROWS, hi))[(slice(None), *rest)]
+            if out is None:
+                out = np.empty((hi - lo, *part.shape[1:]), dtype=part.dtype)
+            out[a - lo:a - lo + len(part)] = part
+        assert out is not None
+        return out
 
     def _gather(self, idx: np.ndarray) -> np.ndarray:
         """Rows idx (any order) read a stretch of _GATHER_ROWS at a time."""
@@ -428,13 +463,15 @@ class FileColumn(Column):
         n, row = len(self), self.dtype.itemsize * int(np.prod(self.shape[1:]))
         lo, hi = max(lo, 0), min(hi, n)
         hi = max(hi, lo)
+        out = np.empty((hi - lo, *self.shape[1:]), dtype=self.dtype)
         fd = os.open(self._path, os.O_RDONLY)
         try:
-            data = b"".join(_pread_all(fd, size, at, self._path) for size, at in
-                            _spans(self._starts, self._offsets, n, lo, hi, row))
+            _read_spans(fd, out.reshape(-1), _spans(self._starts, self._offsets, n, lo, hi, row),
+                        self._path)
         finally:
             os.close(fd)
-        return np.frombuffer(data, dtype=self.dtype).reshape((hi - lo, *self.shape[1:]))
+        out.flags.writeable = False
+        return out
 
     def __reduce__(self) -> Any:
         return (FileColumn, (self._path, self._starts, self._offsets, self.dtype.str,
