@@ -57,12 +57,14 @@ def _outputs_peak(minutes: float, out: Path) -> int:
 
 def test_report_memory_per_simulated_minute_is_bounded(tmp_path, monkeypatch):
     """Bag, run.tlog, plot and report of a 2-minute record take at most ~1.5 MB more per
-    simulated minute than those of a half-minute one: the report reads the record's columns
-    in place (no copy), the bag and the tlog stream, the plot's lines are bounded
-    envelopes; what is left is the report's truth-rate arrays (the errors, the truth in
-    degrees: ~0.9 MB a minute). At 0d1f455 this measured 6.1 MB a minute (a second copy
-    of the record, whole-line plots and their temporaries): ~0.7 GB for a 2-hour session
-    on top of its record."""
+    simulated minute than those of a half-minute one: the report reads the record's
+    columns from its spill file as it needs them, the bag and the tlog stream, the plot's
+    lines are bounded envelopes, the truth is read a wheel at a time; what is left is
+    what the report works out at the telemetry rate (setpoints and estimates in degrees,
+    flags, the estimator's arrays) and the truth-rate held-sample index: 0.95 MB a
+    minute. At 0d1f455 this measured 6.1 MB a minute (a second copy of the record,
+    whole-line plots and their temporaries): ~0.7 GB for a 2-hour session on top of its
+    record."""
     monkeypatch.setenv("PIVOTRIG_REPORT_WORKER", "0")  # everything in this process
     # every line an envelope at both lengths (as in a session longer than ~15 minutes;
     # shorter lines are drawn from every sample, so their plot grows up to that)
