@@ -2,8 +2,9 @@
 
 :func:`open_topics` opens a bag and yields an :class:`OpenBag` for the wanted topics. A
 one-file mcap bag (plain or zstd file compression, as the rig's baselines are) is read
-with struct alone (:func:`_mcap_messages`, with its connections from metadata.yaml);
-anything else through rosbags. Wherever it comes from, the same checks run:
+with struct alone, a record (a chunk) at a time (:class:`_McapScan`, with its
+connections from metadata.yaml); anything else through rosbags. Wherever it comes from,
+the same checks run:
 
 - the bag opens (BagError "PATH: cannot open bag: ...");
 - a required topic is there (BagError "PATH: topic T missing (bag has: ...)");
@@ -18,9 +19,9 @@ On top: :func:`read_bag` (deserialised messages of any topic), :func:`read_run_t
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Container, Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,80 +56,148 @@ def _decompress(file: Path, comp: str, data: bytes) -> bytes:
     return data
 
 
+_PIECE = 1 << 20  # a record longer than this is read a MiB at a time (bounded on corruption)
+
+
 class _McapScan:
-    """The records of an MCAP file: channel topics and message payloads by channel."""
+    """The records of an MCAP file, read one record (a chunk) at a time from the file, or
+    through a streaming zstd decompressor for a ``.mcap.zstd``: channel topics, and message
+    payloads in file order. Neither the file nor its decompressed bytes are held whole."""
 
     def __init__(self, file: Path) -> None:
         self.file = file
         self.topics: dict[int, str] = {}
-        self.msgs: dict[int, list[tuple[int, bytes]]] = {}
         self.footer = False
+        self._zstd = file.name.endswith(".zstd")
 
-    def records(self, buf: bytes, o: int, end: int) -> None:
+    def _read(self, f: Any, n: int) -> bytes:
+        """Up to n bytes of f (fewer only at its end); a failing decompression as BagError."""
+        try:
+            if n <= _PIECE:
+                return f.read(n)
+            parts, got = [], 0
+            while got < n:
+                part = f.read(min(_PIECE, n - got))
+                if not part:
+                    break
+                parts.append(part)
+                got += len(part)
+            return b"".join(parts)
+        except Exception as e:
+            if not self._zstd:
+                raise
+            raise BagError(f"{self.file}: cannot decompress: {e}") from e
+
+    def messages(self) -> Iterator[tuple[int, int, bytes]]:
+        """(channel, log time ns, CDR payload) of every message, in file order; BagError for
+        a truncated or corrupt file (when the reading gets there)."""
+        if self._zstd:
+            from backports import zstd  # rosbags' own dependency: only for a compressed bag
+
+            f: Any = zstd.open(self.file, "rb")
+        else:
+            f = open(self.file, "rb")  # noqa: SIM115 (closed below, the generator may pause)
+        try:
+            if self._read(f, len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+                raise BagError(f"{self.file}: not an MCAP file")
+            o = len(_MCAP_MAGIC)
+            try:
+                while not self.footer:
+                    head = self._read(f, 9)
+                    if not head:
+                        break
+                    if len(head) < 9:
+                        raise BagError(f"{self.file}: truncated record at byte {o}")
+                    op, n = head[0], struct.unpack_from("<Q", head, 1)[0]
+                    body = self._read(f, n)
+                    if len(body) < n:
+                        raise BagError(f"{self.file}: truncated (record at byte {o} needs {n} "
+                                       f"bytes, {len(body)} left)")
+                    o += 9 + n
+                    yield from self._record(op, body, 0, n)  # a chunk's messages at once
+            except (struct.error, UnicodeDecodeError, IndexError) as e:
+                raise BagError(f"{self.file}: corrupt MCAP: {e}") from e
+        finally:
+            f.close()
+        if not self.footer:
+            raise BagError(f"{self.file}: truncated MCAP (no footer)")
+
+    def _record(self, op: int, buf: bytes, o: int, n: int) -> list[tuple[int, int, bytes]]:
+        """The messages of one record (several for a chunk); channels and the footer noted."""
+        if op == 0x05:  # Message
+            ch, = struct.unpack_from("<H", buf, o)
+            t, = struct.unpack_from("<Q", buf, o + 6)
+            return [(ch, t, buf[o + 22:o + n])]
+        if op == 0x06:  # Chunk
+            return self._chunk(buf, o)
+        self._meta(op, buf, o)
+        return []
+
+    def _meta(self, op: int, buf: bytes, o: int) -> None:
+        if op == 0x04:  # Channel
+            ch, = struct.unpack_from("<H", buf, o)
+            ln, = struct.unpack_from("<I", buf, o + 4)
+            self.topics[ch] = buf[o + 8:o + 8 + ln].decode()
+        elif op == 0x02:  # Footer
+            self.footer = True
+
+    def _chunk(self, buf: bytes, o: int) -> list[tuple[int, int, bytes]]:
+        """The messages of a chunk: decompressed whole (a chunk is small), read in place."""
         unpack = struct.unpack_from
+        ln, = unpack("<I", buf, o + 28)
+        comp = buf[o + 32:o + 32 + ln].decode()
+        q = o + 32 + ln
+        rlen, = unpack("<Q", buf, q)
+        try:
+            chunk = _decompress(self.file, comp, buf[q + 8:q + 8 + rlen])
+        except BagError:
+            raise
+        except Exception as e:
+            raise BagError(f"{self.file}: corrupt MCAP: cannot decompress a {comp} chunk: "
+                           f"{e}") from e
+        out: list[tuple[int, int, bytes]] = []
+        o, end = 0, len(chunk)
         while o < end and not self.footer:
             if o + 9 > end:
                 raise BagError(f"{self.file}: truncated record at byte {o}")
-            op, n = buf[o], unpack("<Q", buf, o + 1)[0]
+            op, n = chunk[o], unpack("<Q", chunk, o + 1)[0]
             o += 9
             if o + n > end:
                 raise BagError(f"{self.file}: truncated (record at byte {o - 9} needs {n} "
                                f"bytes, {end - o} left)")
-            if op == 0x05:  # Message
-                ch, = unpack("<H", buf, o)
-                t, = unpack("<Q", buf, o + 6)
-                self.msgs.setdefault(ch, []).append((t, buf[o + 22:o + n]))
-            elif op == 0x04:  # Channel
-                ch, = unpack("<H", buf, o)
-                ln, = unpack("<I", buf, o + 4)
-                self.topics[ch] = buf[o + 8:o + 8 + ln].decode()
-            elif op == 0x06:  # Chunk
-                self._chunk(buf, o)
-            elif op == 0x02:  # Footer
-                self.footer = True
+            if op == 0x05:  # Message (inline: the per-message path)
+                ch, = unpack("<H", chunk, o)
+                t, = unpack("<Q", chunk, o + 6)
+                out.append((ch, t, chunk[o + 22:o + n]))
+            else:
+                out += self._record(op, chunk, o, n)
             o += n
-
-    def _chunk(self, buf: bytes, o: int) -> None:
-        ln, = struct.unpack_from("<I", buf, o + 28)
-        comp = buf[o + 32:o + 32 + ln].decode()
-        q = o + 32 + ln
-        rlen, = struct.unpack_from("<Q", buf, q)
-        chunk = _decompress(self.file, comp, buf[q + 8:q + 8 + rlen])
-        self.records(chunk, 0, len(chunk))
         self.footer = False  # a chunk holds no footer; only the file's own ends it
+        return out
 
-    def by_topic(self) -> dict[str, list[tuple[int, bytes]]]:
+    def by_topic(self, wanted: Container[str]) -> dict[str, list[tuple[int, bytes]]]:
+        """{topic: [(log time ns, CDR bytes)] in log-time order} of the wanted topics (and of
+        channels defined only after their messages, as '?N' until then)."""
+        msgs: dict[int, list[tuple[int, bytes]]] = {}
+        topics = self.topics
+        for ch, t, raw in self.messages():
+            if ch not in topics or topics[ch] in wanted:
+                msgs.setdefault(ch, []).append((t, raw))
         out: dict[str, list[tuple[int, bytes]]] = {}
-        for ch, rows in self.msgs.items():
-            out.setdefault(self.topics.get(ch, f"?{ch}"), []).extend(rows)
+        for ch, rows in msgs.items():
+            out.setdefault(topics.get(ch, f"?{ch}"), []).extend(rows)
         for rows in out.values():
             rows.sort(key=lambda r: r[0])
         return out
 
 
-def _mcap_messages(bag_dir: Path) -> dict[str, list[tuple[int, bytes]]] | None:
-    """{topic: [(log time ns, CDR bytes)] in log-time order} of a one-file mcap bag (plain,
-    or zstd file compression as the rig's baselines are), read with struct alone; None for
-    anything else (rosbags reads it then). BagError for a truncated or corrupt file."""
+def _mcap_file(bag_dir: Path) -> _McapScan | None:
+    """The reader of a one-file mcap bag (plain, or zstd file compression as the rig's
+    baselines are), read with struct alone; None for anything else (rosbags reads it)."""
     files = [f for f in bag_dir.iterdir() if f.name != "metadata.yaml"]
     if len(files) != 1 or not files[0].name.endswith((".mcap", ".mcap.zstd")):
         return None
-    file = files[0]
-    data = file.read_bytes()
-    try:
-        data = _decompress(file, "zstd" if file.name.endswith(".zstd") else "", data)
-    except Exception as e:
-        raise BagError(f"{file}: cannot decompress: {e}") from e
-    if not data.startswith(_MCAP_MAGIC):
-        raise BagError(f"{file}: not an MCAP file")
-    scan = _McapScan(file)
-    try:
-        scan.records(data, len(_MCAP_MAGIC), len(data))
-    except (struct.error, UnicodeDecodeError, IndexError) as e:
-        raise BagError(f"{file}: corrupt MCAP: {e}") from e
-    if not scan.footer:
-        raise BagError(f"{file}: truncated MCAP (no footer)")
-    return scan.by_topic()
+    return _McapScan(files[0])
 
 
 @dataclass
@@ -136,6 +205,7 @@ class _Conn:
     topic: str
     msgtype: str
     msgcount: int
+    rank: int = 0  # unordered mcap stream: the channel's place by its first message
 
 
 class _MetadataReader:
@@ -164,29 +234,63 @@ class OpenBag:
     """The wanted connections of an open bag and their raw messages."""
 
     def __init__(self, path: Path, reader: Any, conns: list[Any],
-                 fast: dict[str, list[tuple[int, bytes]]] | None) -> None:
+                 fast: _McapScan | None) -> None:
         self.path = path
         self.reader = reader
         self.conns = conns
         self._fast = fast
 
-    def _stream(self) -> Iterator[tuple[Any, int, bytes]]:
+    def _stream(self, ordered: bool) -> Iterator[tuple[Any, int, bytes]]:
         if self._fast is None:
             yield from self.reader.messages(connections=self.conns)
             return
         by_topic = {c.topic: c for c in self.conns}
-        for topic, rows in self._fast.items():
-            if topic in by_topic:
-                for t_ns, raw in rows:
-                    yield by_topic[topic], t_ns, raw
+        if ordered:
+            for topic, rows in self._fast.by_topic(by_topic).items():
+                if topic in by_topic:
+                    for t_ns, raw in rows:
+                        yield by_topic[topic], t_ns, raw
+            return
+        yield from self._unordered(by_topic)
 
-    def messages(self, decode: Callable[[Any, bytes], Any]) -> Iterator[tuple[Any, int, Any]]:
+    def _unordered(self, by_topic: dict[str, Any]) -> Iterator[tuple[Any, int, bytes]]:
+        """The mcap's messages of the wanted topics as they are read, each with its channel's
+        connection; its rank, the channel's place by its first message, orders one topic's
+        messages of one time as the ordered stream does. A message read before its channel
+        record (and the rest of that channel) waits for the end, when every channel is known."""
+        scan = self._fast
+        assert scan is not None
+        conns: dict[int, Any] = {}  # channel -> connection, _SKIP, or None: waits for the end
+        early: dict[int, list[tuple[int, bytes]]] = {}
+        for ch, t_ns, raw in scan.messages():
+            conn = conns.get(ch, _UNSEEN)
+            if conn is _UNSEEN:
+                topic = scan.topics.get(ch)
+                conn = conns[ch] = None if topic is None else _ranked(by_topic.get(topic),
+                                                                      len(conns))
+            if conn is None:
+                early.setdefault(ch, []).append((t_ns, raw))
+            elif conn is not _SKIP:
+                yield conn, t_ns, raw
+        rank = {ch: i for i, ch in enumerate(conns)}
+        for ch, rows in early.items():
+            conn = _ranked(by_topic.get(scan.topics.get(ch, f"?{ch}")), rank[ch])
+            if conn is not _SKIP:
+                for t_ns, raw in rows:
+                    yield conn, t_ns, raw
+
+    def messages(self, decode: Callable[[Any, bytes], Any], ordered: bool = True
+                 ) -> Iterator[tuple[Any, int, Any]]:
         """(connection, t_ns, decode(connection, raw)) of the wanted topics; then the
-        truncation check. Any decoding failure is a BagError naming the topic."""
+        truncation check. Any decoding failure is a BagError naming the topic.
+
+        ordered=False: a one-file mcap is decoded as it is read, a chunk at a time, in file
+        order (each connection's ``rank`` orders a topic's messages of one time); the
+        caller sorts by time. Otherwise each topic's messages come in log-time order."""
         topic = "?"
         read: dict[str, int] = {}
         try:
-            for conn, t_ns, raw in self._stream():
+            for conn, t_ns, raw in self._stream(ordered):
                 topic = conn.topic
                 value = decode(conn, raw)
                 read[topic] = read.get(topic, 0) + 1
@@ -210,12 +314,20 @@ class OpenBag:
         return TYPESTORE.deserialize_cdr(raw, msgtype)
 
 
+_SKIP = object()  # a channel of an unwanted topic
+_UNSEEN = object()  # a channel with no message read yet
+
+
+def _ranked(conn: Any, rank: int) -> Any:
+    return _SKIP if conn is None else replace(conn, rank=rank)
+
+
 def _open_reader(path: Path, name: Path, fast_path: bool, any_reader: bool
-                 ) -> tuple[Any, dict[str, list[tuple[int, bytes]]] | None]:
+                 ) -> tuple[Any, _McapScan | None]:
     from rosbags.highlevel import AnyReader  # rosbags' readers load only when a bag is read
     from rosbags.rosbag2 import Reader
 
-    fast = _mcap_messages(path) if fast_path and path.is_dir() else None
+    fast = _mcap_file(path) if fast_path and path.is_dir() else None
     try:
         if fast is not None:
             reader: Any = _MetadataReader(path)
