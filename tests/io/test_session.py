@@ -25,7 +25,7 @@ SAMPLES = [
 
 
 def _check(s, *, rig_axes: bool = True) -> None:
-    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert list(s.t_us) == [0, 20_000, 40_000, 1_000_000, 1_500_000]
     assert s.axes[1] == pytest.approx((0.25, 0.5, -0.5))
     assert s.axes[2] == pytest.approx((-0.75, 0.0, 0.125))
     assert s.axes[4] == pytest.approx((0.0, -1.0, 0.0))
@@ -96,7 +96,7 @@ def test_tlog_manual_control_and_set_mode(tmp_path: Path) -> None:
     write_session_tlog(path, SAMPLES)
     s = load_session(path)
     assert s.kind == "tlog"
-    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert list(s.t_us) == [0, 20_000, 40_000, 1_000_000, 1_500_000]
     assert s.axes[1] == (0.25, 0.5, -0.5)  # note-x = y/1000, note-y = x/1000, r = r/1000
     assert s.mode == "swerve" and [(e.t_s, e.data["mode"]) for e in s.events] == [
         (pytest.approx(1.0, abs=1e-3), "crab")]
@@ -114,8 +114,8 @@ def test_tlog_int16_max_is_absent_and_orientation(tmp_path: Path) -> None:
                                                           1.0, 1.0, 2.0, 0, 0, 0, 0))]
     write_tlog(tmp_path / "o.tlog", msgs)
     s = load_session(tmp_path / "o.tlog")
-    assert s.axes == [(0.4, 0.0, 0.0), (0.0, 0.7, -0.2)]
-    assert s.t_us == [0, 50_000]
+    assert list(s.axes) == [(0.4, 0.0, 0.0), (0.0, 0.7, -0.2)]
+    assert list(s.t_us) == [0, 50_000]
     assert (s.mode, s.orientation) == ("swerve", 3)
     assert [(e.kind, e.data.get("value")) for e in s.events] == [("orientation", 2),
                                                                   ("mode", 1)]
@@ -130,7 +130,7 @@ def test_rig_bag_own_stamps_and_mode(tmp_path: Path) -> None:
             b.write_joint_state("/pivot/setpoint", t, ["pivot_1"], [0.0])
     assert session_kind(tmp_path) == "rig"  # the run folder
     s = load_session(tmp_path)
-    assert s.t_us == [100_000, 120_000, 140_000]  # the bag's own stamps, not shifted
+    assert list(s.t_us) == [100_000, 120_000, 140_000]  # the bag's own stamps, not shifted
     assert s.axes[2] == pytest.approx((0.3, 0.5, 0.0))
     assert s.mode == "swerve"
 

@@ -59,4 +59,4 @@ def test_run_tlog_opens_in_mavlogdump_with_the_pivot_dialect(tmp_path: Path, sit
     # stamped in firmware time: the rig's own session reader replays it as the run's /joy
     session = load_session(tlog)
     assert len(session.t_us) == len(bag["/joy"]) + 1 and session.t_us[0] == 0
-    assert session.t_us[1:] == [t // 1000 - bag["/joy"][0][0] // 1000 for t, _ in bag["/joy"]]
+    assert list(session.t_us[1:]) == [t // 1000 - bag["/joy"][0][0] // 1000 for t, _ in bag["/joy"]]

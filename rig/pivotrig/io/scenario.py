@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+from array import array
 from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -706,7 +707,8 @@ class Schedule:
 
     def __init__(self, events: Sequence[Event], jump_times_s: Sequence[float]) -> None:
         self._events = sorted(events, key=lambda e: e.t_s)
-        self._jumps = list(jump_times_s)
+        # a session's times come as a typed array (8 bytes each): held, not copied to floats
+        self._jumps = jump_times_s if isinstance(jump_times_s, array) else list(jump_times_s)
         self._ei = self._ji = 0
 
     def due(self, t_us: int) -> tuple[list[Event], bool]:

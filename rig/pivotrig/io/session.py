@@ -28,12 +28,14 @@ from __future__ import annotations
 import json
 import math
 import struct
+from array import array
 from bisect import bisect_right
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import yaml
 
 from pivotrig.errors import BagError, RigError
@@ -164,6 +166,29 @@ def parse_joy_map(text: str | JoyMap | None) -> JoyMap:
 # --------------------------------------------------------------------------- the session
 
 
+class Axes(Sequence[tuple[float, float, float]]):
+    """The (x, y, r) of each sample, over one flat float64 array (x, y, r interleaved):
+    24 bytes a sample, where a tuple of three floats would take about 170."""
+
+    __slots__ = ("flat",)
+
+    def __init__(self, flat: array) -> None:
+        self.flat = flat
+
+    def __len__(self) -> int:
+        return len(self.flat) // 3
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self.flat) // 3
+        if not -n <= i < n:
+            raise IndexError("sample index out of range")
+        j = 3 * (i % n)
+        v = self.flat
+        return v[j], v[j + 1], v[j + 2]
+
+
 class SampleHold:
     """Joystick samples held until the next one (what a receiver of them would see).
 
@@ -172,24 +197,30 @@ class SampleHold:
 
     __slots__ = ("_t", "_v")
 
-    def __init__(self, t_us: Sequence[int], values: Sequence[tuple[float, float, float]]):
-        self._t = list(t_us)
-        self._v = list(values)
+    def __init__(self, t_us: array, axes: Axes) -> None:
+        self._t = t_us  # int64 microseconds, shared with the session (not copied)
+        self._v = axes.flat
 
     def at(self, t_s: float) -> tuple[float, float, float]:
         i = bisect_right(self._t, round(t_s * 1e6)) - 1
-        return self._v[i] if i >= 0 else (0.0, 0.0, 0.0)
+        if i < 0:
+            return (0.0, 0.0, 0.0)
+        v, j = self._v, 3 * i
+        return v[j], v[j + 1], v[j + 2]
 
 
 @dataclass
 class Session:
-    """One recorded session, ready to drive a lockstep run."""
+    """One recorded session, ready to drive a lockstep run.
+
+    The samples are held compactly: ``t_us`` an int64 array, ``axes`` a view of (x, y, r)
+    over one float64 array, 32 bytes a message (sessions of hours fit in a few MB)."""
 
     path: Path
     kind: str  # rosbag2 | ros1 | tlog | rig
     topic: str
-    t_us: list[int]
-    axes: list[tuple[float, float, float]]
+    t_us: array  # typecode "q"
+    axes: Axes
     events: list[Event] = field(default_factory=list)
     mode: str | None = None  # the mode the session records at time zero
     orientation: int | None = None
@@ -210,8 +241,10 @@ class Session:
         keep-alive at keepalive_hz (rig bags: the original joy_hz, which sends exactly the
         messages the original run sent)."""
         hz = keepalive_hz or self.joy_hz or KEEPALIVE_HZ
-        return DriveInput(self.joystick().at, self.duration_s,
-                          [t * 1e-6 for t in self.t_us], list(self.events), int(hz))
+        jumps = array("d")  # the message times in s, as t * 1e-6 gives them, 8 bytes each
+        jumps.frombytes((np.frombuffer(self.t_us, np.int64) * 1e-6).tobytes())
+        return DriveInput(self.joystick().at, self.duration_s, jumps, list(self.events),
+                          int(hz))
 
     def firmware_config(self, mode: str | None = None) -> FirmwareConfig:
         """The firmware set-up: the recorded one (rig bags), in the recorded mode, else
@@ -227,10 +260,12 @@ class Session:
 def _finish(s: Session) -> Session:
     if not s.t_us:
         raise BagError(f"{s.path}: topic {s.topic}: empty session (no joystick messages)")
-    for t, (x, y, r) in zip(s.t_us, s.axes, strict=True):
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
-            raise BagError(f"{s.path}: topic {s.topic}: non-finite axis at t={t / 1e6:.6f} s: "
-                           f"({x}, {y}, {r})")
+    bad = np.flatnonzero(~np.isfinite(np.frombuffer(s.axes.flat)))
+    if len(bad):
+        i = int(bad[0]) // 3
+        x, y, r = s.axes[i]
+        raise BagError(f"{s.path}: topic {s.topic}: non-finite axis at t={s.t_us[i] / 1e6:.6f} "
+                       f"s: ({x}, {y}, {r})")
     if not s.duration_s:
         s.duration_s = max(s.t_us[-1] * 1e-6, 1e-3)
     s.name = s.name or _stem(s.path)
@@ -321,8 +356,12 @@ def _joy_hint(conns: list[Any]) -> str:
             "; the bag has no sensor_msgs/Joy topic")
 
 
-def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
-    """(t_ns, axes, buttons) of topic, with every failure named by file and topic."""
+def _read_joy(path: Path, topic: str, jm: JoyMap
+              ) -> tuple[array, array, array, Any, list[tuple[int, int]]]:
+    """The messages of topic reduced to typed arrays as they are read, a chunk at a time, in
+    the order read: (t_ns, the raw x, y, r axes interleaved, each message's connection rank,
+    the mapped buttons held as bits (bit k: jm.buttons[k]), (message, axes) of those with
+    too few axes). Every failure of the bag is named by file and topic."""
     src = _bag_dir(path)
     rosbag2 = src.is_dir()
 
@@ -336,36 +375,84 @@ def _joy_messages(path: Path, topic: str) -> list[tuple[int, Any, Any]]:
         m = bag.deserialize(raw, conn.msgtype)  # ROS 1: rosbags' AnyReader
         return m.axes, m.buttons
 
+    t_ns, raw_axes, ranks = array("q"), array("d"), array("H")
+    pressed: Any = array("Q") if len(jm.buttons) <= 64 else []  # bit k: jm.buttons[k] held
+    short: list[tuple[int, int]] = []  # (message read, its axes) with too few axes
+    ix, iy, ir = jm.x, jm.y, jm.r
+    need = max(ix, iy, -1 if ir is None else ir)
+    idxs = [idx for idx, _ in jm.buttons]
+    last_conn: Any = None
+    rank = bits = 0
+    last_b: Any = ()
     with open_topics(src, [topic], {topic: JOY_TYPE}, required=True, hint=_joy_hint,
                      name=path) as bag:
-        out = [(t_ns, axes, buttons) for _c, t_ns, (axes, buttons) in bag.messages(decode)]
-    out.sort(key=lambda m: m[0])
-    return out
+        for conn, t, (a, b) in bag.messages(decode, ordered=False):
+            t_ns.append(t)
+            if conn is not last_conn:
+                last_conn, rank = conn, getattr(conn, "rank", 0)
+            ranks.append(rank)
+            if len(a) > need:
+                raw_axes.extend((a[ix], a[iy], 0.0 if ir is None else a[ir]))
+            else:
+                short.append((len(t_ns) - 1, len(a)))
+                raw_axes.extend((0.0, 0.0, 0.0))
+            if idxs:
+                if b is not last_b and not (isinstance(b, tuple) and b == last_b):
+                    last_b, bits, nb = b, 0, len(b)  # the buttons changed: their bits again
+                    for k, idx in enumerate(idxs):
+                        if idx < nb and b[idx]:
+                            bits |= 1 << k
+                pressed.append(bits)
+    return t_ns, raw_axes, ranks, pressed, short
 
 
-def _map_joy(path: Path, topic: str, msgs: list[tuple[int, Any, Any]], jm: JoyMap, t0_ns: int
-             ) -> tuple[list[int], list[tuple[float, float, float]], list[tuple[int, str]]]:
-    t_us: list[int] = []
-    axes: list[tuple[float, float, float]] = []
+def _joy_samples(path: Path, topic: str, jm: JoyMap, from_first: bool = True
+                 ) -> tuple[array, Axes, list[tuple[int, str]]]:
+    """(t_us, axes, button presses as (t_us, mode)) of topic through jm, in time order (a
+    stable sort: messages of one time in the order the bag gives them, or by their
+    channel's first message); time zero is the first message (from_first) or the bag's
+    own zero. 32 bytes a message are kept (the time and three axes), a few more while
+    reading (the rank and buttons), and nothing of the bag whole."""
+    t_ns, raw_axes, ranks, pressed, short = _read_joy(path, topic, jm)
+    ir, need = jm.r, max(jm.x, jm.y, -1 if jm.r is None else jm.r)
+    n = len(t_ns)
+    if not n:
+        raise BagError(f"{path}: topic {topic}: empty session (no joystick messages)")
+    # in place, over the arrays read: no copy of the session is made to sort or map it
+    t = np.frombuffer(t_ns, np.int64)
+    v = np.frombuffer(raw_axes).reshape(n, 3)
+    rank = np.frombuffer(ranks, np.uint16)
+    order = None
+    if rank.any():
+        order = np.lexsort((rank, t))
+    elif n > 1 and (t[1:] < t[:-1]).any():
+        order = np.argsort(t, kind="stable")
+    held = pressed if isinstance(pressed, list) else pressed.tolist()
+    if order is not None:
+        t[:], v[:] = t[order], v[order]
+        held = [held[i] for i in order] if held else held
+    t0 = int(t[0]) if from_first else 0
+    if short:
+        place = np.empty(n, np.int64)
+        place[np.arange(n) if order is None else order] = np.arange(n)
+        i, count = min((int(place[k]), c) for k, c in short)
+        raise BagError(f"{path}: topic {topic}: message {i} (t={(int(t[i]) - t0) / 1e9:.6f} s)"
+                       f" has {count} axes, joystick map {jm.describe()} needs axis {need}")
+    t -= t0
+    t //= 1000  # floor division, as Python's on the ns
+    v *= [-1.0 if a in jm.invert and (a != "r" or ir is not None) else 1.0 for a in "xyr"]
+    np.clip(v, -1.0, 1.0, out=v)  # as _clamp: NaN stays NaN
+    del t, v, rank  # the arrays' buffers are free to be held by the session alone
+    t_us = t_ns
     presses: list[tuple[int, str]] = []
-    prev: Sequence[int] = ()
-    need = max(jm.x, jm.y, -1 if jm.r is None else jm.r)
-    sx = -1.0 if "x" in jm.invert else 1.0
-    sy = -1.0 if "y" in jm.invert else 1.0
-    sr = -1.0 if "r" in jm.invert else 1.0
-    for i, (t_ns, a, b) in enumerate(msgs):
-        if len(a) <= need:
-            raise BagError(f"{path}: topic {topic}: message {i} (t={(t_ns - t0_ns) / 1e9:.6f} s)"
-                           f" has {len(a)} axes, joystick map {jm.describe()} needs axis {need}")
-        r = sr * float(a[jm.r]) if jm.r is not None else 0.0
-        t = (t_ns - t0_ns) // 1000
-        t_us.append(t)
-        axes.append((_clamp(sx * float(a[jm.x])), _clamp(sy * float(a[jm.y])), _clamp(r)))
-        for idx, mode in jm.buttons:
-            if idx < len(b) and b[idx] and not (idx < len(prev) and prev[idx]):
-                presses.append((t, mode))
-        prev = b
-    return t_us, axes, presses
+    prev = 0
+    for i, bits in enumerate(held):
+        rise = bits & ~prev
+        if rise:
+            presses += [(t_us[i], mode) for k, (_, mode) in enumerate(jm.buttons)
+                        if rise >> k & 1]
+        prev = bits
+    return t_us, Axes(raw_axes), presses
 
 
 def read_joy_bag(path: str | Path, joy_map: str | JoyMap | None = None, topic: str = "/joy",
@@ -375,10 +462,7 @@ def read_joy_bag(path: str | Path, joy_map: str | JoyMap | None = None, topic: s
     if joy_map is None and kind == "rosbag2":
         joy_map = bag_custom_data(_bag_dir(p)).get(JOY_MAP_KEY)  # the layout the bag names
     jm = parse_joy_map(joy_map)
-    msgs = _joy_messages(p, topic)
-    if not msgs:
-        raise BagError(f"{p}: topic {topic}: empty session (no joystick messages)")
-    t_us, axes, presses = _map_joy(p, topic, msgs, jm, msgs[0][0])
+    t_us, axes, presses = _joy_samples(p, topic, jm)
     s = Session(p, kind, topic, t_us, axes, joy_map=jm.describe())
     for t, mode in presses:
         if t <= 0:
@@ -416,10 +500,7 @@ def read_rig_bag(path: str | Path, joy_map: str | JoyMap | None = None,
     p = Path(path)
     bag_dir = _bag_dir(p)
     jm = parse_joy_map(joy_map)
-    msgs = _joy_messages(p, topic)
-    if not msgs:
-        raise BagError(f"{p}: topic {topic}: empty session (no joystick messages)")
-    t_us, axes, _ = _map_joy(p, topic, msgs, jm, 0)
+    t_us, axes, _ = _joy_samples(p, topic, replace(jm, buttons=()), from_first=False)
     s = Session(p, "rig", topic, t_us, axes, joy_map=jm.describe())
     custom = bag_custom_data(bag_dir)
     if RUN_KEY in custom:
@@ -449,9 +530,9 @@ def read_rig_bag(path: str | Path, joy_map: str | JoyMap | None = None,
 # --------------------------------------------------------------------------- tlog
 
 
-def _tlog_messages(p: Path) -> tuple[list[tuple[int, str, Any]], int, int]:
-    """([(t_us, type, message)] of MANUAL_CONTROL and COMMAND_LONG, messages seen, bad
-    bytes/frames) of a tlog."""
+def _tlog_messages(p: Path, counts: list[int]) -> Iterator[tuple[int, str, Any]]:
+    """(t_us, type, message) of the MANUAL_CONTROL and COMMAND_LONG of a tlog, as they are
+    read; counts: [messages seen, bad bytes/frames], kept up to date."""
     from pymavlink import mavutil  # pymavlink's mavutil loads only for a tlog
 
     try:
@@ -460,8 +541,6 @@ def _tlog_messages(p: Path) -> tuple[list[tuple[int, str, Any]], int, int]:
         raise RigError(f"{p}: MANUAL_CONTROL: cannot open the tlog (corrupt?): {e}") from e
     conn.mav = mav.MAVLink(conn, srcSystem=255, srcComponent=0)  # the pivot dialect
     conn.mav.robust_parsing = True
-    raw: list[tuple[int, str, Any]] = []
-    seen = bad = 0
     try:
         while True:
             m = conn.recv_msg()
@@ -469,23 +548,20 @@ def _tlog_messages(p: Path) -> tuple[list[tuple[int, str, Any]], int, int]:
                 break
             kind = m.get_type()
             if kind == "BAD_DATA":
-                bad += 1
+                counts[1] += 1
                 continue
-            seen += 1
+            counts[0] += 1
             if kind in ("MANUAL_CONTROL", "COMMAND_LONG"):
-                raw.append((round(m._timestamp * 1e6), kind, m))
+                yield round(m._timestamp * 1e6), kind, m
     except Exception as e:
         raise RigError(f"{p}: MANUAL_CONTROL: cannot read the tlog (corrupt?): {e}") from e
     finally:
         conn.close()
-    return raw, seen, bad
 
 
 def _tlog_mode(s: Session, t: int, m: Any) -> None:
-    """A COMMAND_LONG at t (us from the first MANUAL_CONTROL): DO_SET_MODE as the start
-    mode (t <= 0) or as mode and orientation events."""
-    if m.command != mav.MAV_CMD_DO_SET_MODE:
-        return
+    """A COMMAND_LONG DO_SET_MODE at t (us from the first MANUAL_CONTROL): the start mode
+    (t <= 0) or mode and orientation events."""
     mode = MODE_NAMES.get(round(m.param2)) if math.isfinite(m.param2) else None
     orient = round(m.param3) if math.isfinite(m.param3) else 0
     if mode is None:
@@ -505,27 +581,30 @@ def read_tlog(path: str | Path) -> Session:
     p = Path(path)
     if not p.is_file():
         raise RigError(f"{p}: no such tlog")
-    raw, seen, bad = _tlog_messages(p)
-    joys = [r for r in raw if r[1] == "MANUAL_CONTROL"]
-    if not joys:
-        raise RigError(f"{p}: MANUAL_CONTROL: empty session (no MANUAL_CONTROL messages; "
-                       f"{seen} other MAVLink messages, {bad} bad bytes/frames)")
-    t0 = joys[0][0]
-    s = Session(p, "tlog", "MANUAL_CONTROL", [], [])
+    counts = [0, 0]
+    t_us, flat = array("q"), array("d")
+    commands: list[tuple[int, Any]] = []  # DO_SET_MODE (t_us absolute): a few a session
+    t0 = last_t = -1
 
     def axis(v: int) -> float:
         return 0.0 if v == INT16_MAX else _clamp(v / 1000.0)
 
-    last_t = -1
-    for t_abs, kind, m in raw:
-        t = t_abs - t0
+    for t_abs, kind, m in _tlog_messages(p, counts):
         if kind == "MANUAL_CONTROL":
-            t = max(t, last_t)  # a stamp going back (clock step): keep the order
+            if not t_us:
+                t0 = t_abs
+            t = max(t_abs - t0, last_t)  # a stamp going back (clock step): keep the order
             last_t = t
-            s.t_us.append(t)
-            s.axes.append((axis(m.y), axis(m.x), axis(m.r)))
-        else:
-            _tlog_mode(s, t, m)
+            t_us.append(t)
+            flat.extend((axis(m.y), axis(m.x), axis(m.r)))
+        elif m.command == mav.MAV_CMD_DO_SET_MODE:
+            commands.append((t_abs, m))
+    if not t_us:
+        raise RigError(f"{p}: MANUAL_CONTROL: empty session (no MANUAL_CONTROL messages; "
+                       f"{counts[0]} other MAVLink messages, {counts[1]} bad bytes/frames)")
+    s = Session(p, "tlog", "MANUAL_CONTROL", t_us, Axes(flat))
+    for t_abs, m in commands:
+        _tlog_mode(s, t_abs - t0, m)
     return _finish(s)
 
 
