@@ -214,3 +214,91 @@ def test_too_few_axes_and_unknown_files(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("hi")
     with pytest.raises(RigError, match="unknown session format"):
         load_session(tmp_path / "notes.txt")
+
+
+# --------------------------------------------------------------------------- held compactly
+
+
+@pytest.mark.parametrize("kind", ["mcap.zstd", "sqlite3", "tlog"])
+def test_session_is_held_in_typed_arrays(tmp_path: Path, kind: str) -> None:
+    """32 bytes a message (an int64 time, three float64 axes) and 8 for the drive input's
+    jump times, whatever the session's format: no Python object per message or axis."""
+    samples = drive_session(60.0)
+    if kind == "tlog":
+        path = tmp_path / "s.tlog"
+        write_session_tlog(path, samples)
+    else:
+        path = tmp_path / "s"
+        write_joy_bag(path, samples, layout="xbox", storage=kind.split(".")[0],
+                      compress=kind.endswith("zstd"))
+    s = load_session(path)
+    n = len(samples)
+    assert len(s.t_us) == len(s.axes) == n
+    assert (s.t_us.typecode, s.axes.flat.typecode) == ("q", "d")
+    assert s.t_us.itemsize * len(s.t_us) + s.axes.flat.itemsize * len(s.axes.flat) == 32 * n
+    drive = s.drive_input()
+    assert drive.jump_times_s.itemsize * len(drive.jump_times_s) == 8 * n
+    assert list(drive.jump_times_s) == [t * 1e-6 for t in s.t_us]
+    for i in (0, 1, n // 2, n - 1, -1):
+        want = samples[i]
+        assert s.t_us[i] == want.t_us
+        assert s.axes[i] == pytest.approx((want.x, want.y, want.r), abs=1e-3)
+        assert drive.at(want.t_us * 1e-6) == s.axes[i]
+    with pytest.raises(IndexError):
+        s.axes[n]
+
+
+def test_mcap_is_read_a_chunk_at_a_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                        ) -> None:
+    """Each message is decoded as its chunk is read (a test double counts the bytes read at
+    each decode): the first one before the first MiB chunk is all there is, and no read is
+    longer than a chunk record."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from pivotrig.io import bag_read, session
+    from pivotrig.io.cdr import encode_joy
+
+    w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+    w.open()
+    conn = w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=TYPESTORE)
+    for i in range(400):  # 8 kB a message: 3 MB, four chunks of 1 MiB
+        t_ns = T0_NS + i * 20_000_000
+        w.write(conn, t_ns, encode_joy(t_ns // 1000, [i / 400, 0.5, 0.0], [], "j" * 8000))
+    w.close()
+    reads: list[int] = []
+    read, decode = bag_read._McapScan._read, session.decode_joy_buttons
+    monkeypatch.setattr(bag_read._McapScan, "_read",
+                        lambda self, f, n: reads.append(len(data := read(self, f, n))) or data)
+    read_by: list[int] = []  # bytes read when each message is decoded
+    monkeypatch.setattr(session, "decode_joy_buttons",
+                        lambda raw: read_by.append(sum(reads)) or decode(raw))
+    s = load_session(tmp_path / "s")
+    assert len(read_by) == len(s.t_us) == 400 and s.axes[399][0] == pytest.approx(399 / 400)
+    assert read_by[0] < (1 << 20) + 4096 < 3 * (1 << 20) < sum(reads)
+    assert len(set(read_by)) >= 3  # decoded between the chunks' reads, not after them all
+    assert max(reads) < (1 << 20) + 16_384  # a chunk (1 MiB and the last message) at most
+
+
+def test_messages_out_of_time_order_are_sorted(tmp_path: Path) -> None:
+    """A bag written out of time order reads as the ordered one: samples, start mode and
+    presses (the buttons held are put in time order before their rising edges are found)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    write_joy_bag(tmp_path / "a", SAMPLES, layout="xbox", compress=False)
+    with Reader(tmp_path / "a") as r:
+        rows = [(t, raw) for _c, t, raw in r.messages()]
+    w = Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    conn = w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=TYPESTORE)
+    w.set_custom_data("pivotrig.joy_map", "xbox")
+    for t, raw in [rows[3], rows[0], rows[4], rows[2], rows[1]]:
+        w.write(conn, t, raw)
+    w.close()
+    a, b = load_session(tmp_path / "a"), load_session(tmp_path / "b")
+    _check(b)
+    assert list(b.t_us) == list(a.t_us) and list(b.axes) == list(a.axes)
+    assert b.mode == a.mode == "swerve"
+    assert [(e.t_s, e.data) for e in b.events] == [(e.t_s, e.data) for e in a.events] == [
+        (1.0, {"mode": "crab", "value": 1})]

@@ -357,11 +357,12 @@ def _joy_hint(conns: list[Any]) -> str:
 
 
 def _read_joy(path: Path, topic: str, jm: JoyMap
-              ) -> tuple[array, array, array, Any, list[tuple[int, int]]]:
+              ) -> tuple[array, array, array | None, list[tuple[int, int]], list[tuple[int, int]]]:
     """The messages of topic reduced to typed arrays as they are read, a chunk at a time, in
-    the order read: (t_ns, the raw x, y, r axes interleaved, each message's connection rank,
-    the mapped buttons held as bits (bit k: jm.buttons[k]), (message, axes) of those with
-    too few axes). Every failure of the bag is named by file and topic."""
+    the order read: (t_ns, the raw x, y, r axes interleaved, each message's connection rank
+    (None: all 0), (message, bits) where the mapped buttons held change (bit k:
+    jm.buttons[k]; 0 before the first), (message, axes) of those with too few axes).
+    Every failure of the bag is named by file and topic."""
     src = _bag_dir(path)
     rosbag2 = src.is_dir()
 
@@ -375,9 +376,9 @@ def _read_joy(path: Path, topic: str, jm: JoyMap
         m = bag.deserialize(raw, conn.msgtype)  # ROS 1: rosbags' AnyReader
         return m.axes, m.buttons
 
-    t_ns, raw_axes, ranks = array("q"), array("d"), array("H")
-    pressed: Any = array("Q") if len(jm.buttons) <= 64 else []  # bit k: jm.buttons[k] held
-    short: list[tuple[int, int]] = []  # (message read, its axes) with too few axes
+    t_ns, raw_axes, ranks = array("q"), array("d"), None
+    changes: list[tuple[int, int]] = []
+    short: list[tuple[int, int]] = []
     ix, iy, ir = jm.x, jm.y, jm.r
     need = max(ix, iy, -1 if ir is None else ir)
     idxs = [idx for idx, _ in jm.buttons]
@@ -390,20 +391,24 @@ def _read_joy(path: Path, topic: str, jm: JoyMap
             t_ns.append(t)
             if conn is not last_conn:
                 last_conn, rank = conn, getattr(conn, "rank", 0)
-            ranks.append(rank)
+                if rank and ranks is None:
+                    ranks = array("H", bytes(2 * (len(t_ns) - 1)))
+            if ranks is not None:
+                ranks.append(rank)
             if len(a) > need:
                 raw_axes.extend((a[ix], a[iy], 0.0 if ir is None else a[ir]))
             else:
                 short.append((len(t_ns) - 1, len(a)))
                 raw_axes.extend((0.0, 0.0, 0.0))
-            if idxs:
-                if b is not last_b and not (isinstance(b, tuple) and b == last_b):
-                    last_b, bits, nb = b, 0, len(b)  # the buttons changed: their bits again
-                    for k, idx in enumerate(idxs):
-                        if idx < nb and b[idx]:
-                            bits |= 1 << k
-                pressed.append(bits)
-    return t_ns, raw_axes, ranks, pressed, short
+            if idxs and b is not last_b and not (isinstance(b, tuple) and b == last_b):
+                last_b, held, nb = b, 0, len(b)  # other buttons than before: their bits
+                for k, idx in enumerate(idxs):
+                    if idx < nb and b[idx]:
+                        held |= 1 << k
+                if held != bits:
+                    bits = held
+                    changes.append((len(t_ns) - 1, bits))
+    return t_ns, raw_axes, ranks, changes, short
 
 
 def _joy_samples(path: Path, topic: str, jm: JoyMap, from_first: bool = True
@@ -413,7 +418,7 @@ def _joy_samples(path: Path, topic: str, jm: JoyMap, from_first: bool = True
     channel's first message); time zero is the first message (from_first) or the bag's
     own zero. 32 bytes a message are kept (the time and three axes), a few more while
     reading (the rank and buttons), and nothing of the bag whole."""
-    t_ns, raw_axes, ranks, pressed, short = _read_joy(path, topic, jm)
+    t_ns, raw_axes, ranks, changes, short = _read_joy(path, topic, jm)
     ir, need = jm.r, max(jm.x, jm.y, -1 if jm.r is None else jm.r)
     n = len(t_ns)
     if not n:
@@ -421,16 +426,19 @@ def _joy_samples(path: Path, topic: str, jm: JoyMap, from_first: bool = True
     # in place, over the arrays read: no copy of the session is made to sort or map it
     t = np.frombuffer(t_ns, np.int64)
     v = np.frombuffer(raw_axes).reshape(n, 3)
-    rank = np.frombuffer(ranks, np.uint16)
     order = None
-    if rank.any():
-        order = np.lexsort((rank, t))
+    if ranks is not None:
+        order = np.lexsort((np.frombuffer(ranks, np.uint16), t))
     elif n > 1 and (t[1:] < t[:-1]).any():
         order = np.argsort(t, kind="stable")
-    held = pressed if isinstance(pressed, list) else pressed.tolist()
     if order is not None:
         t[:], v[:] = t[order], v[order]
-        held = [held[i] for i in order] if held else held
+        if changes:  # the buttons held at each message, in the new order, where they change
+            held = [0] * changes[0][0]
+            for (i, bits), end in zip(changes, [c[0] for c in changes[1:]] + [n], strict=True):
+                held += [bits] * (end - i)
+            held = [held[k] for k in order.tolist()]
+            changes = [(i, b) for i, b in enumerate(held) if b != (held[i - 1] if i else 0)]
     t0 = int(t[0]) if from_first else 0
     if short:
         place = np.empty(n, np.int64)
@@ -442,11 +450,11 @@ def _joy_samples(path: Path, topic: str, jm: JoyMap, from_first: bool = True
     t //= 1000  # floor division, as Python's on the ns
     v *= [-1.0 if a in jm.invert and (a != "r" or ir is not None) else 1.0 for a in "xyr"]
     np.clip(v, -1.0, 1.0, out=v)  # as _clamp: NaN stays NaN
-    del t, v, rank  # the arrays' buffers are free to be held by the session alone
+    del t, v  # the arrays' buffers are free to be held by the session alone
     t_us = t_ns
     presses: list[tuple[int, str]] = []
     prev = 0
-    for i, bits in enumerate(held):
+    for i, bits in changes:
         rise = bits & ~prev
         if rise:
             presses += [(t_us[i], mode) for k, (_, mode) in enumerate(jm.buttons)
