@@ -302,3 +302,31 @@ def test_messages_out_of_time_order_are_sorted(tmp_path: Path) -> None:
     assert b.mode == a.mode == "swerve"
     assert [(e.t_s, e.data) for e in b.events] == [(e.t_s, e.data) for e in a.events] == [
         (1.0, {"mode": "crab", "value": 1})]
+
+
+def test_tlog_reader_frees_pymavlink_as_it_returns(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """pymavlink's log connection (with its index of every message) is gone once the
+    session is read, with the collector off as in a replay: nothing holds it in a cycle."""
+    import gc
+    import weakref
+
+    from pymavlink import mavutil
+
+    write_session_tlog(tmp_path / "s.tlog", SAMPLES)
+    refs: list[weakref.ref] = []
+    real = mavutil.mavlink_connection
+
+    def connection(*args, **kwargs):
+        conn = real(*args, **kwargs)
+        refs.append(weakref.ref(conn))
+        return conn
+
+    monkeypatch.setattr(mavutil, "mavlink_connection", connection)
+    gc.disable()
+    try:
+        s = load_session(tmp_path / "s.tlog")
+        assert len(refs) == 1 and refs[0]() is None
+    finally:
+        gc.enable()
+    assert len(s.t_us) == len(SAMPLES)

@@ -565,6 +565,12 @@ def _tlog_messages(p: Path, counts: list[int]) -> Iterator[tuple[int, str, Any]]
         raise RigError(f"{p}: MANUAL_CONTROL: cannot read the tlog (corrupt?): {e}") from e
     finally:
         conn.close()
+        # freed now, with pymavlink's index of every message in the log (~40 bytes each):
+        # the connection and its parser hold each other (a collection would free them, and
+        # a replay pauses the collector), and mavutil holds the last one opened
+        conn.mav = None
+        if mavutil.mavfile_global is conn:
+            mavutil.mavfile_global = None
 
 
 def _tlog_mode(s: Session, t: int, m: Any) -> None:
