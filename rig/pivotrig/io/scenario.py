@@ -710,6 +710,7 @@ class Schedule:
         # a session's times come as a typed array (8 bytes each): held, not copied to floats
         self._jumps = jump_times_s if isinstance(jump_times_s, array) else list(jump_times_s)
         self._ei = self._ji = 0
+        self._next_jump_us = self._jumps[0] * 1e6 if self._jumps else math.inf
 
     def due(self, t_us: int) -> tuple[list[Event], bool]:
         events, ei = self._events, self._ei
@@ -718,10 +719,11 @@ class Schedule:
             got.append(events[ei])
             ei += 1
         self._ei = ei
+        if not self._next_jump_us <= t_us + 1e-3:  # the tick's usual answer, no look-up
+            return got, False
         jumps, ji = self._jumps, self._ji
-        jumped = False
         while ji < len(jumps) and jumps[ji] * 1e6 <= t_us + 1e-3:
-            jumped = True
             ji += 1
         self._ji = ji
-        return got, jumped
+        self._next_jump_us = jumps[ji] * 1e6 if ji < len(jumps) else math.inf
+        return got, True

@@ -193,20 +193,31 @@ class SampleHold:
     """Joystick samples held until the next one (what a receiver of them would see).
 
     ``at(t_s)`` looks the time up in integer microseconds, so the sample sent at a
-    tick is exactly the one recorded at or before it."""
+    tick is exactly the one recorded at or before it. A run asks in time order: the
+    sample held last, or the next, is checked before a binary search."""
 
-    __slots__ = ("_t", "_v")
+    __slots__ = ("_t", "_v", "_i", "_hold")
 
     def __init__(self, t_us: array, axes: Axes) -> None:
         self._t = t_us  # int64 microseconds, shared with the session (not copied)
         self._v = axes.flat
+        self._i = -1
+        self._hold = (0.0, 0.0, 0.0)
 
     def at(self, t_s: float) -> tuple[float, float, float]:
-        i = bisect_right(self._t, round(t_s * 1e6)) - 1
-        if i < 0:
-            return (0.0, 0.0, 0.0)
-        v, j = self._v, 3 * i
-        return v[j], v[j + 1], v[j + 2]
+        key = round(t_s * 1e6)
+        t, i = self._t, self._i
+        n = len(t)
+        if i < 0 or t[i] > key or (i + 1 < n and t[i + 1] <= key):  # not the one held
+            if i >= 0 and i + 1 < n and t[i + 1] <= key and (i + 2 == n or key < t[i + 2]):
+                i += 1
+            else:
+                i = bisect_right(t, key) - 1
+            if i != self._i:
+                v, j = self._v, 3 * i
+                self._i = i
+                self._hold = (v[j], v[j + 1], v[j + 2]) if i >= 0 else (0.0, 0.0, 0.0)
+        return self._hold
 
 
 @dataclass
