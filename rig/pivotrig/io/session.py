@@ -168,7 +168,7 @@ def parse_joy_map(text: str | JoyMap | None) -> JoyMap:
 
 class Axes(Sequence[tuple[float, float, float]]):
     """The (x, y, r) of each sample, over one flat float64 array (x, y, r interleaved):
-    24 bytes a sample, where a tuple of three floats would take about 170."""
+    24 bytes a sample, where a tuple of three floats and its list slot take 144."""
 
     __slots__ = ("flat",)
 
@@ -225,7 +225,7 @@ class Session:
     """One recorded session, ready to drive a lockstep run.
 
     The samples are held compactly: ``t_us`` an int64 array, ``axes`` a view of (x, y, r)
-    over one float64 array, 32 bytes a message (sessions of hours fit in a few MB)."""
+    over one float64 array, 32 bytes a message (a 2-hour session at 50 Hz: 11.5 MB)."""
 
     path: Path
     kind: str  # rosbag2 | ros1 | tlog | rig
