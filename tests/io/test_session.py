@@ -25,7 +25,7 @@ SAMPLES = [
 
 
 def _check(s, *, rig_axes: bool = True) -> None:
-    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert list(s.t_us) == [0, 20_000, 40_000, 1_000_000, 1_500_000]
     assert s.axes[1] == pytest.approx((0.25, 0.5, -0.5))
     assert s.axes[2] == pytest.approx((-0.75, 0.0, 0.125))
     assert s.axes[4] == pytest.approx((0.0, -1.0, 0.0))
@@ -96,7 +96,7 @@ def test_tlog_manual_control_and_set_mode(tmp_path: Path) -> None:
     write_session_tlog(path, SAMPLES)
     s = load_session(path)
     assert s.kind == "tlog"
-    assert s.t_us == [0, 20_000, 40_000, 1_000_000, 1_500_000]
+    assert list(s.t_us) == [0, 20_000, 40_000, 1_000_000, 1_500_000]
     assert s.axes[1] == (0.25, 0.5, -0.5)  # note-x = y/1000, note-y = x/1000, r = r/1000
     assert s.mode == "swerve" and [(e.t_s, e.data["mode"]) for e in s.events] == [
         (pytest.approx(1.0, abs=1e-3), "crab")]
@@ -114,8 +114,8 @@ def test_tlog_int16_max_is_absent_and_orientation(tmp_path: Path) -> None:
                                                           1.0, 1.0, 2.0, 0, 0, 0, 0))]
     write_tlog(tmp_path / "o.tlog", msgs)
     s = load_session(tmp_path / "o.tlog")
-    assert s.axes == [(0.4, 0.0, 0.0), (0.0, 0.7, -0.2)]
-    assert s.t_us == [0, 50_000]
+    assert list(s.axes) == [(0.4, 0.0, 0.0), (0.0, 0.7, -0.2)]
+    assert list(s.t_us) == [0, 50_000]
     assert (s.mode, s.orientation) == ("swerve", 3)
     assert [(e.kind, e.data.get("value")) for e in s.events] == [("orientation", 2),
                                                                   ("mode", 1)]
@@ -130,7 +130,7 @@ def test_rig_bag_own_stamps_and_mode(tmp_path: Path) -> None:
             b.write_joint_state("/pivot/setpoint", t, ["pivot_1"], [0.0])
     assert session_kind(tmp_path) == "rig"  # the run folder
     s = load_session(tmp_path)
-    assert s.t_us == [100_000, 120_000, 140_000]  # the bag's own stamps, not shifted
+    assert list(s.t_us) == [100_000, 120_000, 140_000]  # the bag's own stamps, not shifted
     assert s.axes[2] == pytest.approx((0.3, 0.5, 0.0))
     assert s.mode == "swerve"
 
@@ -214,3 +214,119 @@ def test_too_few_axes_and_unknown_files(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("hi")
     with pytest.raises(RigError, match="unknown session format"):
         load_session(tmp_path / "notes.txt")
+
+
+# --------------------------------------------------------------------------- held compactly
+
+
+@pytest.mark.parametrize("kind", ["mcap.zstd", "sqlite3", "tlog"])
+def test_session_is_held_in_typed_arrays(tmp_path: Path, kind: str) -> None:
+    """32 bytes a message (an int64 time, three float64 axes) and 8 for the drive input's
+    jump times, whatever the session's format: no Python object per message or axis."""
+    samples = drive_session(60.0)
+    if kind == "tlog":
+        path = tmp_path / "s.tlog"
+        write_session_tlog(path, samples)
+    else:
+        path = tmp_path / "s"
+        write_joy_bag(path, samples, layout="xbox", storage=kind.split(".")[0],
+                      compress=kind.endswith("zstd"))
+    s = load_session(path)
+    n = len(samples)
+    assert len(s.t_us) == len(s.axes) == n
+    assert (s.t_us.typecode, s.axes.flat.typecode) == ("q", "d")
+    assert s.t_us.itemsize * len(s.t_us) + s.axes.flat.itemsize * len(s.axes.flat) == 32 * n
+    drive = s.drive_input()
+    assert drive.jump_times_s.itemsize * len(drive.jump_times_s) == 8 * n
+    assert list(drive.jump_times_s) == [t * 1e-6 for t in s.t_us]
+    for i in (0, 1, n // 2, n - 1, -1):
+        want = samples[i]
+        assert s.t_us[i] == want.t_us
+        assert s.axes[i] == pytest.approx((want.x, want.y, want.r), abs=1e-3)
+        assert drive.at(want.t_us * 1e-6) == s.axes[i]
+    with pytest.raises(IndexError):
+        s.axes[n]
+
+
+def test_mcap_is_read_a_chunk_at_a_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                        ) -> None:
+    """Each message is decoded as its chunk is read (a test double counts the bytes read at
+    each decode): the first one before the first MiB chunk is all there is, and no read is
+    longer than a chunk record."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from pivotrig.io import bag_read, session
+    from pivotrig.io.cdr import encode_joy
+
+    w = Writer(tmp_path / "s", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+    w.open()
+    conn = w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=TYPESTORE)
+    for i in range(400):  # 8 kB a message: 3 MB, four chunks of 1 MiB
+        t_ns = T0_NS + i * 20_000_000
+        w.write(conn, t_ns, encode_joy(t_ns // 1000, [i / 400, 0.5, 0.0], [], "j" * 8000))
+    w.close()
+    reads: list[int] = []
+    read, decode = bag_read._McapScan._read, session.decode_joy_buttons
+    monkeypatch.setattr(bag_read._McapScan, "_read",
+                        lambda self, f, n: reads.append(len(data := read(self, f, n))) or data)
+    read_by: list[int] = []  # bytes read when each message is decoded
+    monkeypatch.setattr(session, "decode_joy_buttons",
+                        lambda raw: read_by.append(sum(reads)) or decode(raw))
+    s = load_session(tmp_path / "s")
+    assert len(read_by) == len(s.t_us) == 400 and s.axes[399][0] == pytest.approx(399 / 400)
+    assert read_by[0] < (1 << 20) + 4096 < 3 * (1 << 20) < sum(reads)
+    assert len(set(read_by)) >= 3  # decoded between the chunks' reads, not after them all
+    assert max(reads) < (1 << 20) + 16_384  # a chunk (1 MiB and the last message) at most
+
+
+def test_messages_out_of_time_order_are_sorted(tmp_path: Path) -> None:
+    """A bag written out of time order reads as the ordered one: samples, start mode and
+    presses (the buttons held are put in time order before their rising edges are found)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    write_joy_bag(tmp_path / "a", SAMPLES, layout="xbox", compress=False)
+    with Reader(tmp_path / "a") as r:
+        rows = [(t, raw) for _c, t, raw in r.messages()]
+    w = Writer(tmp_path / "b", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    conn = w.add_connection("/joy", "sensor_msgs/msg/Joy", typestore=TYPESTORE)
+    w.set_custom_data("pivotrig.joy_map", "xbox")
+    for t, raw in [rows[3], rows[0], rows[4], rows[2], rows[1]]:
+        w.write(conn, t, raw)
+    w.close()
+    a, b = load_session(tmp_path / "a"), load_session(tmp_path / "b")
+    _check(b)
+    assert list(b.t_us) == list(a.t_us) and list(b.axes) == list(a.axes)
+    assert b.mode == a.mode == "swerve"
+    assert [(e.t_s, e.data) for e in b.events] == [(e.t_s, e.data) for e in a.events] == [
+        (1.0, {"mode": "crab", "value": 1})]
+
+
+def test_tlog_reader_frees_pymavlink_as_it_returns(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """pymavlink's log connection (with its index of every message) is gone once the
+    session is read, with the collector off as in a replay: nothing holds it in a cycle."""
+    import gc
+    import weakref
+
+    from pymavlink import mavutil
+
+    write_session_tlog(tmp_path / "s.tlog", SAMPLES)
+    refs: list[weakref.ref] = []
+    real = mavutil.mavlink_connection
+
+    def connection(*args, **kwargs):
+        conn = real(*args, **kwargs)
+        refs.append(weakref.ref(conn))
+        return conn
+
+    monkeypatch.setattr(mavutil, "mavlink_connection", connection)
+    gc.disable()
+    try:
+        s = load_session(tmp_path / "s.tlog")
+        assert len(refs) == 1 and refs[0]() is None
+    finally:
+        gc.enable()
+    assert len(s.t_us) == len(SAMPLES)
