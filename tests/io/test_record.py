@@ -168,8 +168,12 @@ def test_lazy_columns_read_only_the_rows_indexed(small_blocks: int) -> None:
         col[5]
     rec.add_truth(25_000, [7.0] * 4, [0.0] * 4)  # a column keeps the rows it was made with
     assert col.shape == (5, 4) and np.array_equal(col[:], arr)
-    back = pickle.loads(pickle.dumps(col))
-    assert np.array_equal(back, arr)
+    tails = [len(c) for t in (rec.telemetry, rec.truth) for c in t._cols]
+    end = rec.spill.end
+    back = pickle.loads(pickle.dumps(col))  # as the worker's sending thread does, while
+    assert np.array_equal(back, arr)  # this one may be reading the table: it writes nothing
+    assert [len(c) for t in (rec.telemetry, rec.truth) for c in t._cols] == tails
+    assert rec.spill.end == end and len(rec.truth) == 6 and rec.truth._n0 == 5  # one in memory
     import subprocess
     import sys
 

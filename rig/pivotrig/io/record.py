@@ -345,7 +345,8 @@ class Column(NDArrayOperatorsMixin):
     ``col[idx]`` / ``col[idx, k]`` with an int or bool array, ``col[i, k]``. Anything else
     (a ufunc, an operator, ``np.asarray``, an ndarray method) reads the whole column first.
     It has the rows the table had when it was made. Pickled (to the report worker) it is
-    a :class:`FileColumn` on the table's blocks in the spill file (written out first)."""
+    a :class:`FileColumn` on the table's blocks in the spill file; pickling writes
+    nothing (the worker's sending thread pickles while the bag is read here)."""
 
     _GATHER_ROWS = 1 << 16  # rows read at a time by a fancy index
 
@@ -442,9 +443,10 @@ class Column(NDArrayOperatorsMixin):
         return getattr(np.asarray(self), name)  # an ndarray method: the whole column
 
     def __reduce__(self) -> Any:
+        # pickled in the report worker's sending thread while this one writes the bag:
+        # no write here (arrays(lazy=True) put the rows on disk before making columns)
         t = self._table
-        t.sync()
-        if t._spill is None:  # not a spilled table: the values
+        if t._spill is None or len(self) > t._n0:  # rows in memory too: the values
             return (np.asarray, (np.asarray(self),))
         return (FileColumn, (t._spill.path(), t._blocks[self._k][:], t._offsets[self._k][:],
                              self.dtype.str, self.shape))
@@ -627,6 +629,8 @@ class RunRecord:
         out: Arrays = {}
         for table, columns in _COLUMNS.items():
             t = getattr(self, table)
+            if lazy and isinstance(t, Table):
+                t.sync()  # every row on disk: its Columns then pickle as the file's blocks
             if not isinstance(t, Table):  # statustext, acks: lists of row tuples
                 rows, t = t, Table(columns)
                 for row in rows:
