@@ -259,6 +259,18 @@ def test_flags_never_and_seen() -> None:
     assert rep["metrics"]["flags_seen"] == ["link_loss"]
 
 
+def test_a_run_without_plant_truth_gets_verdicts_not_a_crash() -> None:
+    """A board run has telemetry but no plant truth: every expectation gets a verdict
+    (the truth ones fail, saying so); drive_crab read the guard that only a run with
+    truth had set, and raised AttributeError."""
+    data = synth(lambda t: (0.0,) * 4, joy=lambda t: (0.0, 0.6), drive=lambda t, sp: (0.6,) * 4)
+    data["truth"] = RunRecord().arrays()["truth"]  # no plant truth
+    rep = evaluate(scenario({"drive_crab": {}, "settle": {}}), data)
+    assert one(rep, "drive_crab")["detail"].startswith("no settled crab-mode samples")
+    assert one(rep, "settle")["detail"] == "no telemetry or no plant truth recorded"
+    assert one(rep, "max_abs_angle_deg")["detail"] == "no plant truth recorded"
+
+
 def test_empty_run_fails_every_expectation() -> None:
     rep = evaluate(scenario({"settle": {}, "steady_error_deg": 1, "drive_crab": {},
                              "odom_final": {"x_m": [0, 1]}, "flags_never": ["link_loss"],

@@ -116,6 +116,7 @@ class _Run:
         # telemetry is fresh (None: nowhere fresh); the steady samples' statistics
         self.max_err: list[tuple[int, float] | None] = []
         self.steady_err: list[_Steady] = []
+        self.guard_s = guard_s  # (a run without plant truth, a board's, has no steps)
         if self.has_tel and self.has_truth:
             # in place: one truth-rate array at a time besides idx
             idx = np.searchsorted(self.tel_t, self.t, side="right")
@@ -128,7 +129,6 @@ class _Run:
             del age
             self.idx = idx  # per truth sample: the telemetry sample held there
             self.t_end = float(self.tel_t[-1] + (period if math.isfinite(period) else 0.0))
-            self.guard_s = guard_s
             self.guard = guard_s + (period if math.isfinite(period) else 0.0)
         for k in range(4 if self.has_truth else 0):  # the next wheel once this one is freed
             deg = self.truth_deg(k)
