@@ -130,6 +130,26 @@ static void test_command_model(void)
     CHECK_NEAR(measured, f.angle_rad, 1e-3);
 }
 
+/* A command applied for no time (dt_s 0 or -0) is bad input, as a negative or
+ * NaN dt_s is: no control input for the next predict (not NaN), and the motor
+ * model restarts from rest, so the next real step is the from-rest one. */
+static void test_command_over_no_time(void)
+{
+    const float bad_dt[] = {0.0f, -0.0f, -0.005f, NAN};
+    const double a = exp(-0.005 / 0.03);
+    for (unsigned i = 0; i < sizeof bad_dt / sizeof bad_dt[0]; i++) {
+        pivot_filter_t f;
+        filter_reset(&f);
+        filter_command(&f, &k_cfg, 1.0f, 0.005f); /* the motor is running */
+        CHECK(f.cmd_rate_rads > 1.0f);
+        filter_command(&f, &k_cfg, 1.0f, bad_dt[i]);
+        CHECK_NEAR(0.0, f.u_rads, 0.0);
+        CHECK_NEAR(0.0, f.cmd_rate_rads, 0.0);
+        filter_command(&f, &k_cfg, 1.0f, 0.005f);
+        CHECK_NEAR(12.0 * (1.0 - 0.03 * (1.0 - a) / 0.005), f.u_rads, 1e-4);
+    }
+}
+
 static void test_bypass(void)
 {
     pivot_filter_t f;
@@ -151,6 +171,7 @@ int main(void)
     test_gate_off_takes_everything();
     test_bad_input();
     test_command_model();
+    test_command_over_no_time();
     test_bypass();
     return unit_report("test_filter");
 }
