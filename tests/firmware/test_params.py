@@ -5,7 +5,10 @@ so these values are pinned against their documents here, on the core).
 - docs/internals.md, Failsafes: FS_LINK_MS 250 (20..10000), FS_CAN_MS 50 (5..10000),
   FS_GCS_MS 3000 (100..60000), STALL_MS 500 (50..10000), STALL_CMD 0.5 (0.05..1); the
   pot band POT_MIN 4 .. POT_MAX 1019 (tests/firmware/test_pot_band).
-- docs/internals.md, Calibration: CAL_NOISE_MAX 10 counts (0.1..50).
+- docs/internals.md, Calibration: CAL_NOISE_MAX 10 counts (0.1..50); POT1..4_OFS
+  within ±200 counts, the bound `pivotrig params load` checks a file against
+  (io/calrecord.OFFSET_LIMIT): every offset the rig sends the firmware takes, and the
+  firmware takes none the rig refuses.
 - docs/internals.md, Parameters: DRV_MODE 1..5, DRV_ORIENT 1..4, DRV_LFT ±1,
   STEER_TABLE 0..1, KF_ENABLE 0..1.
 - firmware/core/arc.h: the soft limit must be in [pi/2, 3pi/4]: ARC_LIM_DEG 90..135,
@@ -24,6 +27,8 @@ import pytest
 from _core import counts_at
 from _rig import Stepper
 
+from pivotrig.io.calrecord import OFFSET_LIMIT, POT_PARAMS
+
 DEFAULTS = {"FS_LINK_MS": 250.0, "FS_CAN_MS": 50.0, "FS_GCS_MS": 3000.0, "STALL_MS": 500.0,
             "STALL_CMD": 0.5, "POT_MIN": 4.0, "POT_MAX": 1019.0, "ARC_LIM_DEG": 130.0,
             "KF_ENABLE": 1.0, "CAL_NOISE_MAX": 10.0}
@@ -31,8 +36,9 @@ RANGES = {"DRV_MODE": (1.0, 5.0), "DRV_ORIENT": (1.0, 4.0), "DRV_LFT": (-1.0, 1.
           "STEER_TABLE": (0.0, 1.0), "KF_ENABLE": (0.0, 1.0), "ARC_LIM_DEG": (90.0, 135.0),
           "FS_LINK_MS": (20.0, 10000.0), "FS_CAN_MS": (5.0, 10000.0),
           "FS_GCS_MS": (100.0, 60000.0), "STALL_MS": (50.0, 10000.0),
-          "STALL_CMD": (0.05, 1.0), "CAL_NOISE_MAX": (0.1, 50.0)}
-REAL = {"ARC_LIM_DEG", "STALL_CMD", "CAL_NOISE_MAX"}  # the others are whole numbers
+          "STALL_CMD": (0.05, 1.0), "CAL_NOISE_MAX": (0.1, 50.0),
+          **{name: (-OFFSET_LIMIT, OFFSET_LIMIT) for name in POT_PARAMS}}
+REAL = {"ARC_LIM_DEG", "STALL_CMD", "CAL_NOISE_MAX", *POT_PARAMS}  # the others: whole numbers
 PARAMS_ERANGE = -3  # params_set: outside [min, max] (params.h)
 
 
