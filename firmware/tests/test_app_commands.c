@@ -6,8 +6,8 @@
  *   param is checked at its documented bounds (pivot.xml: wheel 1..4, 0 ends;
  *   param2 0 angle within ARC_LIM_DEG or 1 command within [-1, 1]; hold time
  *   1..10000 ms); a refused one is DENIED, counted, and starts nothing. A test
- *   ends when its hold time runs out, on param1 = 0 and when the sticks move;
- *   it is refused under a pot fault.
+ *   ends when its hold time runs out, on param1 = 0 and when the sticks move,
+ *   with one STATUSTEXT naming one reason; it is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through. Each refusal says why in a
  *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
@@ -352,10 +352,11 @@ static void test_message_interval_of_another_message_is_denied(void)
     CHECK(status_per_second() == 50); /* the default rate is left as it was */
 }
 
-/* A STATUSTEXT among the app's output since g_stub_mav_len was cleared that is
- * text (whole: true) or starts with it. */
-static bool said_as(const char *text, bool whole)
+/* How many STATUSTEXTs among the app's output since g_stub_mav_len was cleared
+ * are text (whole: true) or start with it. */
+static int times_said(const char *text, bool whole)
 {
+    int n = 0;
     mavlink_status_t st, r;
     memset(&st, 0, sizeof st);
     mavlink_message_t rx, out;
@@ -367,16 +368,41 @@ static bool said_as(const char *text, bool whole)
             memset(got, 0, sizeof got);
             (void)mavlink_msg_statustext_get_text(&out, got);
             if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
-                return true;
+                n++;
             }
         }
     }
-    return false;
+    return n;
+}
+
+static bool said_as(const char *text, bool whole)
+{
+    return times_said(text, whole) > 0;
 }
 
 static bool said(const char *text)
 {
     return said_as(text, true);
+}
+
+/* A steer test ends once, with one reason: when its hold time runs out at the
+ * step the sticks move, the ground station is told that the hold time is over,
+ * and nothing more. */
+static void test_steer_test_ends_with_one_reason(void)
+{
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED); /* 500 ms */
+    for (int i = 0; i < 99; i++) {
+        sticks(0, 0);
+        step();
+    }
+    CHECK(steer_testing());
+    g_stub_mav_len = 0;
+    sticks(500, 0);
+    step();
+    CHECK(!steer_testing());
+    CHECK(times_said("steer test ended", false) == 1);
+    CHECK(said("steer test ended: hold time over"));
 }
 
 static void test_storage_commands_say_why_they_fail(void)
@@ -451,6 +477,7 @@ int main(void)
     test_refused_while_the_sticks_are_held();
     test_steer_test_params_at_their_bounds();
     test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks();
+    test_steer_test_ends_with_one_reason();
     test_steer_test_refused_under_a_pot_fault();
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
