@@ -2,7 +2,9 @@
  * as the ports see it: bytes in, COMMAND_ACK, STATUSTEXT and CAN frames out.
  * A board build (no app_enable_sim_faults) answers MAV_RESULT_UNSUPPORTED and
  * sends nothing on CAN; the SITL build maps unit and type to a catalogue kind
- * and sends one SIM_FAULT_REQ; a malformed command is refused with a reason. */
+ * and sends one SIM_FAULT_REQ; a malformed command is refused with a reason.
+ * Signing (internals.md): with a key set, MANUAL_CONTROL, COMMAND_LONG and
+ * PARAM_SET must be signed; every other message is taken unsigned. */
 #include <string.h>
 
 #include "app.h"
@@ -20,6 +22,16 @@ typedef struct {
     char text[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1]; /* the last STATUSTEXT */
 } reply_t;
 
+/* msg, unsigned, into the app's channel 0. */
+static void send(const mavlink_message_t *msg)
+{
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, msg);
+    for (uint16_t i = 0; i < n; i++) {
+        app_on_mavlink_byte(&g_app, 0, buf[i]);
+    }
+}
+
 /* One COMMAND_LONG INJECT_FAILURE into the app; what came back. */
 static reply_t inject(float unit, float type, float instance)
 {
@@ -27,11 +39,7 @@ static reply_t inject(float unit, float type, float instance)
     mavlink_message_t msg;
     mavlink_msg_command_long_pack(255, 190, &msg, 0, 0, MAV_CMD_INJECT_FAILURE, 0, unit, type,
                                   instance, 0.0f, 0.0f, 0.0f, 0.0f);
-    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
-    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
-    for (uint16_t i = 0; i < n; i++) {
-        app_on_mavlink_byte(&g_app, 0, buf[i]);
-    }
+    send(&msg);
     reply_t r;
     memset(&r, 0, sizeof r);
     mavlink_status_t st;
@@ -135,11 +143,7 @@ static void manual_control(float fwd)
     mavlink_message_t msg;
     mavlink_msg_manual_control_pack(255, 190, &msg, 0, (int16_t)(fwd * 1000.0f), 0, 0, 0, 0, 0, 0,
                                     0, 0, 0, 0, 0, 0, 0, 0);
-    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
-    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
-    for (uint16_t i = 0; i < n; i++) {
-        app_on_mavlink_byte(&g_app, 0, buf[i]);
-    }
+    send(&msg);
 }
 
 /* The boot wait counts a MANUAL_CONTROL at neutral when it arrives: one the next
@@ -156,11 +160,56 @@ static void test_boot_wait_counts_a_neutral_arrival(void)
     CHECK((g_app.out.flags & FLAG_BOOT_WAIT) == 0u);
 }
 
+/* With signing on, an unsigned MANUAL_CONTROL is ignored and counted as unsigned;
+ * an unsigned message of any other kind, below or above the three that must be
+ * signed (HEARTBEAT 0, SYSTEM_TIME 2, COMMAND_ACK 77, TIMESYNC 111, as a ground
+ * station sends them), is taken: counted as received, not as unsigned. Last in
+ * main: the key stays set on the channels. */
+static void test_signing_takes_other_messages_unsigned(void)
+{
+    app_init(&g_app, 200);
+    const uint8_t key[32] = {1, 2, 3};
+    app_set_signing_key(&g_app, key);
+    uint32_t rx = g_app.counters.mav_msgs_rx;
+    uint32_t unsigned_n = g_app.counters.mav_unsigned;
+    manual_control(0.5f);
+    CHECK(g_app.counters.mav_unsigned == unsigned_n + 1u);
+    CHECK(g_app.counters.mav_msgs_rx == rx);
+
+    mavlink_message_t m[4];
+    mavlink_heartbeat_t hb;
+    memset(&hb, 0, sizeof hb);
+    hb.type = MAV_TYPE_GCS;
+    (void)mavlink_msg_heartbeat_encode(255, 190, &m[0], &hb);
+    mavlink_system_time_t st;
+    memset(&st, 0, sizeof st);
+    (void)mavlink_msg_system_time_encode(255, 190, &m[1], &st);
+    mavlink_command_ack_t ack;
+    memset(&ack, 0, sizeof ack);
+    (void)mavlink_msg_command_ack_encode(255, 190, &m[2], &ack);
+    mavlink_timesync_t ts;
+    memset(&ts, 0, sizeof ts);
+    (void)mavlink_msg_timesync_encode(255, 190, &m[3], &ts);
+    for (int i = 0; i < 4; i++) {
+        rx = g_app.counters.mav_msgs_rx;
+        unsigned_n = g_app.counters.mav_unsigned;
+        send(&m[i]);
+        if (g_app.counters.mav_msgs_rx != rx + 1u || g_app.counters.mav_unsigned != unsigned_n) {
+            fprintf(stderr, "unsigned message %u: received %u, unsigned %u (want 1, 0)\n",
+                    (unsigned)m[i].msgid, (unsigned)(g_app.counters.mav_msgs_rx - rx),
+                    (unsigned)(g_app.counters.mav_unsigned - unsigned_n));
+        }
+        CHECK(g_app.counters.mav_msgs_rx == rx + 1u);
+        CHECK(g_app.counters.mav_unsigned == unsigned_n);
+    }
+}
+
 int main(void)
 {
     test_boot_wait_counts_a_neutral_arrival();
     test_board_answers_unsupported();
     test_sitl_forwards_to_the_plant();
     test_malformed_is_refused_with_a_reason();
+    test_signing_takes_other_messages_unsigned();
     return unit_report("test_app_mavlink");
 }
