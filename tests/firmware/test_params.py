@@ -124,3 +124,25 @@ def test_every_params_bounds_hold_its_default_and_whole_ones_are_whole(core, hos
         for value in (lo - span, hi + span):
             assert host_so.host_param_set(name.encode(), value) == PARAMS_ERANGE, (
                 f"{name} = {value} beyond [{lo}, {hi}] accepted")
+
+
+SIGNED = {*POT_PARAMS, "DRV_LFT"}  # offsets in counts either way; DRV_LFT is a sign
+
+
+def test_only_the_offsets_and_drv_lft_take_a_negative_value(core, host_so):
+    """A deadband, gain, time, variance, rate, count or mode below 0 means nothing, and
+    a negative JOY_DEADBAND (a slip for 0.05) would be no deadband at all: the stick's
+    rest noise would drive. So params_set refuses a value just below 0 for every param
+    but the signed ones and leaves the param as it was; the signed ones take -1."""
+    table = _table(host_so)
+    assert SIGNED <= {t[0] for t in table}
+    for name, kind, *_ in table:
+        value = -1.0 if kind == 1 or name in SIGNED else -1e-3
+        core.reset()
+        before = core.get(name)
+        rc = host_so.host_param_set(name.encode(), value)
+        if name in SIGNED:
+            assert rc == 0, f"{name} = {value}: params_set returned {rc}"
+            continue
+        assert rc == PARAMS_ERANGE, f"{name} = {value}: params_set returned {rc}"
+        assert core.get(name) == before, f"{name} changed by a rejected set"
