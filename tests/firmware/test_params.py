@@ -135,7 +135,7 @@ def test_only_the_offsets_and_drv_lft_take_a_negative_value(core, host_so):
     rest noise would drive. So params_set refuses a value just below 0 for every param
     but the signed ones and leaves the param as it was; the signed ones take -1."""
     table = _table(host_so)
-    assert SIGNED <= {t[0] for t in table}
+    assert SIGNED.issubset(t[0] for t in table), "a signed param is not in the table"
     for name, kind, *_ in table:
         value = -1.0 if kind == 1 or name in SIGNED else -1e-3
         core.reset()
