@@ -7,7 +7,8 @@
  *   param2 0 angle within ARC_LIM_DEG or 1 command within [-1, 1]; hold time
  *   1..10000 ms); a refused one is DENIED, counted, and starts nothing. A test
  *   ends when its hold time runs out, on param1 = 0 and when the sticks move,
- *   with one STATUSTEXT naming one reason; it is refused under a pot fault.
+ *   with one STATUSTEXT naming one reason; with the joystick link lost, its
+ *   last sticks do not end it. It is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through. Each refusal says why in a
  *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
@@ -234,6 +235,27 @@ static void test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks(void)
     step();
     CHECK(steer_testing());
     sticks(500, 0);
+    step();
+    CHECK(!steer_testing());
+}
+
+/* A steer test is a bench job that runs without a joystick link: sticks last
+ * seen half forward before the link was lost are not sticks that move, and the
+ * test runs its hold time. */
+static void test_steer_test_runs_on_a_lost_link_whatever_its_last_sticks(void)
+{
+    boot_with_sticks(500);
+    for (int i = 0; i < 100; i++) { /* 0.5 s of no MANUAL_CONTROL: FS_LINK_MS is 250 */
+        step();
+    }
+    CHECK((g_app.out.flags & FLAG_LINK_LOSS) != 0u);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED); /* 500 ms */
+    int running = 0;
+    for (int i = 0; i < 99; i++) {
+        step();
+        running += steer_testing() ? 1 : 0;
+    }
+    CHECK(running == 99);
     step();
     CHECK(!steer_testing());
 }
@@ -478,6 +500,7 @@ int main(void)
     test_steer_test_params_at_their_bounds();
     test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks();
     test_steer_test_ends_with_one_reason();
+    test_steer_test_runs_on_a_lost_link_whatever_its_last_sticks();
     test_steer_test_refused_under_a_pot_fault();
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
