@@ -63,9 +63,15 @@ static reply_t inject(float unit, float type, float instance)
     return r;
 }
 
-static bool text_has(const reply_t *r, const char *s)
+/* The last STATUSTEXT is exactly s: the reason and nothing after it (a refusal
+ * without a number has none appended). */
+static bool text_is(const reply_t *r, const char *s)
 {
-    return strstr(r->text, s) != NULL;
+    if (strcmp(r->text, s) != 0) {
+        fprintf(stderr, "STATUSTEXT \"%s\", expected \"%s\"\n", r->text, s);
+        return false;
+    }
+    return true;
 }
 
 /* The board: no simulated plant, so UNSUPPORTED, a reason, no CAN frame. */
@@ -75,7 +81,7 @@ static void test_board_answers_unsupported(void)
     const reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 1.0f);
     CHECK(r.acked);
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "INJECT_FAILURE refused: no simulated plant"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: no simulated plant"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 1u);
 }
@@ -88,7 +94,7 @@ static void test_sitl_forwards_to_the_plant(void)
     reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 2.0f);
     CHECK(r.acked);
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "INJECT_FAILURE: pot_stuck, wheel 2"));
+    CHECK(text_is(&r, "INJECT_FAILURE: pot_stuck, wheel 2"));
     CHECK(g_stub_can_count == 1u);
     CHECK(g_stub_can[0].id == PIVOT_CAN_SIM_FAULT_REQ_FRAME_ID);
     struct pivot_can_sim_fault_req_t req;
@@ -96,14 +102,14 @@ static void test_sitl_forwards_to_the_plant(void)
     CHECK(req.fault == PIVOT_SIM_FAULT_POT_STUCK);
     r = inject((float)FAILURE_UNIT_SYSTEM_SERVO, (float)FAILURE_TYPE_SLOW, 4.0f); /* last wheel */
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
+    CHECK(text_is(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
     CHECK(req.wheel == 2u);
     CHECK(req.unit == FAILURE_UNIT_SENSOR_MAG);
     CHECK(req.type == FAILURE_TYPE_STUCK);
     /* the drive motor off on every wheel (instance 0), then OK clears */
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OFF, 0.0f);
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "drive_fail, every wheel"));
+    CHECK(text_is(&r, "INJECT_FAILURE: drive_fail, every wheel"));
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_DRIVE_FAIL && req.wheel == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OK, 0.0f);
@@ -119,21 +125,21 @@ static void test_malformed_is_refused_with_a_reason(void)
     app_enable_sim_faults(&g_app);
     reply_t r = inject(9.0f, (float)FAILURE_TYPE_OFF, 1.0f); /* airspeed: no such part */
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "unknown unit 9"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: unknown unit 9"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_GARBAGE, 1.0f);
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "that unit has no type 3"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: that unit has no type 3"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_OFF, 7.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "instance not 0 (all) .. 4"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: instance not 0 (all) .. 4"));
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, 1.5f, 1.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "type not a whole number"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: type not a whole number"));
     r = inject(-1.0f, 1.0f, 1.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "unit not a whole number"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: unit not a whole number"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 5u);
 }
