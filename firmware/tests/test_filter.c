@@ -6,6 +6,16 @@
 
 static const filter_cfg_t k_cfg = {1e-6f, 0.02f, 1.9e-4f, 5.0f, 12.0f, 0.03f, 0.02f, 0.0f, 0.0f};
 
+/* A (re)start on a reading: angle variance r, rate variance FILTER_RATE_VAR0,
+ * uncorrelated, and the covariance symmetric as filter.h keeps it. */
+static void check_started_covariance(const pivot_filter_t *f)
+{
+    CHECK_NEAR(k_cfg.r, f->p[0][0], 1e-9);
+    CHECK_NEAR(0.0, f->p[0][1], 0.0);
+    CHECK_NEAR(0.0, f->p[1][0], 0.0);
+    CHECK_NEAR(FILTER_RATE_VAR0, f->p[1][1], 0.0);
+}
+
 static void test_first_reading_primes(void)
 {
     pivot_filter_t f;
@@ -15,7 +25,7 @@ static void test_first_reading_primes(void)
     CHECK(f.primed);
     CHECK_NEAR(0.25, f.angle_rad, 1e-7);
     CHECK_NEAR(0.0, f.rate_rads, 0.0);
-    CHECK_NEAR(1.9e-4, f.p[0][0], 1e-9);
+    check_started_covariance(&f);
 }
 
 static void test_converges_and_shrinks_variance(void)
@@ -60,6 +70,8 @@ static void test_real_jump_reinitialises(void)
     }
     CHECK(filter_update(&f, &k_cfg, 0.6f, 0.005f) == FILTER_REINIT);
     CHECK_NEAR(0.6, f.angle_rad, 1e-7);
+    CHECK_NEAR(0.0, f.rate_rads, 0.0);
+    check_started_covariance(&f);
     CHECK(f.rejects == FILTER_REJECT_RUN);
     CHECK(filter_update(&f, &k_cfg, 0.6f, 0.005f) == FILTER_USED);
 }
