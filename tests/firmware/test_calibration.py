@@ -122,7 +122,9 @@ def test_good_pots_are_measured_and_stored(sitl_binary):
             assert 0.0 < m.noise_counts < 1.5, f"wheel {k + 1}: {m.noise_counts}"
         texts = b.st.texts()
         assert "calibration done: offsets stored" in texts, texts
-        assert any(t.startswith("cal wheel 1 ok: ofs 12.") for t in texts), texts
+        # each figure with its 2 decimals, nothing more
+        ok1 = r"cal wheel 1 ok: ofs 12\.\d\d\+-\d+\.\d\d, noise \d+\.\d\d"
+        assert any(re.fullmatch(ok1, t) for t in texts), texts
         # while it ran: calibrating raised, drive 0, the polarity move both ways
         during = b.flags()[start:-1]
         assert during and all(f & CALIBRATING for f in during), during
