@@ -12,7 +12,9 @@
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through. Each refusal says why in a
  *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
- *   0 or 1 (DENIED, counted), any storage command while calibrating.
+ *   0 or 1 (DENIED, counted), any storage command while calibrating. The
+ *   param fault's STATUSTEXT names what storage found (empty, another table,
+ *   a value out of range), one text each.
  * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it;
  *   any other message or a non-finite interval is DENIED and counted.
  * - REQUEST_MESSAGE answers PIVOT_STATUS, PIVOT_COUNTERS, HEARTBEAT and
@@ -24,6 +26,7 @@
 #include <string.h>
 
 #include "app.h"
+#include "app_internal.h" /* app_tell_param_fault */
 #include "hal_stub.h"
 #include "mav.h"
 #include "pivot_can.h"
@@ -472,6 +475,32 @@ static void test_storage_commands_say_why_they_fail(void)
     }
 }
 
+/* The param fault's STATUSTEXT names what storage found: each code its own text. */
+static void test_param_fault_text_names_each_storage_fault(void)
+{
+    static const struct {
+        int8_t rc;
+        const char *text;
+    } k_cases[] = {
+        {STORAGE_EEMPTY, "params: storage empty or corrupt, using defaults"},
+        {STORAGE_ETABLE, "params: stored set of another table, defaults"},
+        {STORAGE_EVALUE, "params: stored POT1_OFS out of range, default"},
+    };
+    for (size_t i = 0; i < sizeof k_cases / sizeof k_cases[0]; i++) {
+        boot_with_sticks(0);
+        g_app.store.fault_rc = k_cases[i].rc;
+        g_app.store.fault_index = 0; /* POT1_OFS */
+        g_stub_mav_len = 0;
+        app_tell_param_fault(&g_app);
+        CHECK(times_said("params:", false) == 1);
+        if (!said(k_cases[i].text)) {
+            fprintf(stderr, "storage fault %d: no STATUSTEXT \"%s\"\n", k_cases[i].rc,
+                    k_cases[i].text);
+        }
+        CHECK(said(k_cases[i].text));
+    }
+}
+
 static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
 {
     boot_with_sticks(0);
@@ -508,5 +537,6 @@ int main(void)
     test_request_message_answers_four_and_refuses_the_rest();
     test_message_interval_of_another_message_is_denied();
     test_storage_commands_say_why_they_fail();
+    test_param_fault_text_names_each_storage_fault();
     return unit_report("test_app_commands");
 }
