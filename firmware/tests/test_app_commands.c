@@ -6,12 +6,15 @@
  *   param is checked at its documented bounds (pivot.xml: wheel 1..4, 0 ends;
  *   param2 0 angle within ARC_LIM_DEG or 1 command within [-1, 1]; hold time
  *   1..10000 ms); a refused one is DENIED, counted, and starts nothing. A test
- *   ends when its hold time runs out, on param1 = 0 and when the sticks move;
- *   it is refused under a pot fault.
+ *   ends when its hold time runs out, on param1 = 0 and when the sticks move,
+ *   with one STATUSTEXT naming one reason; with the joystick link lost, its
+ *   last sticks do not end it. It is refused under a pot fault.
  * - PREFLIGHT_STORAGE save that the storage refuses: FAILED, and the param
  *   fault raised until a save goes through. Each refusal says why in a
  *   STATUSTEXT: a save refused, a reload of empty storage, a param1 other than
- *   0 or 1 (DENIED, counted), any storage command while calibrating.
+ *   0 or 1 (DENIED, counted), any storage command while calibrating. The
+ *   param fault's STATUSTEXT names what storage found (empty, another table,
+ *   a value out of range), one text each.
  * - SET_MESSAGE_INTERVAL for PIVOT_STATUS: 0 is the default rate, -1 stops it;
  *   any other message or a non-finite interval is DENIED and counted.
  * - REQUEST_MESSAGE answers PIVOT_STATUS, PIVOT_COUNTERS, HEARTBEAT and
@@ -23,6 +26,7 @@
 #include <string.h>
 
 #include "app.h"
+#include "app_internal.h" /* app_tell_param_fault */
 #include "hal_stub.h"
 #include "mav.h"
 #include "pivot_can.h"
@@ -238,6 +242,27 @@ static void test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks(void)
     CHECK(!steer_testing());
 }
 
+/* A steer test is a bench job that runs without a joystick link: sticks last
+ * seen half forward before the link was lost are not sticks that move, and the
+ * test runs its hold time. */
+static void test_steer_test_runs_on_a_lost_link_whatever_its_last_sticks(void)
+{
+    boot_with_sticks(500);
+    for (int i = 0; i < 100; i++) { /* 0.5 s of no MANUAL_CONTROL: FS_LINK_MS is 250 */
+        step();
+    }
+    CHECK((g_app.out.flags & FLAG_LINK_LOSS) != 0u);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED); /* 500 ms */
+    int running = 0;
+    for (int i = 0; i < 99; i++) {
+        step();
+        running += steer_testing() ? 1 : 0;
+    }
+    CHECK(running == 99);
+    step();
+    CHECK(!steer_testing());
+}
+
 static void test_steer_test_refused_under_a_pot_fault(void)
 {
     boot_with_sticks(0);
@@ -352,10 +377,11 @@ static void test_message_interval_of_another_message_is_denied(void)
     CHECK(status_per_second() == 50); /* the default rate is left as it was */
 }
 
-/* A STATUSTEXT among the app's output since g_stub_mav_len was cleared that is
- * text (whole: true) or starts with it. */
-static bool said_as(const char *text, bool whole)
+/* How many STATUSTEXTs among the app's output since g_stub_mav_len was cleared
+ * are text (whole: true) or start with it. */
+static int times_said(const char *text, bool whole)
 {
+    int n = 0;
     mavlink_status_t st, r;
     memset(&st, 0, sizeof st);
     mavlink_message_t rx, out;
@@ -367,16 +393,41 @@ static bool said_as(const char *text, bool whole)
             memset(got, 0, sizeof got);
             (void)mavlink_msg_statustext_get_text(&out, got);
             if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
-                return true;
+                n++;
             }
         }
     }
-    return false;
+    return n;
+}
+
+static bool said_as(const char *text, bool whole)
+{
+    return times_said(text, whole) > 0;
 }
 
 static bool said(const char *text)
 {
     return said_as(text, true);
+}
+
+/* A steer test ends once, with one reason: when its hold time runs out at the
+ * step the sticks move, the ground station is told that the hold time is over,
+ * and nothing more. */
+static void test_steer_test_ends_with_one_reason(void)
+{
+    boot_with_sticks(0);
+    CHECK(steer_test() == MAV_RESULT_ACCEPTED); /* 500 ms */
+    for (int i = 0; i < 99; i++) {
+        sticks(0, 0);
+        step();
+    }
+    CHECK(steer_testing());
+    g_stub_mav_len = 0;
+    sticks(500, 0);
+    step();
+    CHECK(!steer_testing());
+    CHECK(times_said("steer test ended", false) == 1);
+    CHECK(said("steer test ended: hold time over"));
 }
 
 static void test_storage_commands_say_why_they_fail(void)
@@ -424,6 +475,32 @@ static void test_storage_commands_say_why_they_fail(void)
     }
 }
 
+/* The param fault's STATUSTEXT names what storage found: each code its own text. */
+static void test_param_fault_text_names_each_storage_fault(void)
+{
+    static const struct {
+        int8_t rc;
+        const char *text;
+    } k_cases[] = {
+        {STORAGE_EEMPTY, "params: storage empty or corrupt, using defaults"},
+        {STORAGE_ETABLE, "params: stored set of another table, defaults"},
+        {STORAGE_EVALUE, "params: stored POT1_OFS out of range, default"},
+    };
+    for (size_t i = 0; i < sizeof k_cases / sizeof k_cases[0]; i++) {
+        boot_with_sticks(0);
+        g_app.store.fault_rc = k_cases[i].rc;
+        g_app.store.fault_index = 0; /* POT1_OFS */
+        g_stub_mav_len = 0;
+        app_tell_param_fault(&g_app);
+        CHECK(times_said("params:", false) == 1);
+        if (!said(k_cases[i].text)) {
+            fprintf(stderr, "storage fault %d: no STATUSTEXT \"%s\"\n", k_cases[i].rc,
+                    k_cases[i].text);
+        }
+        CHECK(said(k_cases[i].text));
+    }
+}
+
 static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
 {
     boot_with_sticks(0);
@@ -451,6 +528,8 @@ int main(void)
     test_refused_while_the_sticks_are_held();
     test_steer_test_params_at_their_bounds();
     test_steer_test_runs_its_hold_time_and_ends_on_0_or_the_sticks();
+    test_steer_test_ends_with_one_reason();
+    test_steer_test_runs_on_a_lost_link_whatever_its_last_sticks();
     test_steer_test_refused_under_a_pot_fault();
     test_a_refused_save_is_failed_and_raises_the_param_fault();
     test_message_interval_zero_is_the_default_rate_and_minus_one_stops();
@@ -458,5 +537,6 @@ int main(void)
     test_request_message_answers_four_and_refuses_the_rest();
     test_message_interval_of_another_message_is_denied();
     test_storage_commands_say_why_they_fail();
+    test_param_fault_text_names_each_storage_fault();
     return unit_report("test_app_commands");
 }

@@ -2,7 +2,9 @@
  * as the ports see it: bytes in, COMMAND_ACK, STATUSTEXT and CAN frames out.
  * A board build (no app_enable_sim_faults) answers MAV_RESULT_UNSUPPORTED and
  * sends nothing on CAN; the SITL build maps unit and type to a catalogue kind
- * and sends one SIM_FAULT_REQ; a malformed command is refused with a reason. */
+ * and sends one SIM_FAULT_REQ; a malformed command is refused with a reason.
+ * Signing (internals.md): with a key set, MANUAL_CONTROL, COMMAND_LONG and
+ * PARAM_SET must be signed; every other message is taken unsigned. */
 #include <string.h>
 
 #include "app.h"
@@ -20,6 +22,16 @@ typedef struct {
     char text[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1]; /* the last STATUSTEXT */
 } reply_t;
 
+/* msg, unsigned, into the app's channel 0. */
+static void send(const mavlink_message_t *msg)
+{
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, msg);
+    for (uint16_t i = 0; i < n; i++) {
+        app_on_mavlink_byte(&g_app, 0, buf[i]);
+    }
+}
+
 /* One COMMAND_LONG INJECT_FAILURE into the app; what came back. */
 static reply_t inject(float unit, float type, float instance)
 {
@@ -27,11 +39,7 @@ static reply_t inject(float unit, float type, float instance)
     mavlink_message_t msg;
     mavlink_msg_command_long_pack(255, 190, &msg, 0, 0, MAV_CMD_INJECT_FAILURE, 0, unit, type,
                                   instance, 0.0f, 0.0f, 0.0f, 0.0f);
-    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
-    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
-    for (uint16_t i = 0; i < n; i++) {
-        app_on_mavlink_byte(&g_app, 0, buf[i]);
-    }
+    send(&msg);
     reply_t r;
     memset(&r, 0, sizeof r);
     mavlink_status_t st;
@@ -55,9 +63,15 @@ static reply_t inject(float unit, float type, float instance)
     return r;
 }
 
-static bool text_has(const reply_t *r, const char *s)
+/* The last STATUSTEXT is exactly s: the reason and nothing after it (a refusal
+ * without a number has none appended). */
+static bool text_is(const reply_t *r, const char *s)
 {
-    return strstr(r->text, s) != NULL;
+    if (strcmp(r->text, s) != 0) {
+        fprintf(stderr, "STATUSTEXT \"%s\", expected \"%s\"\n", r->text, s);
+        return false;
+    }
+    return true;
 }
 
 /* The board: no simulated plant, so UNSUPPORTED, a reason, no CAN frame. */
@@ -67,7 +81,7 @@ static void test_board_answers_unsupported(void)
     const reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 1.0f);
     CHECK(r.acked);
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "INJECT_FAILURE refused: no simulated plant"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: no simulated plant"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 1u);
 }
@@ -80,7 +94,7 @@ static void test_sitl_forwards_to_the_plant(void)
     reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 2.0f);
     CHECK(r.acked);
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "INJECT_FAILURE: pot_stuck, wheel 2"));
+    CHECK(text_is(&r, "INJECT_FAILURE: pot_stuck, wheel 2"));
     CHECK(g_stub_can_count == 1u);
     CHECK(g_stub_can[0].id == PIVOT_CAN_SIM_FAULT_REQ_FRAME_ID);
     struct pivot_can_sim_fault_req_t req;
@@ -88,14 +102,14 @@ static void test_sitl_forwards_to_the_plant(void)
     CHECK(req.fault == PIVOT_SIM_FAULT_POT_STUCK);
     r = inject((float)FAILURE_UNIT_SYSTEM_SERVO, (float)FAILURE_TYPE_SLOW, 4.0f); /* last wheel */
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
+    CHECK(text_is(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
     CHECK(req.wheel == 2u);
     CHECK(req.unit == FAILURE_UNIT_SENSOR_MAG);
     CHECK(req.type == FAILURE_TYPE_STUCK);
     /* the drive motor off on every wheel (instance 0), then OK clears */
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OFF, 0.0f);
     CHECK(r.result == MAV_RESULT_ACCEPTED);
-    CHECK(text_has(&r, "drive_fail, every wheel"));
+    CHECK(text_is(&r, "INJECT_FAILURE: drive_fail, every wheel"));
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_DRIVE_FAIL && req.wheel == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OK, 0.0f);
@@ -111,21 +125,21 @@ static void test_malformed_is_refused_with_a_reason(void)
     app_enable_sim_faults(&g_app);
     reply_t r = inject(9.0f, (float)FAILURE_TYPE_OFF, 1.0f); /* airspeed: no such part */
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "unknown unit 9"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: unknown unit 9"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_GARBAGE, 1.0f);
     CHECK(r.result == MAV_RESULT_UNSUPPORTED);
-    CHECK(text_has(&r, "that unit has no type 3"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: that unit has no type 3"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_OFF, 7.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "instance not 0 (all) .. 4"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: instance not 0 (all) .. 4"));
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, 1.5f, 1.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "type not a whole number"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: type not a whole number"));
     r = inject(-1.0f, 1.0f, 1.0f);
     CHECK(r.result == MAV_RESULT_DENIED);
-    CHECK(text_has(&r, "unit not a whole number"));
+    CHECK(text_is(&r, "INJECT_FAILURE refused: unit not a whole number"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 5u);
 }
@@ -135,11 +149,7 @@ static void manual_control(float fwd)
     mavlink_message_t msg;
     mavlink_msg_manual_control_pack(255, 190, &msg, 0, (int16_t)(fwd * 1000.0f), 0, 0, 0, 0, 0, 0,
                                     0, 0, 0, 0, 0, 0, 0, 0);
-    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
-    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
-    for (uint16_t i = 0; i < n; i++) {
-        app_on_mavlink_byte(&g_app, 0, buf[i]);
-    }
+    send(&msg);
 }
 
 /* The boot wait counts a MANUAL_CONTROL at neutral when it arrives: one the next
@@ -156,11 +166,56 @@ static void test_boot_wait_counts_a_neutral_arrival(void)
     CHECK((g_app.out.flags & FLAG_BOOT_WAIT) == 0u);
 }
 
+/* With signing on, an unsigned MANUAL_CONTROL is ignored and counted as unsigned;
+ * an unsigned message of any other kind, below or above the three that must be
+ * signed (HEARTBEAT 0, SYSTEM_TIME 2, COMMAND_ACK 77, TIMESYNC 111, as a ground
+ * station sends them), is taken: counted as received, not as unsigned. Last in
+ * main: the key stays set on the channels. */
+static void test_signing_takes_other_messages_unsigned(void)
+{
+    app_init(&g_app, 200);
+    const uint8_t key[32] = {1, 2, 3};
+    app_set_signing_key(&g_app, key);
+    uint32_t rx = g_app.counters.mav_msgs_rx;
+    uint32_t unsigned_n = g_app.counters.mav_unsigned;
+    manual_control(0.5f);
+    CHECK(g_app.counters.mav_unsigned == unsigned_n + 1u);
+    CHECK(g_app.counters.mav_msgs_rx == rx);
+
+    mavlink_message_t m[4];
+    mavlink_heartbeat_t hb;
+    memset(&hb, 0, sizeof hb);
+    hb.type = MAV_TYPE_GCS;
+    (void)mavlink_msg_heartbeat_encode(255, 190, &m[0], &hb);
+    mavlink_system_time_t st;
+    memset(&st, 0, sizeof st);
+    (void)mavlink_msg_system_time_encode(255, 190, &m[1], &st);
+    mavlink_command_ack_t ack;
+    memset(&ack, 0, sizeof ack);
+    (void)mavlink_msg_command_ack_encode(255, 190, &m[2], &ack);
+    mavlink_timesync_t ts;
+    memset(&ts, 0, sizeof ts);
+    (void)mavlink_msg_timesync_encode(255, 190, &m[3], &ts);
+    for (int i = 0; i < 4; i++) {
+        rx = g_app.counters.mav_msgs_rx;
+        unsigned_n = g_app.counters.mav_unsigned;
+        send(&m[i]);
+        if (g_app.counters.mav_msgs_rx != rx + 1u || g_app.counters.mav_unsigned != unsigned_n) {
+            fprintf(stderr, "unsigned message %u: received %u, unsigned %u (want 1, 0)\n",
+                    (unsigned)m[i].msgid, (unsigned)(g_app.counters.mav_msgs_rx - rx),
+                    (unsigned)(g_app.counters.mav_unsigned - unsigned_n));
+        }
+        CHECK(g_app.counters.mav_msgs_rx == rx + 1u);
+        CHECK(g_app.counters.mav_unsigned == unsigned_n);
+    }
+}
+
 int main(void)
 {
     test_boot_wait_counts_a_neutral_arrival();
     test_board_answers_unsupported();
     test_sitl_forwards_to_the_plant();
     test_malformed_is_refused_with_a_reason();
+    test_signing_takes_other_messages_unsigned();
     return unit_report("test_app_mavlink");
 }
