@@ -1,11 +1,12 @@
 """The record of one run: append-only tables on disk, numpy arrays on demand.
 
 The numeric tables are typed columns (:class:`Table`: one ``array.array`` per column, 8
-bytes a number) that spill to one file per column every BLOCK_ROWS rows, so a record holds
-at most a few thousand rows in memory however long the session (~31 kB a simulated second
-went to RAM before: 28 MB for 900 s). ``arrays()`` reads the columns back as read-only
-numpy arrays; ``arrays(lazy=True)`` leaves the truth table's angles and rates on disk as
-:class:`Column` s, read by the rows a consumer indexes. Reading a row
+bytes a number) that spill, a block per column every BLOCK_ROWS rows, to the record's one
+temporary file (:class:`SpillFile`), so a record holds at most a few thousand rows in
+memory however long the session (~31 kB a simulated second went to RAM before: 28 MB for
+900 s). ``arrays()`` reads the columns back as read-only numpy arrays;
+``arrays(lazy=True)`` leaves every numeric column on disk as a :class:`Column`, read by
+the rows a consumer indexes. Reading a row
 (``record.telemetry[-1]``, iterating) builds its tuple again, with the same values. Row
 layouts (4-vectors are sequences in wheel order 1..4):
 
@@ -66,7 +67,7 @@ BLOCK_ROWS = 4096  # a spilled table keeps at most this many rows in memory
 class SpillFile:
     """Blocks of a record's tables in one anonymous temporary file (made at the first
     block, gone when closed or collected, also when the process is killed): ``append``
-    puts bytes at the end and says where, ``read`` takes them back."""
+    puts bytes at the end and says where; tables read them back by ``fileno``."""
 
     def __init__(self) -> None:
         self._f: Any = None
@@ -88,12 +89,6 @@ class SpillFile:
             view.release()
         self.end += done
         return at
-
-    def read(self, size: int, at: int) -> bytes:
-        return _pread_all(self.fileno(), size, at, "a record's spill file")
-
-    def readinto(self, buf: memoryview, at: int) -> None:
-        _preadinto(self.fileno(), buf, at, "a record's spill file")
 
     def path(self) -> str:
         """A name another process on this machine opens the file by (the report worker)."""
@@ -129,23 +124,14 @@ def _preadinto(fd: int, buf: memoryview, at: int, what: str) -> None:
         done += got
 
 
-def _read_spans(fd: int, out: np.ndarray, spans: Iterator[tuple[int, int]], what: str) -> None:
-    """out (a flat, contiguous array) filled from the file's spans, one after another."""
+def _read_spans(fd: int, out: Any, spans: Iterator[tuple[int, int]], what: str) -> None:
+    """out (a flat, contiguous ndarray or array.array) filled from the file's spans, one
+    after another."""
     with memoryview(out).cast("B") as view:
         pos = 0
         for size, at in spans:
             _preadinto(fd, view[pos:pos + size], at, what)
             pos += size
-
-
-def _pread_all(fd: int, size: int, at: int, what: str) -> bytes:
-    got = os.pread(fd, size, at)
-    while len(got) < size:  # a short read of a regular file: go on
-        more = os.pread(fd, size - len(got), at + len(got))
-        if not more:
-            raise OSError(f"{what}: {len(got)} of {size} bytes at {at}")
-        got += more
-    return got
 
 
 class Table:
@@ -246,8 +232,10 @@ class Table:
         lo, hi = max(lo, 0), min(hi, self._n)
         if lo >= n0 or hi <= lo:
             return col[(lo - n0) * s:(hi - n0) * s] if hi > lo else col[:0]
-        out = array(self._codes[k])
-        out.frombytes(self._pread(k, lo, min(hi, n0)))
+        out = array(self._codes[k], bytes((min(hi, n0) - lo) * s * 8))
+        assert self._spill is not None
+        _read_spans(self._spill.fileno(), out, self._segments(k, lo, min(hi, n0)),
+                    "a record's spill file")
         if hi > n0:
             out.extend(col[:(hi - n0) * s])
         return out
@@ -255,11 +243,6 @@ class Table:
     def _segments(self, k: int, lo: int, hi: int) -> Iterator[tuple[int, int]]:
         """(bytes, offset) in the spill file of rows lo..hi (all on disk) of column k."""
         return _spans(self._blocks[k], self._offsets[k], self._n0, lo, hi, self._steps[k] * 8)
-
-    def _pread(self, k: int, lo: int, hi: int) -> bytes:
-        """Rows lo..hi (all on disk) of column k, as bytes."""
-        assert self._spill is not None
-        return b"".join(self._spill.read(size, at) for size, at in self._segments(k, lo, hi))
 
     def read(self, k: int, lo: int, hi: int) -> np.ndarray:
         """Rows lo..hi of numeric column k as a fresh read-only ndarray, (m,) or (m, w)."""
@@ -338,9 +321,8 @@ class Table:
 
 
 class Column(NDArrayOperatorsMixin):
-    """One numeric column of a :class:`Table`, read when indexed, never held: what
-    ``RunRecord.arrays(lazy=True)`` hands out for the truth table's angles and rates (the
-    largest columns: 200 rows a simulated second). Indexing reads only the rows asked for
+    """One numeric column of a spilled :class:`Table`, read when indexed, never held: what
+    ``RunRecord.arrays(lazy=True)`` hands out. Indexing reads only the rows asked for
     and gives an ndarray: ``col[lo:hi]``, ``col[lo:hi, k]``, ``col[:, k]`` (one wheel),
     ``col[idx]`` / ``col[idx, k]`` with an int or bool array, ``col[i, k]``. Anything else
     (a ufunc, an operator, ``np.asarray``, an ndarray method) reads the whole column first.
