@@ -581,6 +581,39 @@ static void test_reconfigure(void)
     CHECK_NEAR(t130, drive_theta_max_rad(DRIVE_MODE_AUTO, DRIVE_BIAS_Y), 0.0);
 }
 
+/* drive_table_index: the note's 21 ranges of the stick, 0.1 wide and centred on
+ * the multiples of 0.1, and always an index of the table, whatever x is (a
+ * non-finite x is the centre, as a non-finite axis is 0 for drive_compute). */
+static void test_table_index(void)
+{
+    const int n = DRIVE_TABLE_N;
+    CHECK(drive_table_index(-1.0f) == 0);
+    CHECK(drive_table_index(-0.951f) == 0);
+    CHECK(drive_table_index(-0.949f) == 1);
+    CHECK(drive_table_index(-0.051f) == n / 2 - 1);
+    CHECK(drive_table_index(-0.049f) == n / 2);
+    CHECK(drive_table_index(0.0f) == n / 2);
+    CHECK(drive_table_index(-0.0f) == n / 2);
+    CHECK(drive_table_index(0.049f) == n / 2);
+    CHECK(drive_table_index(0.051f) == n / 2 + 1);
+    CHECK(drive_table_index(0.949f) == n - 1);
+    CHECK(drive_table_index(0.951f) == n);
+    CHECK(drive_table_index(1.0f) == n);
+    for (int i = 0; i <= n; i++) { /* each range's centre */
+        CHECK(drive_table_index(-1.0f + 0.1f * (float)i) == i);
+    }
+    const float beyond[] = {-1.5f, -1e30f, 1.5f, 1e30f};
+    for (size_t j = 0; j < sizeof beyond / sizeof beyond[0]; j++) {
+        CHECK(drive_table_index(beyond[j]) == (beyond[j] < 0.0f ? 0 : n));
+    }
+    const float nans[] = {nanf(""), -nanf(""), INFINITY, -INFINITY};
+    for (size_t j = 0; j < sizeof nans / sizeof nans[0]; j++) {
+        const int i = drive_table_index(nans[j]);
+        CHECK(i == n / 2);
+        CHECK(drive_table(DRIVE_MODE_SNAKE, DRIVE_BIAS_X, i) != NULL);
+    }
+}
+
 int main(void)
 {
     test_note_arrays();
@@ -592,5 +625,6 @@ int main(void)
     test_continuous();
     test_bad_input();
     test_reconfigure();
+    test_table_index();
     return unit_report("test_drive");
 }

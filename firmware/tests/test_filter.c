@@ -174,6 +174,59 @@ static void test_bypass(void)
     CHECK_NEAR(0.3, f.angle_rad, 1e-7); /* re-initialised, not gated against 0.7 */
 }
 
+/* A time constant of 0 or below is no lag (not a growing exponential): the
+ * modelled rate is the commanded one at once, as with no lag at all. */
+static void test_command_without_lag(void)
+{
+    const float taus[] = {0.0f, -0.0f, -0.03f, -0.5f};
+    for (unsigned i = 0; i < sizeof taus / sizeof taus[0]; i++) {
+        filter_cfg_t c = k_cfg;
+        c.u_tau = taus[i];
+        pivot_filter_t f;
+        filter_reset(&f);
+        for (int n = 0; n < 3; n++) {
+            filter_command(&f, &c, 0.5f, 0.005f);
+            CHECK_NEAR(6.0, f.u_rads, 0.0);
+            CHECK_NEAR(6.0, f.cmd_rate_rads, 0.0);
+        }
+        filter_command(&f, &c, -1.0f, 0.005f);
+        CHECK_NEAR(-12.0, f.u_rads, 0.0);
+        CHECK_NEAR(-12.0, f.cmd_rate_rads, 0.0);
+    }
+}
+
+/* filter_reset forgets everything, the last command too: a used filter, reset,
+ * gives exactly what a new one gives for the same readings. */
+static void test_reset_is_a_new_filter(void)
+{
+    pivot_filter_t used;
+    filter_reset(&used);
+    for (int i = 0; i < 20; i++) {
+        (void)filter_update(&used, &k_cfg, 0.01f * (float)i, 0.005f);
+        filter_command(&used, &k_cfg, 0.8f, 0.005f);
+    }
+    for (int i = 0; i < 6; i++) {
+        (void)filter_update(&used, &k_cfg, 5.0f, 0.005f); /* rejects */
+    }
+    CHECK(used.u_rads > 1.0f && used.rejects > 0u);
+    filter_reset(&used);
+    pivot_filter_t fresh;
+    filter_reset(&fresh);
+    const float readings[] = {0.30f, 0.31f, 0.33f, 0.32f};
+    for (unsigned i = 0; i < sizeof readings / sizeof readings[0]; i++) {
+        CHECK(filter_update(&used, &k_cfg, readings[i], 0.005f) ==
+              filter_update(&fresh, &k_cfg, readings[i], 0.005f));
+        CHECK_NEAR(fresh.angle_rad, used.angle_rad, 0.0);
+        CHECK_NEAR(fresh.rate_rads, used.rate_rads, 0.0);
+        for (int r = 0; r < 2; r++) {
+            for (int q = 0; q < 2; q++) {
+                CHECK_NEAR(fresh.p[r][q], used.p[r][q], 0.0);
+            }
+        }
+        CHECK(used.rejects == fresh.rejects && used.primed == fresh.primed);
+    }
+}
+
 int main(void)
 {
     test_first_reading_primes();
@@ -185,5 +238,7 @@ int main(void)
     test_command_model();
     test_command_over_no_time();
     test_bypass();
+    test_command_without_lag();
+    test_reset_is_a_new_filter();
     return unit_report("test_filter");
 }
