@@ -54,17 +54,27 @@ static void model_counts(model_t *m, uint16_t c[PIVOT_WHEELS])
     }
 }
 
-/* Run a calibration to the end; returns the number of steps. */
-static int run(model_t *m, cal_t *c, const params_t *p)
+/* Run a calibration to the end with a pot frame every step, except that only the
+ * first sample_frames of the sampling window (CAL_SETTLE_US after the start, for
+ * CAL_TIME_MS) arrive: a pot node that drops out while the pots are sampled and
+ * comes back for the polarity move. Returns the number of steps. */
+static int run_with_sample_frames(model_t *m, cal_t *c, const params_t *p, uint32_t sample_frames)
 {
-    uint64_t t = 1000000u;
+    const uint64_t t0 = 1000000u;
+    const uint64_t window_from = t0 + CAL_SETTLE_US;
+    const uint64_t window_to = window_from + (uint64_t)p->cal_time_ms * 1000u;
+    uint64_t t = t0;
+    uint32_t sent = 0u;
     cal_start(c, p, t);
     int steps = 0;
     float u[PIVOT_WHEELS] = {0};
     for (; steps < 100000; steps++) {
         uint16_t counts[PIVOT_WHEELS];
         model_counts(m, counts);
-        const bool done = cal_step(c, p, counts, true, t, u);
+        const bool sampling = t >= window_from && t < window_to;
+        const bool fresh = !sampling || sent < sample_frames;
+        sent += sampling && fresh ? 1u : 0u;
+        const bool done = cal_step(c, p, counts, fresh, t, u);
         for (int k = 0; k < PIVOT_WHEELS; k++) {
             m->angle[k] += u[k] * m->rate_rads * (float)STEP_US * 1e-6f;
         }
@@ -74,6 +84,12 @@ static int run(model_t *m, cal_t *c, const params_t *p)
         }
     }
     return steps;
+}
+
+/* Run a calibration to the end with a pot frame every step; returns the number of steps. */
+static int run(model_t *m, cal_t *c, const params_t *p)
+{
+    return run_with_sample_frames(m, c, p, UINT32_MAX);
 }
 
 static void test_offsets_and_uncertainty(void)
@@ -156,6 +172,36 @@ static void test_verdicts(void)
     CHECK(strcmp(cal_verdict_text(CAL_REVERSED), "reversed pot") == 0);
 }
 
+/* CAL_MIN_SAMPLES is the least a mean is worth: a wheel with exactly that many pot
+ * frames sampled is judged on its readings (ok here), one frame fewer is a pot
+ * fault, whatever the readings. */
+static void test_min_samples_is_the_edge_of_a_pot_fault(void)
+{
+    params_t p;
+    params_defaults(&p);
+    p.cal_time_ms = 200.0f; /* 40 steps of sampling: room for the frames below */
+    const uint32_t frames[3] = {CAL_MIN_SAMPLES + 1u, CAL_MIN_SAMPLES, CAL_MIN_SAMPLES - 1u};
+    for (int i = 0; i < 3; i++) {
+        model_t m;
+        model_init(&m, 0.0f, 5u);
+        m.offset[1] = 9.0f;
+        cal_t c;
+        (void)run_with_sample_frames(&m, &c, &p, frames[i]);
+        const uint8_t want = frames[i] >= CAL_MIN_SAMPLES ? CAL_OK : CAL_POT_FAULT;
+        for (int k = 0; k < PIVOT_WHEELS; k++) {
+            CHECK(c.wheel[k].samples == frames[i]);
+            if (c.wheel[k].verdict != want) {
+                fprintf(stderr, "%u samples, wheel %d: verdict %u, want %u\n",
+                        (unsigned)frames[i], k + 1, (unsigned)c.wheel[k].verdict,
+                        (unsigned)want);
+            }
+            CHECK(c.wheel[k].verdict == want);
+        }
+        CHECK_NEAR(9.0, c.wheel[1].offset_counts, 1e-6); /* the mean is there either way */
+        CHECK(cal_all_ok(&c) == (want == CAL_OK));
+    }
+}
+
 static void test_idle_and_abort(void)
 {
     params_t p;
@@ -217,6 +263,7 @@ int main(void)
     test_offsets_and_uncertainty();
     test_noise_free_is_exact();
     test_verdicts();
+    test_min_samples_is_the_edge_of_a_pot_fault();
     test_idle_and_abort();
     test_phase_timeline();
     return unit_report("test_calibrate");
