@@ -21,6 +21,9 @@
  *   AUTOPILOT_VERSION (the version a bench profile checks: MAVLink 2, float params,
  *   flight_sw_version major.minor.patch.type a byte each, custom "pivotfw");
  *   anything else, or an id half-way between two, is UNSUPPORTED.
+ * - MAV_CMD_PREFLIGHT_CALIBRATION: param5 = 4 starts one, within an open +-0.5,
+ *   every other param 0 within an open +-0.5 (all 0 cancels); anything else is
+ *   UNSUPPORTED, counted, and starts nothing.
  * - Bytes on a channel the app does not have are ignored. */
 #include <math.h>
 #include <string.h>
@@ -95,23 +98,40 @@ static int scan_output(uint16_t command, int *n_status)
     return result;
 }
 
-/* Send COMMAND_LONG; the result of its ACK, or -1 when none came back. */
-static int command(uint16_t cmd, float p1, float p2, float p3, float p4)
+/* Send COMMAND_LONG with params 1..7; the result of its ACK, or -1 when none came back. */
+static int command7(uint16_t cmd, const float p[7])
 {
     mavlink_command_long_t c;
     memset(&c, 0, sizeof c);
     c.target_system = APP_SYSID;
     c.target_component = APP_COMPID;
     c.command = cmd;
-    c.param1 = p1;
-    c.param2 = p2;
-    c.param3 = p3;
-    c.param4 = p4;
+    c.param1 = p[0];
+    c.param2 = p[1];
+    c.param3 = p[2];
+    c.param4 = p[3];
+    c.param5 = p[4];
+    c.param6 = p[5];
+    c.param7 = p[6];
     mavlink_message_t msg;
     mavlink_msg_command_long_encode(GCS_SYSID, GCS_COMPID, &msg, &c);
     g_stub_mav_len = 0;
     send(&msg);
     return scan_output(cmd, NULL);
+}
+
+/* Send COMMAND_LONG with params 1..4 (5..7 zero); the result of its ACK, or -1. */
+static int command(uint16_t cmd, float p1, float p2, float p3, float p4)
+{
+    const float p[7] = {p1, p2, p3, p4, 0.0f, 0.0f, 0.0f};
+    return command7(cmd, p);
+}
+
+/* MAV_CMD_PREFLIGHT_CALIBRATION, param5 = 4 (pot offsets): starts one. */
+static int calibrate_pots(void)
+{
+    const float p[7] = {0.0f, 0.0f, 0.0f, 0.0f, 4.0f, 0.0f, 0.0f};
+    return command7(MAV_CMD_PREFLIGHT_CALIBRATION, p);
 }
 
 /* The steer test: wheel 2 to 20 deg for 500 ms. */
@@ -455,17 +475,7 @@ static void test_storage_commands_say_why_they_fail(void)
     CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, NAN, 0.0f, 0.0f, 0.0f) == MAV_RESULT_DENIED);
     CHECK(g_app.counters.mav_rejected == before + 2u);
     /* while calibrating: neither */
-    mavlink_command_long_t c;
-    memset(&c, 0, sizeof c);
-    c.target_system = APP_SYSID;
-    c.target_component = APP_COMPID;
-    c.command = MAV_CMD_PREFLIGHT_CALIBRATION;
-    c.param5 = 4.0f;
-    mavlink_message_t msg;
-    mavlink_msg_command_long_encode(GCS_SYSID, GCS_COMPID, &msg, &c);
-    g_stub_mav_len = 0;
-    send(&msg);
-    CHECK(scan_output(MAV_CMD_PREFLIGHT_CALIBRATION, NULL) == MAV_RESULT_ACCEPTED);
+    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
     step();
     for (int k = 0; k < 2; k++) {
         CHECK(command(MAV_CMD_PREFLIGHT_STORAGE, (float)k, 0.0f, 0.0f, 0.0f) ==
@@ -522,6 +532,62 @@ static void test_bytes_on_a_channel_beyond_the_last_are_ignored(void)
     CHECK(g_app.counters.mav_msgs_rx == before + 1u);
 }
 
+static bool calibrating(void)
+{
+    return (g_app.out.flags & FLAG_CALIBRATING) != 0u;
+}
+
+/* MAV_CMD_PREFLIGHT_CALIBRATION with these params against a freshly booted app:
+ * its result, and whether a calibration then runs; an UNSUPPORTED one is counted
+ * in mav_rejected. */
+static int calibration_try(const float p[7])
+{
+    boot_with_sticks(0);
+    const uint32_t rejected = g_app.counters.mav_rejected;
+    const int rc = command7(MAV_CMD_PREFLIGHT_CALIBRATION, p);
+    step();
+    const bool starts = rc == MAV_RESULT_ACCEPTED && fabsf(p[4]) > 0.5f;
+    CHECK(calibrating() == starts);
+    CHECK(g_app.counters.mav_rejected == rejected + (rc == MAV_RESULT_UNSUPPORTED ? 1u : 0u));
+    return rc;
+}
+
+/* param5 = 4 starts one (calibration slot 4, pot offsets), within an open window of
+ * +-0.5; every other param is 0 within an open +-0.5, all of them 0 cancels. */
+static void test_calibration_params_at_their_bounds(void)
+{
+    const float p5s[6] = {4.0f, 4.4f, 3.6f, 4.5f, 3.5f, NAN};
+    for (int i = 0; i < 6; i++) {
+        const float p[7] = {0.0f, 0.0f, 0.0f, 0.0f, p5s[i], 0.0f, 0.0f};
+        const int want = i < 3 ? MAV_RESULT_ACCEPTED : MAV_RESULT_UNSUPPORTED;
+        const int rc = calibration_try(p);
+        if (rc != want) {
+            fprintf(stderr, "param5 %g: result %d, want %d\n", (double)p5s[i], rc, want);
+        }
+        CHECK(rc == want);
+    }
+    const int others[6] = {0, 1, 2, 3, 5, 6}; /* params 1..4, 6, 7 */
+    const float values[4] = {0.4f, -0.4f, 0.5f, -0.5f};
+    for (int i = 0; i < 6; i++) {
+        for (int j = 0; j < 4; j++) {
+            float p[7] = {0.0f, 0.0f, 0.0f, 0.0f, 4.0f, 0.0f, 0.0f};
+            p[others[i]] = values[j];
+            const int want = j < 2 ? MAV_RESULT_ACCEPTED : MAV_RESULT_UNSUPPORTED;
+            const int rc = calibration_try(p);
+            if (rc != want) {
+                fprintf(stderr, "param%d %g: result %d, want %d\n", others[i] + 1,
+                        (double)values[j], rc, want);
+            }
+            CHECK(rc == want);
+        }
+    }
+    /* the cancel: param5 0 within the same open window */
+    const float cancel[7] = {0.0f, 0.0f, 0.0f, 0.0f, 0.4f, 0.0f, 0.0f};
+    CHECK(calibration_try(cancel) == MAV_RESULT_ACCEPTED);
+    const float not_cancel[7] = {0.0f, 0.0f, 0.0f, 0.0f, 0.5f, 0.0f, 0.0f};
+    CHECK(calibration_try(not_cancel) == MAV_RESULT_UNSUPPORTED);
+}
+
 int main(void)
 {
     test_accepted_while_a_gcs_streams_neutral_sticks();
@@ -538,5 +604,6 @@ int main(void)
     test_message_interval_of_another_message_is_denied();
     test_storage_commands_say_why_they_fail();
     test_param_fault_text_names_each_storage_fault();
+    test_calibration_params_at_their_bounds();
     return unit_report("test_app_commands");
 }
