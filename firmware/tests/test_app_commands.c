@@ -23,7 +23,9 @@
  *   anything else, or an id half-way between two, is UNSUPPORTED.
  * - MAV_CMD_PREFLIGHT_CALIBRATION: param5 = 4 starts one, within an open +-0.5,
  *   every other param 0 within an open +-0.5 (all 0 cancels); anything else is
- *   UNSUPPORTED, counted, and starts nothing.
+ *   UNSUPPORTED, counted, and starts nothing. After a stored calibration the
+ *   control holds every pivot at setpoint 0: one the polarity move left off
+ *   straight is steered back.
  * - Bytes on a channel the app does not have are ignored. */
 #include <math.h>
 #include <string.h>
@@ -63,15 +65,22 @@ static void sticks(int16_t forward, int16_t right)
     send(&msg);
 }
 
-/* Pots at centre, one step of the app at 200 Hz. */
-static void step(void)
+/* A pot frame with these counts, one step of the app at 200 Hz. */
+static void step_with_pots(const uint16_t counts[4])
 {
-    struct pivot_can_pot_feedback_t pf = {512u, 512u, 512u, 512u};
+    struct pivot_can_pot_feedback_t pf = {counts[0], counts[1], counts[2], counts[3]};
     uint8_t data[PIVOT_CAN_POT_FEEDBACK_LENGTH];
     (void)pivot_can_pot_feedback_pack(data, &pf, sizeof data);
     app_on_can_frame(&g_app, PIVOT_CAN_POT_FEEDBACK_FRAME_ID, data, sizeof data);
     g_now_us += 5u * MS;
     app_step(&g_app, g_now_us);
+}
+
+/* Pots at centre, one step of the app at 200 Hz. */
+static void step(void)
+{
+    const uint16_t centre[4] = {512u, 512u, 512u, 512u};
+    step_with_pots(centre);
 }
 
 /* The result of the COMMAND_ACK for command among the app's output since
@@ -588,6 +597,73 @@ static void test_calibration_params_at_their_bounds(void)
     CHECK(calibration_try(not_cancel) == MAV_RESULT_UNSUPPORTED);
 }
 
+/* A pivot and its pot for the calibration test below: the pivot turns at KF_U_RATE
+ * (12 rad/s) times the steering command, counter-clockwise for a positive one, which
+ * lowers the counts of a correct pot; sticky wheels turn back (clockwise) at half that. */
+typedef struct {
+    float angle_rad[4];
+    float ofs_counts[4];
+    bool sticky[4];
+} pivots_t;
+
+/* Neutral sticks, the pivots' pot frame, one step of the app, the pivots turned. */
+static void step_pivots(pivots_t *pv)
+{
+    uint16_t counts[4];
+    for (int k = 0; k < 4; k++) {
+        counts[k] = (uint16_t)lroundf(POT_CENTER_COUNTS + pv->ofs_counts[k] -
+                                      POT_COUNTS_PER_RAD * pv->angle_rad[k]);
+    }
+    sticks(0, 0);
+    step_with_pots(counts);
+    for (int k = 0; k < 4; k++) {
+        const float u = g_app.out.steer_cmd[k];
+        const float rate = (pv->sticky[k] && u < 0.0f) ? 6.0f : 12.0f;
+        pv->angle_rad[k] += u * rate * 0.005f;
+    }
+}
+
+/* After a calibration whose offsets are stored, the control restarts from them
+ * holding every pivot at setpoint 0 (the wheels were aligned straight for it):
+ * a pivot that did not come all the way back from the polarity move (a sticky
+ * gearbox on wheel 2) is steered back to straight, not held where it ended. */
+static void test_a_stored_calibration_steers_the_pivots_back_to_straight(void)
+{
+    stub_reset();
+    app_init(&g_app, 200);
+    g_now_us = 0;
+    pivots_t pv = {{0.0f, 0.0f, 0.0f, 0.0f}, {12.0f, -8.0f, 20.0f, -15.0f},
+                   {false, true, false, false}};
+    for (int i = 0; i < 100; i++) { /* boot: held where they are */
+        step_pivots(&pv);
+    }
+    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
+    int n = 0;
+    float off_rad = 0.0f; /* wheel 2 at the first step after the calibration */
+    g_stub_mav_len = 0;
+    do {
+        off_rad = pv.angle_rad[1];
+        step_pivots(&pv);
+    } while (calibrating() && ++n < 1000);
+    CHECK(said("calibration done: offsets stored"));
+    CHECK_NEAR(-8.0, g_app.params.pot2_ofs, 0.5);
+    CHECK_NEAR(0.108, off_rad, 0.005); /* out 24 steps at 0.15 * 12 rad/s, back at half */
+    for (int k = 0; k < 4; k++) { /* that first step's setpoints and commands */
+        CHECK_NEAR(0.0, g_app.out.setpoint_rad[k], 1e-6);
+        if (k != 1) {
+            CHECK_NEAR(0.0, pv.angle_rad[k], 1e-6); /* the others came back exactly */
+        }
+    }
+    CHECK(g_app.out.steer_cmd[1] < -0.05f); /* clockwise, back towards 0 */
+    for (int i = 0; i < 200; i++) {
+        step_pivots(&pv);
+    }
+    for (int k = 0; k < 4; k++) {
+        CHECK_NEAR(0.0, g_app.out.setpoint_rad[k], 1e-6);
+        CHECK_NEAR(0.0, pv.angle_rad[k], 0.5f * PIVOT_DEG2RAD);
+    }
+}
+
 int main(void)
 {
     test_accepted_while_a_gcs_streams_neutral_sticks();
@@ -605,5 +681,6 @@ int main(void)
     test_storage_commands_say_why_they_fail();
     test_param_fault_text_names_each_storage_fault();
     test_calibration_params_at_their_bounds();
+    test_a_stored_calibration_steers_the_pivots_back_to_straight();
     return unit_report("test_app_commands");
 }
