@@ -5,6 +5,7 @@
 
 #include "app.h"
 #include "hal_stub.h"
+#include "mav.h"
 #include "storage.h"
 #include "unit.h"
 
@@ -394,6 +395,61 @@ static void test_app_load(void)
     CHECK((app.out.flags & FLAG_PARAM_FAULT) == 0u);
 }
 
+/* A STATUSTEXT reading exactly text went out since the last stub_reset. */
+static int stub_said(const char *text)
+{
+    mavlink_status_t st, rs;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx, m;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1] = {0};
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &m, &rs) == MAVLINK_FRAMING_OK &&
+            m.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
+            (void)mavlink_msg_statustext_get_text(&m, got);
+            if (strcmp(got, text) == 0) {
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+/* A stored set that passes storage's bounds but not the app's own check:
+ * DRV_LFT 0 is within -1..1, yet neither sign. At boot that one value takes
+ * its default, every other is as stored, and the fault is raised (flag and
+ * the "params:" STATUSTEXT naming it), as for a value out of bounds. */
+static void test_app_load_defaults_a_value_only_the_app_refuses(void)
+{
+    static app_t app;
+    params_t p, got;
+    other_set(&p); /* every value differs from its default */
+    CHECK(params_set(&p, PARAM_I_lft, 0.0f) == 0);
+    for (uint32_t s = 0; s < HAL_STORAGE_SLOTS; s++) {
+        CHECK(hal_storage_erase(s) == HAL_OK);
+    }
+    storage_state_t st = {false, 0, 0, 0};
+    CHECK(storage_save(&storage_hal_io, &p, &st) == STORAGE_OK);
+    int bad = -1;
+    CHECK(storage_load(&storage_hal_io, &got, &st, &bad) == STORAGE_OK); /* storage takes it */
+    CHECK(same(&got, &p));
+
+    stub_reset();
+    app_init(&app, 200);
+    CHECK(app_load_params(&app) == STORAGE_EVALUE);
+    CHECK_NEAR(params_def(PARAM_I_lft)->def, app.params.lft, 0.0);
+    for (uint16_t i = 0; i < PARAM_COUNT; i++) {
+        if (i != PARAM_I_lft) {
+            CHECK_NEAR(params_get(&p, i), params_get(&app.params, i), 0.0);
+        }
+    }
+    CHECK(app.store.fault);
+    CHECK(app.store.fault_index == PARAM_I_lft);
+    CHECK(stub_said("params: stored DRV_LFT out of range, default"));
+    app_step(&app, 1000);
+    CHECK((app.out.flags & FLAG_PARAM_FAULT) != 0u);
+}
+
 int main(void)
 {
     test_crc();
@@ -405,5 +461,6 @@ int main(void)
     test_device_errors();
     test_power_cut_everywhere();
     test_app_load();
+    test_app_load_defaults_a_value_only_the_app_refuses();
     return unit_report("test_storage");
 }
