@@ -161,6 +161,22 @@ static void test_params(void)
     }
 }
 
+/* params_find's id_len is the length of the caller's buffer, which may be
+ * longer than a name's 16 characters: a name terminated in a 64-byte field is
+ * found, as in MAVLink's 16-byte param_id; a longer id starting with a name is
+ * not that name. */
+static void test_params_find_in_a_longer_buffer(void)
+{
+    for (uint16_t k = 0; k < PARAM_COUNT; k++) {
+        char id[64];
+        memset(id, 0, sizeof id);
+        memcpy(id, params_def(k)->name, strlen(params_def(k)->name));
+        CHECK(params_find(id, (uint16_t)sizeof id) == (int)k);
+    }
+    CHECK(params_find("POT2_OFS", 64) == PARAM_I_pot2_ofs);
+    CHECK(params_find("POT2_OFS_AND_MORE", 17) == -1);
+}
+
 static void test_crab(void)
 {
     params_t p;
@@ -318,6 +334,7 @@ int main(void)
     test_pot();
     test_pcf();
     test_params();
+    test_params_find_in_a_longer_buffer();
     test_crab();
     test_frozen_setpoint_respects_a_lowered_limit();
     test_steer_test();
