@@ -3,6 +3,8 @@
  * A board build (no app_enable_sim_faults) answers MAV_RESULT_UNSUPPORTED and
  * sends nothing on CAN; the SITL build maps unit and type to a catalogue kind
  * and sends one SIM_FAULT_REQ; a malformed command is refused with a reason.
+ * Each command gets one COMMAND_ACK, addressed to its sender, with progress and
+ * result_param2 0.
  * Signing (internals.md): with a key set, MANUAL_CONTROL, COMMAND_LONG and
  * PARAM_SET must be signed; every other message is taken unsigned. */
 #include <string.h>
@@ -17,8 +19,10 @@
 static app_t g_app;
 
 typedef struct {
-    bool acked;
-    uint8_t result;
+    uint8_t sys, comp;         /* the sender of the command */
+    int acks;                  /* COMMAND_ACKs that came back */
+    uint8_t ack_sys, ack_comp; /* the last one's header */
+    mavlink_command_ack_t ack; /* and its fields */
     char text[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1]; /* the last STATUSTEXT */
 } reply_t;
 
@@ -32,16 +36,18 @@ static void send(const mavlink_message_t *msg)
     }
 }
 
-/* One COMMAND_LONG INJECT_FAILURE into the app; what came back. */
-static reply_t inject(float unit, float type, float instance)
+/* One COMMAND_LONG INJECT_FAILURE from sys/comp into the app; what came back. */
+static reply_t inject_from(uint8_t sys, uint8_t comp, float unit, float type, float instance)
 {
     stub_reset();
     mavlink_message_t msg;
-    mavlink_msg_command_long_pack(255, 190, &msg, 0, 0, MAV_CMD_INJECT_FAILURE, 0, unit, type,
+    mavlink_msg_command_long_pack(sys, comp, &msg, 0, 0, MAV_CMD_INJECT_FAILURE, 0, unit, type,
                                   instance, 0.0f, 0.0f, 0.0f, 0.0f);
     send(&msg);
     reply_t r;
     memset(&r, 0, sizeof r);
+    r.sys = sys;
+    r.comp = comp;
     mavlink_status_t st;
     memset(&st, 0, sizeof st);
     mavlink_message_t rx;
@@ -52,15 +58,44 @@ static reply_t inject(float unit, float type, float instance)
         if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &m, &rs) != MAVLINK_FRAMING_OK) {
             continue;
         }
-        if (m.msgid == MAVLINK_MSG_ID_COMMAND_ACK &&
-            mavlink_msg_command_ack_get_command(&m) == MAV_CMD_INJECT_FAILURE) {
-            r.acked = true;
-            r.result = mavlink_msg_command_ack_get_result(&m);
+        if (m.msgid == MAVLINK_MSG_ID_COMMAND_ACK) {
+            r.acks++;
+            r.ack_sys = m.sysid;
+            r.ack_comp = m.compid;
+            mavlink_msg_command_ack_decode(&m, &r.ack);
         } else if (m.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
             (void)mavlink_msg_statustext_get_text(&m, r.text);
         }
     }
     return r;
+}
+
+static reply_t inject(float unit, float type, float instance)
+{
+    return inject_from(255, 190, unit, type, instance);
+}
+
+/* The whole answer: one COMMAND_ACK, from the firmware (APP_SYSID/APP_COMPID)
+ * to the command's sender, for INJECT_FAILURE, with result, progress 0 and
+ * result_param2 0 (neither is used for a command that ends at once). */
+static bool ack_is(const reply_t *r, uint8_t result)
+{
+    const mavlink_command_ack_t *k = &r->ack;
+    if (r->acks != 1 || r->ack_sys != APP_SYSID || r->ack_comp != APP_COMPID ||
+        k->command != MAV_CMD_INJECT_FAILURE || k->result != result || k->progress != 0u ||
+        k->result_param2 != 0 || k->target_system != r->sys || k->target_component != r->comp) {
+        fprintf(stderr,
+                "%d acks, last from %u/%u: command %u result %u progress %u result_param2 %ld "
+                "to %u/%u; expected 1 from %u/%u: command %u result %u progress 0 "
+                "result_param2 0 to %u/%u\n",
+                r->acks, (unsigned)r->ack_sys, (unsigned)r->ack_comp, (unsigned)k->command,
+                (unsigned)k->result, (unsigned)k->progress, (long)k->result_param2,
+                (unsigned)k->target_system, (unsigned)k->target_component, APP_SYSID, APP_COMPID,
+                (unsigned)MAV_CMD_INJECT_FAILURE, (unsigned)result, (unsigned)r->sys,
+                (unsigned)r->comp);
+        return false;
+    }
+    return true;
 }
 
 /* The last STATUSTEXT is exactly s: the reason and nothing after it (a refusal
@@ -79,8 +114,7 @@ static void test_board_answers_unsupported(void)
 {
     app_init(&g_app, 200);
     const reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 1.0f);
-    CHECK(r.acked);
-    CHECK(r.result == MAV_RESULT_UNSUPPORTED);
+    CHECK(ack_is(&r, MAV_RESULT_UNSUPPORTED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: no simulated plant"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 1u);
@@ -92,8 +126,7 @@ static void test_sitl_forwards_to_the_plant(void)
     app_init(&g_app, 200);
     app_enable_sim_faults(&g_app);
     reply_t r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 2.0f);
-    CHECK(r.acked);
-    CHECK(r.result == MAV_RESULT_ACCEPTED);
+    CHECK(ack_is(&r, MAV_RESULT_ACCEPTED));
     CHECK(text_is(&r, "INJECT_FAILURE: pot_stuck, wheel 2"));
     CHECK(g_stub_can_count == 1u);
     CHECK(g_stub_can[0].id == PIVOT_CAN_SIM_FAULT_REQ_FRAME_ID);
@@ -101,19 +134,19 @@ static void test_sitl_forwards_to_the_plant(void)
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_POT_STUCK);
     r = inject((float)FAILURE_UNIT_SYSTEM_SERVO, (float)FAILURE_TYPE_SLOW, 4.0f); /* last wheel */
-    CHECK(r.result == MAV_RESULT_ACCEPTED);
+    CHECK(ack_is(&r, MAV_RESULT_ACCEPTED));
     CHECK(text_is(&r, "INJECT_FAILURE: steer_weak, wheel 4"));
     CHECK(req.wheel == 2u);
     CHECK(req.unit == FAILURE_UNIT_SENSOR_MAG);
     CHECK(req.type == FAILURE_TYPE_STUCK);
     /* the drive motor off on every wheel (instance 0), then OK clears */
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OFF, 0.0f);
-    CHECK(r.result == MAV_RESULT_ACCEPTED);
+    CHECK(ack_is(&r, MAV_RESULT_ACCEPTED));
     CHECK(text_is(&r, "INJECT_FAILURE: drive_fail, every wheel"));
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_DRIVE_FAIL && req.wheel == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_OK, 0.0f);
-    CHECK(r.result == MAV_RESULT_ACCEPTED);
+    CHECK(ack_is(&r, MAV_RESULT_ACCEPTED));
     CHECK(pivot_can_sim_fault_req_unpack(&req, g_stub_can[0].data, g_stub_can[0].dlc) == 0);
     CHECK(req.fault == PIVOT_SIM_FAULT_CLEAR && req.unit == FAILURE_UNIT_SYSTEM_MOTOR);
 }
@@ -124,24 +157,36 @@ static void test_malformed_is_refused_with_a_reason(void)
     app_init(&g_app, 200);
     app_enable_sim_faults(&g_app);
     reply_t r = inject(9.0f, (float)FAILURE_TYPE_OFF, 1.0f); /* airspeed: no such part */
-    CHECK(r.result == MAV_RESULT_UNSUPPORTED);
+    CHECK(ack_is(&r, MAV_RESULT_UNSUPPORTED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: unknown unit 9"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SYSTEM_MOTOR, (float)FAILURE_TYPE_GARBAGE, 1.0f);
-    CHECK(r.result == MAV_RESULT_UNSUPPORTED);
+    CHECK(ack_is(&r, MAV_RESULT_UNSUPPORTED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: that unit has no type 3"));
     CHECK(g_stub_can_count == 0u);
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_OFF, 7.0f);
-    CHECK(r.result == MAV_RESULT_DENIED);
+    CHECK(ack_is(&r, MAV_RESULT_DENIED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: instance not 0 (all) .. 4"));
     r = inject((float)FAILURE_UNIT_SENSOR_MAG, 1.5f, 1.0f);
-    CHECK(r.result == MAV_RESULT_DENIED);
+    CHECK(ack_is(&r, MAV_RESULT_DENIED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: type not a whole number"));
     r = inject(-1.0f, 1.0f, 1.0f);
-    CHECK(r.result == MAV_RESULT_DENIED);
+    CHECK(ack_is(&r, MAV_RESULT_DENIED));
     CHECK(text_is(&r, "INJECT_FAILURE refused: unit not a whole number"));
     CHECK(g_stub_can_count == 0u);
     CHECK(g_app.counters.mav_rejected == 5u);
+}
+
+/* Each ground station gets its own answer: the ack goes to the sender of the
+ * command, whichever system and component it is, refused or accepted. */
+static void test_ack_goes_to_the_sender(void)
+{
+    app_init(&g_app, 200);
+    reply_t r = inject_from(42, 7, (float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 1.0f);
+    CHECK(ack_is(&r, MAV_RESULT_UNSUPPORTED));
+    app_enable_sim_faults(&g_app);
+    r = inject_from(200, 250, (float)FAILURE_UNIT_SENSOR_MAG, (float)FAILURE_TYPE_STUCK, 1.0f);
+    CHECK(ack_is(&r, MAV_RESULT_ACCEPTED));
 }
 
 static void manual_control(float fwd)
@@ -216,6 +261,7 @@ int main(void)
     test_board_answers_unsupported();
     test_sitl_forwards_to_the_plant();
     test_malformed_is_refused_with_a_reason();
+    test_ack_goes_to_the_sender();
     test_signing_takes_other_messages_unsigned();
     return unit_report("test_app_mavlink");
 }
