@@ -25,7 +25,8 @@
  *   every other param 0 within an open +-0.5 (all 0 cancels); anything else is
  *   UNSUPPORTED, counted, and starts nothing. After a stored calibration the
  *   control holds every pivot at setpoint 0: one the polarity move left off
- *   straight is steered back.
+ *   straight is steered back; after one that stores nothing it holds them where
+ *   they are.
  * - Bytes on a channel the app does not have are ignored. */
 #include <math.h>
 #include <string.h>
@@ -664,6 +665,40 @@ static void test_a_stored_calibration_steers_the_pivots_back_to_straight(void)
     }
 }
 
+/* A calibration that stores nothing (here wheel 3's pot is 80 counts off, beyond
+ * POT_OFS_MAX) leaves the old offsets, so "straight" is not known: the control
+ * restarts holding every pivot where its estimate is, the one the polarity move
+ * left off straight too, and steers none of them. */
+static void test_a_failed_calibration_holds_the_pivots_where_they_are(void)
+{
+    stub_reset();
+    app_init(&g_app, 200);
+    g_now_us = 0;
+    pivots_t pv = {{0.0f, 0.0f, 0.0f, 0.0f}, {12.0f, -8.0f, 80.0f, -15.0f},
+                   {false, true, false, false}};
+    for (int i = 0; i < 100; i++) {
+        step_pivots(&pv);
+    }
+    const float ofs_before = g_app.params.pot2_ofs;
+    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
+    int n = 0;
+    g_stub_mav_len = 0;
+    do {
+        step_pivots(&pv);
+    } while (calibrating() && ++n < 1000);
+    CHECK(said("calibration failed: nothing stored"));
+    CHECK_NEAR(ofs_before, g_app.params.pot2_ofs, 0.0);
+    CHECK(pv.angle_rad[1] > 0.09f); /* wheel 2 still off straight */
+    for (int i = 0; i < 200; i++) {
+        step_pivots(&pv);
+        for (int k = 0; k < 4; k++) {
+            CHECK_NEAR(g_app.out.estimate_rad[k], g_app.out.setpoint_rad[k], 1e-3);
+        }
+    }
+    CHECK(g_app.out.setpoint_rad[1] > 0.09f); /* held there, not steered to 0 */
+    CHECK(pv.angle_rad[1] > 0.09f);
+}
+
 int main(void)
 {
     test_accepted_while_a_gcs_streams_neutral_sticks();
@@ -682,5 +717,6 @@ int main(void)
     test_param_fault_text_names_each_storage_fault();
     test_calibration_params_at_their_bounds();
     test_a_stored_calibration_steers_the_pivots_back_to_straight();
+    test_a_failed_calibration_holds_the_pivots_where_they_are();
     return unit_report("test_app_commands");
 }
