@@ -1,5 +1,6 @@
 /* hal_stub.c - the HAL for C unit tests: captures what the core sends. */
 #include "hal_stub.h"
+#include "mav.h"
 
 #include <string.h>
 
@@ -70,4 +71,25 @@ int hal_storage_write(uint32_t slot, uint32_t offset, const void *buf, size_t le
     }
     memcpy(&g_store[slot][offset], buf, len);
     return HAL_OK;
+}
+
+int stub_times_said(const char *text, bool whole)
+{
+    int n = 0;
+    mavlink_status_t st, r;
+    memset(&st, 0, sizeof st);
+    mavlink_message_t rx, out;
+    memset(&rx, 0, sizeof rx);
+    for (size_t i = 0; i < g_stub_mav_len; i++) {
+        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &out, &r) == MAVLINK_FRAMING_OK &&
+            out.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
+            char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
+            memset(got, 0, sizeof got);
+            (void)mavlink_msg_statustext_get_text(&out, got);
+            if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
+                n++;
+            }
+        }
+    }
+    return n;
 }

@@ -1,6 +1,7 @@
 #ifndef PIVOT_HAL_STUB_H
 #define PIVOT_HAL_STUB_H
 
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -19,5 +20,9 @@ extern size_t g_stub_can_count;
 extern int g_stub_storage_fail; /* nonzero: every storage erase and write fails (HAL_EIO) */
 
 void stub_reset(void);
+
+/* How many STATUSTEXTs among the MAVLink output since g_stub_mav_len was cleared
+ * are text (whole: true) or start with it. */
+int stub_times_said(const char *text, bool whole);
 
 #endif

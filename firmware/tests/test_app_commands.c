@@ -407,32 +407,9 @@ static void test_message_interval_of_another_message_is_denied(void)
     CHECK(status_per_second() == 50); /* the default rate is left as it was */
 }
 
-/* How many STATUSTEXTs among the app's output since g_stub_mav_len was cleared
- * are text (whole: true) or start with it. */
-static int times_said(const char *text, bool whole)
-{
-    int n = 0;
-    mavlink_status_t st, r;
-    memset(&st, 0, sizeof st);
-    mavlink_message_t rx, out;
-    memset(&rx, 0, sizeof rx);
-    for (size_t i = 0; i < g_stub_mav_len; i++) {
-        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &out, &r) == MAVLINK_FRAMING_OK &&
-            out.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
-            char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1];
-            memset(got, 0, sizeof got);
-            (void)mavlink_msg_statustext_get_text(&out, got);
-            if (whole ? strcmp(got, text) == 0 : strncmp(got, text, strlen(text)) == 0) {
-                n++;
-            }
-        }
-    }
-    return n;
-}
-
 static bool said_as(const char *text, bool whole)
 {
-    return times_said(text, whole) > 0;
+    return stub_times_said(text, whole) > 0;
 }
 
 static bool said(const char *text)
@@ -456,7 +433,7 @@ static void test_steer_test_ends_with_one_reason(void)
     sticks(500, 0);
     step();
     CHECK(!steer_testing());
-    CHECK(times_said("steer test ended", false) == 1);
+    CHECK(stub_times_said("steer test ended", false) == 1);
     CHECK(said("steer test ended: hold time over"));
 }
 
@@ -512,7 +489,7 @@ static void test_param_fault_text_names_each_storage_fault(void)
         g_app.store.fault_index = 0; /* POT1_OFS */
         g_stub_mav_len = 0;
         app_tell_param_fault(&g_app);
-        CHECK(times_said("params:", false) == 1);
+        CHECK(stub_times_said("params:", false) == 1);
         if (!said(k_cases[i].text)) {
             fprintf(stderr, "storage fault %d: no STATUSTEXT \"%s\"\n", k_cases[i].rc,
                     k_cases[i].text);

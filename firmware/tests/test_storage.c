@@ -5,7 +5,6 @@
 
 #include "app.h"
 #include "hal_stub.h"
-#include "mav.h"
 #include "storage.h"
 #include "unit.h"
 
@@ -395,26 +394,6 @@ static void test_app_load(void)
     CHECK((app.out.flags & FLAG_PARAM_FAULT) == 0u);
 }
 
-/* A STATUSTEXT reading exactly text went out since the last stub_reset. */
-static int stub_said(const char *text)
-{
-    mavlink_status_t st, rs;
-    memset(&st, 0, sizeof st);
-    mavlink_message_t rx, m;
-    memset(&rx, 0, sizeof rx);
-    for (size_t i = 0; i < g_stub_mav_len; i++) {
-        char got[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1] = {0};
-        if (mavlink_frame_char_buffer(&rx, &st, g_stub_mav[i], &m, &rs) == MAVLINK_FRAMING_OK &&
-            m.msgid == MAVLINK_MSG_ID_STATUSTEXT) {
-            (void)mavlink_msg_statustext_get_text(&m, got);
-            if (strcmp(got, text) == 0) {
-                return 1;
-            }
-        }
-    }
-    return 0;
-}
-
 /* A stored set that passes storage's bounds but not the app's own check:
  * DRV_LFT 0 is within -1..1, yet neither sign. At boot that one value takes
  * its default, every other is as stored, and the fault is raised (flag and
@@ -445,7 +424,7 @@ static void test_app_load_defaults_a_value_only_the_app_refuses(void)
     }
     CHECK(app.store.fault);
     CHECK(app.store.fault_index == PARAM_I_lft);
-    CHECK(stub_said("params: stored DRV_LFT out of range, default"));
+    CHECK(stub_times_said("params: stored DRV_LFT out of range, default", true) == 1);
     app_step(&app, 1000);
     CHECK((app.out.flags & FLAG_PARAM_FAULT) != 0u);
 }
