@@ -601,28 +601,38 @@ static void step_pivots(pivots_t *pv)
     }
 }
 
+/* Boot the app on these pivots (held where they are for 0.5 s), then run a pot
+ * calibration to its end with the STATUSTEXTs of the run kept in g_stub_mav.
+ * Returns wheel 2's angle at the first step after the calibration. */
+static float calibrate_from_boot(pivots_t *pv)
+{
+    stub_reset();
+    app_init(&g_app, 200);
+    g_now_us = 0;
+    for (int i = 0; i < 100; i++) {
+        step_pivots(pv);
+    }
+    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
+    int n = 0;
+    float off_rad = 0.0f;
+    g_stub_mav_len = 0;
+    do {
+        off_rad = pv->angle_rad[1];
+        step_pivots(pv);
+    } while (calibrating() && ++n < 1000);
+    CHECK(!calibrating());
+    return off_rad;
+}
+
 /* After a calibration whose offsets are stored, the control restarts from them
  * holding every pivot at setpoint 0 (the wheels were aligned straight for it):
  * a pivot that did not come all the way back from the polarity move (a sticky
  * gearbox on wheel 2) is steered back to straight, not held where it ended. */
 static void test_a_stored_calibration_steers_the_pivots_back_to_straight(void)
 {
-    stub_reset();
-    app_init(&g_app, 200);
-    g_now_us = 0;
     pivots_t pv = {{0.0f, 0.0f, 0.0f, 0.0f}, {12.0f, -8.0f, 20.0f, -15.0f},
                    {false, true, false, false}};
-    for (int i = 0; i < 100; i++) { /* boot: held where they are */
-        step_pivots(&pv);
-    }
-    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
-    int n = 0;
-    float off_rad = 0.0f; /* wheel 2 at the first step after the calibration */
-    g_stub_mav_len = 0;
-    do {
-        off_rad = pv.angle_rad[1];
-        step_pivots(&pv);
-    } while (calibrating() && ++n < 1000);
+    const float off_rad = calibrate_from_boot(&pv);
     CHECK(said("calibration done: offsets stored"));
     CHECK_NEAR(-8.0, g_app.params.pot2_ofs, 0.5);
     CHECK_NEAR(0.108, off_rad, 0.005); /* out 24 steps at 0.15 * 12 rad/s, back at half */
@@ -648,23 +658,11 @@ static void test_a_stored_calibration_steers_the_pivots_back_to_straight(void)
  * left off straight too, and steers none of them. */
 static void test_a_failed_calibration_holds_the_pivots_where_they_are(void)
 {
-    stub_reset();
-    app_init(&g_app, 200);
-    g_now_us = 0;
     pivots_t pv = {{0.0f, 0.0f, 0.0f, 0.0f}, {12.0f, -8.0f, 80.0f, -15.0f},
                    {false, true, false, false}};
-    for (int i = 0; i < 100; i++) {
-        step_pivots(&pv);
-    }
-    const float ofs_before = g_app.params.pot2_ofs;
-    CHECK(calibrate_pots() == MAV_RESULT_ACCEPTED);
-    int n = 0;
-    g_stub_mav_len = 0;
-    do {
-        step_pivots(&pv);
-    } while (calibrating() && ++n < 1000);
+    (void)calibrate_from_boot(&pv);
     CHECK(said("calibration failed: nothing stored"));
-    CHECK_NEAR(ofs_before, g_app.params.pot2_ofs, 0.0);
+    CHECK_NEAR(params_def(PARAM_I_pot2_ofs)->def, g_app.params.pot2_ofs, 0.0);
     CHECK(pv.angle_rad[1] > 0.09f); /* wheel 2 still off straight */
     for (int i = 0; i < 200; i++) {
         step_pivots(&pv);
