@@ -138,9 +138,14 @@ def test_signing_replayed_signed_messages_never_move_a_motor(sitl_binary):
     with Stepper(binary=str(sitl_binary), signing_key=KEY) as st:
         st.link.manual_control(0.0, 0.0, 0.0)
         st.tick(5)
-        # forward at 0.8: recorded as the bytes the rig put on the wire
+        # forward at 0.8: recorded as the bytes the rig put on the wire. Its signature
+        # ends in 0xFD, MAVLink 2's start of frame (a 1-in-256 chance that once made this
+        # test hang): refused, the frame must still end there and not swallow the next
+        # one, the tick's sync message (each pack signs with a later timestamp)
         fwd = mav.MAVLink_manual_control_message(1, 800, 0, 0, 0, 0)
         recorded = fwd.pack(st.link.mav)
+        while recorded[-1] != 0xFD:
+            recorded = fwd.pack(st.link.mav)
         st.link.mav.seq = (st.link.mav.seq + 1) % 256
         st.link.write(recorded)
         st.tick(20)

@@ -411,19 +411,17 @@ static void handle_message(app_t *a, uint8_t chan, const mavlink_message_t *msg)
     }
 }
 
-/* After a bad CRC or signature: the reset mavlink_parse_char would do. */
-static void reset_parser(uint8_t chan, uint8_t byte)
+/* After a bad CRC or signature: counted as a parse error, the parser idle. The
+ * byte that ended the refused frame (its CRC's or signature's last) belongs to
+ * it, so it is not taken as the start of the next one, as mavlink_parse_char
+ * does (pymavlink #881, c_library_v2 #9): when it is 0xFD that restart reads
+ * the next frame's STX as a length and loses that frame. */
+static void reset_parser(uint8_t chan)
 {
-    mavlink_message_t *rx = mavlink_get_channel_buffer(chan);
     mavlink_status_t *st = mavlink_get_channel_status(chan);
     _mav_parse_error(st);
     st->msg_received = MAVLINK_FRAMING_INCOMPLETE;
     st->parse_state = MAVLINK_PARSE_STATE_IDLE;
-    if (byte == MAVLINK_STX) {
-        st->parse_state = MAVLINK_PARSE_STATE_GOT_STX;
-        rx->len = 0;
-        mavlink_start_checksum(rx);
-    }
 }
 
 void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte)
@@ -439,10 +437,10 @@ void app_on_mavlink_byte(app_t *a, uint8_t chan, uint8_t byte)
     if (r == MAVLINK_FRAMING_OK) {
         handle_message(a, chan, &msg);
     } else if (r == MAVLINK_FRAMING_BAD_CRC) {
-        reset_parser(chan, byte);
+        reset_parser(chan);
         a->counters.mav_bad_crc++;
     } else if (r == MAVLINK_FRAMING_BAD_SIGNATURE) {
-        reset_parser(chan, byte);
+        reset_parser(chan);
         /* ignored, counted; its sequence still counts for the lockstep sync */
         a->counters.mav_unsigned++;
         a->links.last_seq[chan] = msg.seq;

@@ -214,8 +214,8 @@ static void test_boot_wait_counts_a_neutral_arrival(void)
 /* With signing on, an unsigned MANUAL_CONTROL is ignored and counted as unsigned;
  * an unsigned message of any other kind, below or above the three that must be
  * signed (HEARTBEAT 0, SYSTEM_TIME 2, COMMAND_ACK 77, TIMESYNC 111, as a ground
- * station sends them), is taken: counted as received, not as unsigned. Last in
- * main: the key stays set on the channels. */
+ * station sends them), is taken: counted as received, not as unsigned. Last but
+ * one in main: the key stays set on the channels. */
 static void test_signing_takes_other_messages_unsigned(void)
 {
     app_init(&g_app, 200);
@@ -255,6 +255,78 @@ static void test_signing_takes_other_messages_unsigned(void)
     }
 }
 
+/* Bytes into the app's channel 0. */
+static void feed(const uint8_t *buf, uint16_t n)
+{
+    for (uint16_t i = 0; i < n; i++) {
+        app_on_mavlink_byte(&g_app, 0, buf[i]);
+    }
+}
+
+/* A HEARTBEAT with sequence number seq, unsigned (taken unsigned with signing on):
+ * whether the app took it whole, as the frame after a refused one. */
+static bool next_frame_taken(uint8_t seq)
+{
+    mavlink_status_t st; /* a sender of its own: unsigned, this sequence number */
+    memset(&st, 0, sizeof st);
+    st.current_tx_seq = seq;
+    mavlink_message_t msg;
+    (void)mavlink_msg_heartbeat_pack_status(255, 190, &st, &msg, MAV_TYPE_GCS, 0, 0, 0, 0);
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    const uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
+    const uint32_t rx = g_app.counters.mav_msgs_rx;
+    feed(buf, n);
+    return g_app.counters.mav_msgs_rx == rx + 1u && g_app.links.last_seq[0] == seq;
+}
+
+/* A frame the parser refuses ends at its last byte, even when that byte is 0xFD,
+ * MAVLink 2's start of frame: the next frame is parsed whole and taken (its
+ * sequence number is what a lockstep tick waits for). Upstream's mavlink_parse_char
+ * restarts on that byte (pymavlink #881, c_library_v2 #9), which loses the next
+ * frame and stalls a lockstep run: 1 in 256 of the replayed signed messages of
+ * tests/test_hostile.py. Both refusals: a CRC that does not check, and a signature
+ * that does not (signing on, from the test before). */
+static void test_a_refused_frame_ending_in_stx_does_not_eat_the_next(void)
+{
+    CHECK(next_frame_taken(5)); /* as a frame after a good one */
+    mavlink_status_t plain; /* an unsigned sender */
+    memset(&plain, 0, sizeof plain);
+    mavlink_message_t msg;
+    (void)mavlink_msg_manual_control_pack_status(255, 190, &plain, &msg, 0, 500, 0, 0, 0, 0, 0, 0,
+                                                 0, 0, 0, 0, 0, 0, 0, 0);
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
+    CHECK(n == MAVLINK_NUM_NON_PAYLOAD_BYTES + msg.len);
+    const uint8_t crc_lo = buf[n - 2];
+    buf[n - 1] = MAVLINK_STX; /* the CRC's high byte */
+    if (buf[n - 1] == (uint8_t)(msg.checksum >> 8)) {
+        buf[n - 2] = (uint8_t)(crc_lo + 1u);
+    }
+    const uint32_t bad_crc = g_app.counters.mav_bad_crc;
+    feed(buf, n);
+    CHECK(g_app.counters.mav_bad_crc == bad_crc + 1u);
+    CHECK(next_frame_taken(17));
+
+    /* signed with another key: the CRC checks, the signature does not */
+    mavlink_signing_t other;
+    memset(&other, 0, sizeof other);
+    other.flags = MAVLINK_SIGNING_FLAG_SIGN_OUTGOING;
+    other.timestamp = 1000u;
+    other.secret_key[0] = 0x55;
+    mavlink_status_t st;
+    memset(&st, 0, sizeof st);
+    st.signing = &other;
+    (void)mavlink_msg_manual_control_pack_status(255, 190, &st, &msg, 0, 500, 0, 0, 0, 0, 0, 0, 0,
+                                                 0, 0, 0, 0, 0, 0, 0);
+    n = mavlink_msg_to_send_buffer(buf, &msg);
+    CHECK(n == MAVLINK_NUM_NON_PAYLOAD_BYTES + msg.len + MAVLINK_SIGNATURE_BLOCK_LEN);
+    buf[n - 1] = MAVLINK_STX; /* the signature's last byte: it did not check anyway */
+    const uint32_t unsigned_n = g_app.counters.mav_unsigned;
+    feed(buf, n);
+    CHECK(g_app.counters.mav_unsigned == unsigned_n + 1u);
+    CHECK(next_frame_taken(42));
+}
+
 int main(void)
 {
     test_boot_wait_counts_a_neutral_arrival();
@@ -263,5 +335,6 @@ int main(void)
     test_malformed_is_refused_with_a_reason();
     test_ack_goes_to_the_sender();
     test_signing_takes_other_messages_unsigned();
+    test_a_refused_frame_ending_in_stx_does_not_eat_the_next();
     return unit_report("test_app_mavlink");
 }
