@@ -26,14 +26,19 @@ typedef struct {
     char text[MAVLINK_MSG_STATUSTEXT_FIELD_TEXT_LEN + 1]; /* the last STATUSTEXT */
 } reply_t;
 
-/* msg, unsigned, into the app's channel 0. */
-static void send(const mavlink_message_t *msg)
+/* Bytes into the app's channel 0. */
+static void feed(const uint8_t *buf, uint16_t n)
 {
-    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
-    const uint16_t n = mavlink_msg_to_send_buffer(buf, msg);
     for (uint16_t i = 0; i < n; i++) {
         app_on_mavlink_byte(&g_app, 0, buf[i]);
     }
+}
+
+/* msg, as packed, into the app's channel 0. */
+static void send(const mavlink_message_t *msg)
+{
+    uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+    feed(buf, mavlink_msg_to_send_buffer(buf, msg));
 }
 
 /* One COMMAND_LONG INJECT_FAILURE from sys/comp into the app; what came back. */
@@ -255,14 +260,6 @@ static void test_signing_takes_other_messages_unsigned(void)
     }
 }
 
-/* Bytes into the app's channel 0. */
-static void feed(const uint8_t *buf, uint16_t n)
-{
-    for (uint16_t i = 0; i < n; i++) {
-        app_on_mavlink_byte(&g_app, 0, buf[i]);
-    }
-}
-
 /* A HEARTBEAT with sequence number seq, unsigned (taken unsigned with signing on):
  * whether the app took it whole, as the frame after a refused one. */
 static bool next_frame_taken(uint8_t seq)
@@ -297,10 +294,9 @@ static void test_a_refused_frame_ending_in_stx_does_not_eat_the_next(void)
     uint8_t buf[MAVLINK_MAX_PACKET_LEN];
     uint16_t n = mavlink_msg_to_send_buffer(buf, &msg);
     CHECK(n == MAVLINK_NUM_NON_PAYLOAD_BYTES + msg.len);
-    const uint8_t crc_lo = buf[n - 2];
     buf[n - 1] = MAVLINK_STX; /* the CRC's high byte */
-    if (buf[n - 1] == (uint8_t)(msg.checksum >> 8)) {
-        buf[n - 2] = (uint8_t)(crc_lo + 1u);
+    if ((uint8_t)(msg.checksum >> 8) == MAVLINK_STX) { /* it was already: spoil the low one */
+        buf[n - 2]++;
     }
     const uint32_t bad_crc = g_app.counters.mav_bad_crc;
     feed(buf, n);

@@ -367,13 +367,19 @@ static void test_power_cut_everywhere(void)
     CHECK(found_new == 2);
 }
 
+/* Every slot of the HAL's storage (the stub) erased: nothing stored. */
+static void erase_hal_storage(void)
+{
+    for (uint32_t s = 0; s < HAL_STORAGE_SLOTS; s++) {
+        CHECK(hal_storage_erase(s) == HAL_OK);
+    }
+}
+
 /* The app on the HAL's storage (the stub): empty -> fault flag; saved -> loaded. */
 static void test_app_load(void)
 {
     static app_t app;
-    for (uint32_t s = 0; s < HAL_STORAGE_SLOTS; s++) {
-        CHECK(hal_storage_erase(s) == HAL_OK);
-    }
+    erase_hal_storage();
     stub_reset();
     app_init(&app, 200);
     CHECK(app_load_params(&app) == STORAGE_EEMPTY);
@@ -404,9 +410,7 @@ static void test_app_load_defaults_a_value_only_the_app_refuses(void)
     params_t p, got;
     other_set(&p); /* every value differs from its default */
     CHECK(params_set(&p, PARAM_I_lft, 0.0f) == 0);
-    for (uint32_t s = 0; s < HAL_STORAGE_SLOTS; s++) {
-        CHECK(hal_storage_erase(s) == HAL_OK);
-    }
+    erase_hal_storage();
     storage_state_t st = {false, 0, 0, 0};
     CHECK(storage_save(&storage_hal_io, &p, &st) == STORAGE_OK);
     int bad = -1;
